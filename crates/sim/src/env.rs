@@ -1,0 +1,324 @@
+//! The goal-conditioned environment: reset, step, reward, observation.
+//!
+//! The API follows Gymnasium's goal environments: [`FetchEnv::reset`] returns a
+//! [`GoalObs`], [`FetchEnv::step`] the next one with the sparse reward and the
+//! success flag, and [`compute_reward`] is a pure function that HER calls on
+//! relabelled goals.
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rapier3d::prelude::*;
+
+use crate::sampling;
+use crate::scene::{self, Bodies, SUBSTEPS};
+use crate::task::*;
+
+/// Top speed of the palm servo, m/s.
+const SERVO_MAX_SPEED: f32 = 2.0;
+/// Largest acceleration of the palm servo, m/s²: an arm is not infinitely
+/// stiff, and a held block would slip out of force-limited fingers.
+const SERVO_MAX_ACCEL: f32 = 40.0;
+/// Finger drive speed at |a\[3\]| = 1, m/s per finger.
+const FINGER_SPEED: f32 = 0.4;
+/// Steps run with a zero action after reset so that the scene is at rest.
+const SETTLE_STEPS: usize = 2;
+
+/// Observation, achieved goal and desired goal, as Gymnasium's goal environments return.
+#[derive(Clone, Debug, PartialEq)]
+pub struct GoalObs {
+    /// The observation vector, in SPEC order.
+    pub observation: Vec<f32>,
+    /// The achieved goal: block position, or gripper position for Reach.
+    pub achieved_goal: [f32; 3],
+    /// The episode goal.
+    pub desired_goal: [f32; 3],
+}
+
+/// Result of one step.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Step {
+    /// The observation after the step.
+    pub obs: GoalObs,
+    /// Sparse reward: 0 on success, -1 otherwise.
+    pub reward: f32,
+    /// Whether the achieved goal is within the threshold of the goal.
+    pub is_success: bool,
+    /// Whether the episode has reached its length.
+    pub done: bool,
+}
+
+/// Errors a caller can cause.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum SimError {
+    /// The action has NaN or infinite entries.
+    #[error("action {0:?} has a non-finite entry; actions must be finite numbers (they are clipped to [-1, 1])")]
+    NonFiniteAction(Vec<f32>),
+    /// The action does not have 4 entries.
+    #[error("action has {0} entries; every task takes 4 (dx, dy, dz, fingers)")]
+    WrongActionLength(usize),
+    /// `step` before `reset`.
+    #[error("step called before reset")]
+    NotReset,
+}
+
+/// Sparse reward of the paper: `-(distance > threshold)`. Pure, for HER.
+pub fn compute_reward(achieved: &[f32; 3], desired: &[f32; 3], threshold: f32) -> f32 {
+    -((goal_distance(achieved, desired) > threshold) as u8 as f32)
+}
+
+/// Euclidean distance between two goals.
+pub fn goal_distance(a: &[f32; 3], b: &[f32; 3]) -> f32 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+}
+
+struct Episode {
+    world: PhysicsWorld,
+    bodies: Bodies,
+    target: Vector,
+    goal: [f32; 3],
+    t: usize,
+    /// Grip point and finger joints before the last step: the driven parts'
+    /// velocities are finite differences over one step.
+    prev_grip: Vector,
+    prev_fingers: [f32; 2],
+}
+
+impl Episode {
+    fn grip(&self) -> Vector {
+        self.world.bodies[self.bodies.palm].translation()
+    }
+
+    fn fingers(&self) -> [f32; 2] {
+        let b = &self.world.bodies;
+        let y = |h: RigidBodyHandle| b[h].translation().y;
+        let palm = y(self.bodies.palm);
+        [y(self.bodies.finger_left) - palm, palm - y(self.bodies.finger_right)]
+    }
+}
+
+/// One Fetch environment.
+pub struct FetchEnv {
+    task: Task,
+    spec: TaskSpec,
+    episode: Option<Episode>,
+}
+
+impl FetchEnv {
+    /// A new environment; call [`FetchEnv::reset`] before stepping.
+    pub fn new(task: Task) -> Self {
+        FetchEnv {
+            task,
+            spec: task.spec(),
+            episode: None,
+        }
+    }
+
+    /// The task.
+    pub fn task(&self) -> Task {
+        self.task
+    }
+
+    /// Dimensions, length and threshold.
+    pub fn spec(&self) -> TaskSpec {
+        self.spec
+    }
+
+    /// Starts a new episode; the same seed gives the same episode bit for bit.
+    pub fn reset(&mut self, seed: u64) -> GoalObs {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let start = self.task.gripper_start();
+        let block = self.task.has_block().then(|| sampling::block_start(self.task, &mut rng));
+        let goal = sampling::goal(self.task, &mut rng);
+        let finger_q = if self.task.fingers_locked() { 0.0 } else { FINGER_TRAVEL };
+        let (world, bodies) = scene::build(self.task, start, finger_q, block);
+        self.episode = Some(Episode {
+            world,
+            bodies,
+            target: Vector::from(start),
+            goal,
+            t: 0,
+            prev_grip: Vector::from(start),
+            prev_fingers: [finger_q; 2],
+        });
+        for _ in 0..SETTLE_STEPS {
+            self.physics_step(&[0.0; 4]);
+        }
+        let ep = self.episode.as_mut().expect("just set");
+        ep.t = 0;
+        self.observe()
+    }
+
+    /// Applies one action (clipped to [-1, 1]) for 0.04 s of simulated time.
+    pub fn step(&mut self, action: &[f32]) -> Result<Step, SimError> {
+        if action.len() != 4 {
+            return Err(SimError::WrongActionLength(action.len()));
+        }
+        if action.iter().any(|a| !a.is_finite()) {
+            return Err(SimError::NonFiniteAction(action.to_vec()));
+        }
+        if self.episode.is_none() {
+            return Err(SimError::NotReset);
+        }
+        let a: [f32; 4] = std::array::from_fn(|i| action[i].clamp(-1.0, 1.0));
+        self.physics_step(&a);
+        let ep = self.episode.as_mut().expect("checked");
+        ep.t += 1;
+        let t = ep.t;
+        let obs = self.observe();
+        let d = goal_distance(&obs.achieved_goal, &obs.desired_goal);
+        Ok(Step {
+            reward: compute_reward(&obs.achieved_goal, &obs.desired_goal, self.spec.threshold),
+            is_success: d < self.spec.threshold,
+            done: t >= self.spec.episode_len,
+            obs,
+        })
+    }
+
+    fn physics_step(&mut self, a: &[f32; 4]) {
+        let task = self.task;
+        let ep = self.episode.as_mut().expect("reset first");
+        let [lo, hi] = task.workspace();
+        let grip = ep.grip();
+        ep.prev_grip = grip;
+        ep.prev_fingers = ep.fingers();
+        let delta = Vector::new(a[0], a[1], a[2]) * ACTION_SCALE;
+        // The target is re-based on the gripper each step: a gripper held up by
+        // the table or a wall does not wind the target up behind the obstacle.
+        let from = grip;
+        ep.target = (grip + delta).clamp(Vector::from(lo), Vector::from(hi));
+        let sub_dt = ep.world.integration_parameters.dt;
+
+        let finger_vel = if task.fingers_locked() { 0.0 } else { a[3] * FINGER_SPEED };
+        for &h in &ep.bodies.finger_joints {
+            if let Some(j) = ep.world.impulse_joints.get_mut(h, true) {
+                j.data.set_motor_velocity(JointAxis::LinX, finger_vel, 1.0e4);
+            }
+        }
+
+        for k in 0..SUBSTEPS {
+            // Deadbeat servo toward a setpoint that slides from the old target
+            // to the new one over the step: smooth motion, no jerk per substep.
+            let setpoint = from.lerp(ep.target, (k + 1) as f32 / SUBSTEPS as f32);
+            let palm = &ep.world.bodies[ep.bodies.palm];
+            let old = palm.linvel();
+            let gap = setpoint - palm.translation();
+            // Fastest speed from which the palm can still stop at the setpoint.
+            let speed = (gap.length() / sub_dt)
+                .min((2.0 * SERVO_MAX_ACCEL * gap.length()).sqrt())
+                .min(SERVO_MAX_SPEED);
+            let wanted = gap.normalize_or_zero() * speed;
+            let v = old + (wanted - old).clamp_length_max(SERVO_MAX_ACCEL * sub_dt);
+            ep.world.bodies[ep.bodies.palm].set_linvel(v, true);
+            // The fingers ride with the palm; only their sliding along y is
+            // theirs, and it is kept symmetric, as in a parallel gripper whose
+            // fingers share one drive: the drive force closes the pair, the
+            // linkage keeps them centred on the palm.
+            let (fl, fr) = (ep.bodies.finger_left, ep.bodies.finger_right);
+            let q = ep.fingers();
+            let b = &ep.world.bodies;
+            let (open_l, open_r) = (b[fl].linvel().y - old.y, old.y - b[fr].linvel().y);
+            let mean = 0.5 * (open_l + open_r);
+            let skew = 0.5 * (q[0] - q[1]) / sub_dt;
+            let b = &mut ep.world.bodies;
+            b[fl].set_linvel(Vector::new(v.x, v.y + mean - skew, v.z), true);
+            b[fr].set_linvel(Vector::new(v.x, v.y - (mean + skew), v.z), true);
+            ep.world.step();
+        }
+    }
+
+    /// The current observation (valid after reset).
+    pub fn observe(&self) -> GoalObs {
+        let ep = self.episode.as_ref().expect("reset first");
+        let b = &ep.world.bodies;
+        let grip = ep.grip();
+        let grip_vel = grip - ep.prev_grip;
+        let fingers = ep.fingers();
+        let finger_vel = [fingers[0] - ep.prev_fingers[0], fingers[1] - ep.prev_fingers[1]];
+        let mut o = Vec::with_capacity(self.spec.obs_dim);
+        o.extend_from_slice(&grip.to_array());
+        let achieved = match ep.bodies.block {
+            Some(h) => {
+                let blk = &b[h];
+                let p = blk.translation();
+                let (ex, ey, ez) = blk.rotation().to_euler(rapier3d::glamx::EulerRot::XYZ);
+                o.extend_from_slice(&p.to_array());
+                o.extend_from_slice(&(p - grip).to_array());
+                o.extend_from_slice(&fingers);
+                o.extend_from_slice(&[ex, ey, ez]);
+                o.extend_from_slice(&(blk.linvel() * STEP_DT - grip_vel).to_array());
+                o.extend_from_slice(&(blk.angvel() * STEP_DT).to_array());
+                o.extend_from_slice(&grip_vel.to_array());
+                o.extend_from_slice(&finger_vel);
+                p.to_array()
+            }
+            None => {
+                o.extend_from_slice(&fingers);
+                o.extend_from_slice(&grip_vel.to_array());
+                o.extend_from_slice(&finger_vel);
+                grip.to_array()
+            }
+        };
+        debug_assert_eq!(o.len(), self.spec.obs_dim);
+        GoalObs {
+            observation: o,
+            achieved_goal: achieved,
+            desired_goal: ep.goal,
+        }
+    }
+
+    /// Steps taken in the current episode.
+    pub fn elapsed(&self) -> usize {
+        self.episode.as_ref().map_or(0, |e| e.t)
+    }
+
+    /// Positions of the moving parts, for rendering and tests.
+    pub fn snapshot(&self) -> Option<Snapshot> {
+        let ep = self.episode.as_ref()?;
+        let b = &ep.world.bodies;
+        let pos = |h: RigidBodyHandle| b[h].translation().to_array();
+        Some(Snapshot {
+            grip: pos(ep.bodies.palm),
+            target: ep.target.to_array(),
+            finger_left: pos(ep.bodies.finger_left),
+            finger_right: pos(ep.bodies.finger_right),
+            block: ep.bodies.block.map(pos),
+            goal: ep.goal,
+        })
+    }
+}
+
+/// Where the moving parts are.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Snapshot {
+    /// Grip point (palm body origin).
+    pub grip: [f32; 3],
+    /// The palm's position target.
+    pub target: [f32; 3],
+    /// Origin (inner face centre, grip height) of the +y finger.
+    pub finger_left: [f32; 3],
+    /// Origin of the -y finger.
+    pub finger_right: [f32; 3],
+    /// Block centre.
+    pub block: Option<[f32; 3]>,
+    /// The episode goal.
+    pub goal: [f32; 3],
+}
+
+impl FetchEnv {
+    /// Debug: pairs of bodies in contact with a non-zero impulse.
+    #[doc(hidden)]
+    pub fn debug_contacts(&self) -> Vec<String> {
+        let ep = self.episode.as_ref().unwrap();
+        let w = &ep.world;
+        let mut out = vec![];
+        for p in w.narrow_phase.contact_pairs() {
+            let imp: f32 = p.manifolds().iter().flat_map(|m| m.points.iter()).map(|c| c.data.impulse).sum();
+            if p.has_any_active_contact() {
+                let b1 = w.colliders[p.collider1].parent().unwrap();
+                let b2 = w.colliders[p.collider2].parent().unwrap();
+                out.push(format!("{:?}-{:?} imp={imp:.4} dist={:?}", b1.into_raw_parts(), b2.into_raw_parts(), p.manifolds().iter().flat_map(|m| m.points.iter()).map(|c| c.dist).collect::<Vec<_>>()));
+            }
+        }
+        out
+    }
+}

@@ -1,0 +1,17 @@
+//! The Fetch manipulation tasks of the QMP-HER paper, simulated with rapier3d.
+//!
+//! What it is: five goal-conditioned tasks ([`Task`]) behind a Gymnasium-like
+//! API ([`FetchEnv`]), a batch of environments ([`VecEnv`]), and a scripted
+//! expert per task ([`expert`]) that proves each task can be solved.
+//! What it is not: a learner or a renderer; those live in other crates.
+
+pub mod env;
+pub mod expert;
+pub mod sampling;
+pub mod scene;
+pub mod task;
+pub mod vec_env;
+
+pub use env::{FetchEnv, GoalObs, SimError, Snapshot, Step, compute_reward, goal_distance};
+pub use task::{Task, TaskSpec};
+pub use vec_env::VecEnv;

@@ -1,0 +1,190 @@
+//! The physical scene of a task: fixed geometry, the block and the gripper.
+//!
+//! The gripper is a dynamic palm with two dynamic fingers on force-limited
+//! prismatic drives. The palm follows its position target through a velocity
+//! servo that the solver can overrule, so contacts with the table, the wall
+//! and the bins stop it; the block is moved only by contact forces.
+
+use rapier3d::prelude::*;
+
+use crate::task::*;
+
+/// Half extents of the palm box, which sits above the fingers.
+pub const PALM_HALF: [f32; 3] = [0.02, 0.08, 0.012];
+/// Height of the palm centre above the grip point.
+pub const PALM_OFFSET_Z: f32 = 0.044;
+/// Half extents of a finger pad (x, thickness, height).
+pub const FINGER_HALF: [f32; 3] = [0.014, 0.008, 0.022];
+/// Height of a finger centre above the grip point.
+pub const FINGER_OFFSET_Z: f32 = 0.01;
+/// Mass of the palm, kg.
+pub const PALM_MASS: f32 = 4.0;
+/// Mass of one finger, kg.
+pub const FINGER_MASS: f32 = 1.0;
+/// Largest force a finger drive exerts, N.
+pub const FINGER_MAX_FORCE: f32 = 150.0;
+/// Friction coefficient of the finger pads.
+pub const FINGER_FRICTION: f32 = 1.5;
+/// Friction coefficient of the block.
+pub const BLOCK_FRICTION: f32 = 1.0;
+/// Friction coefficient of the table, wall and bins.
+pub const TABLE_FRICTION: f32 = 0.5;
+
+/// An axis-aligned fixed box of the scene (for drawing and tests).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FixedBox {
+    /// Centre, world frame.
+    pub centre: [f32; 3],
+    /// Half extents.
+    pub half: [f32; 3],
+}
+
+/// The fixed geometry of a task: table parts, wall, bin walls.
+pub fn fixed_boxes(task: Task) -> Vec<FixedBox> {
+    let table_thickness = 0.2;
+    let mut boxes = vec![FixedBox {
+        centre: [TABLE_CENTRE[0], TABLE_CENTRE[1], TABLE_TOP_Z - table_thickness],
+        half: [TABLE_HALF[0], TABLE_HALF[1], table_thickness],
+    }];
+    match task {
+        Task::PickObstacle => boxes.push(FixedBox {
+            centre: WALL_CENTRE,
+            half: WALL_HALF,
+        }),
+        Task::PickAndThrow => {
+            boxes.push(FixedBox {
+                centre: [THROW_TABLE_EXT[0], TABLE_CENTRE[1], TABLE_TOP_Z - table_thickness],
+                half: [THROW_TABLE_EXT[1], TABLE_HALF[1], table_thickness],
+            });
+            let (t, h) = (0.005, BIN_WALL_HEIGHT / 2.0);
+            let z = TABLE_TOP_Z + h;
+            let (y0, y1) = (BIN_WALLS_Y[0], BIN_WALLS_Y[BIN_WALLS_Y.len() - 1]);
+            let (x0, x1) = (BIN_WALLS_X[0], BIN_WALLS_X[BIN_WALLS_X.len() - 1]);
+            for &x in &BIN_WALLS_X {
+                boxes.push(FixedBox {
+                    centre: [x, (y0 + y1) / 2.0, z],
+                    half: [t, (y1 - y0) / 2.0 + t, h],
+                });
+            }
+            for &y in &BIN_WALLS_Y {
+                boxes.push(FixedBox {
+                    centre: [(x0 + x1) / 2.0, y, z],
+                    half: [(x1 - x0) / 2.0 + t, t, h],
+                });
+            }
+        }
+        _ => {}
+    }
+    boxes
+}
+
+/// Handles of the moving bodies.
+#[derive(Clone, Copy, Debug)]
+pub struct Bodies {
+    /// The palm; its origin is the grip point between the finger pads.
+    pub palm: RigidBodyHandle,
+    /// Finger on the +y side.
+    pub finger_left: RigidBodyHandle,
+    /// Finger on the -y side.
+    pub finger_right: RigidBodyHandle,
+    /// Finger drive joints (left, right).
+    pub finger_joints: [ImpulseJointHandle; 2],
+    /// The block, if the task has one.
+    pub block: Option<RigidBodyHandle>,
+}
+
+/// Substeps per environment step.
+pub const SUBSTEPS: usize = 4;
+
+const GRIPPER_GROUP: Group = Group::GROUP_1;
+const WORLD_GROUP: Group = Group::GROUP_2;
+
+/// Builds the world with the gripper at `grip` (fingers at `finger_q`) and the block at `block`.
+pub fn build(task: Task, grip: [f32; 3], finger_q: f32, block: Option<[f32; 3]>) -> (PhysicsWorld, Bodies) {
+    let mut world = PhysicsWorld::default();
+    world.gravity = Vector::new(0.0, 0.0, -9.81);
+    let ip = &mut world.integration_parameters;
+    ip.dt = STEP_DT / SUBSTEPS as f32;
+    ip.num_solver_iterations = 4;
+    // Recycling keeps contact points until a pair moves 5 cm: far too coarse
+    // for a 5 cm block between fingers, whose stale normals then jam the gripper.
+    ip.contact_recycling = false;
+    ip.friction_model = FrictionModel::Coulomb;
+    ip.contact_softness = SpringCoefficients::new(60.0, 5.0);
+    ip.static_contact_softness = SpringCoefficients::new(60.0, 5.0);
+
+    let world_groups = InteractionGroups::new(WORLD_GROUP, Group::ALL, InteractionTestMode::And);
+    let gripper_groups = InteractionGroups::new(GRIPPER_GROUP, WORLD_GROUP, InteractionTestMode::And);
+
+    for b in fixed_boxes(task) {
+        world.insert(
+            RigidBodyBuilder::fixed().translation(Vector::from(b.centre)),
+            ColliderBuilder::cuboid(b.half[0], b.half[1], b.half[2])
+                .friction(TABLE_FRICTION)
+                .friction_combine_rule(CoefficientCombineRule::Min)
+                .collision_groups(world_groups),
+        );
+    }
+
+    let block = block.map(|p| {
+        world
+            .insert(
+                RigidBodyBuilder::dynamic()
+                    .translation(Vector::from(p))
+                    ,
+                ColliderBuilder::cuboid(BLOCK_HALF_SIZE, BLOCK_HALF_SIZE, BLOCK_HALF_SIZE)
+                    .mass(BLOCK_MASS)
+                    .friction(BLOCK_FRICTION)
+                    .collision_groups(world_groups),
+            )
+            .0
+    });
+
+    let grip_v = Vector::from(grip);
+    let (palm, _) = world.insert(
+        RigidBodyBuilder::dynamic()
+            .translation(grip_v)
+            .gravity_scale(0.0)
+            .lock_rotations()
+            ,
+        ColliderBuilder::cuboid(PALM_HALF[0], PALM_HALF[1], PALM_HALF[2])
+            .translation(Vector::new(0.0, 0.0, PALM_OFFSET_Z))
+            .mass(PALM_MASS)
+            .friction(TABLE_FRICTION)
+            .collision_groups(gripper_groups),
+    );
+    let mut finger = |side: f32| {
+        let (body, _) = world.insert(
+            RigidBodyBuilder::dynamic()
+                .translation(grip_v + Vector::new(0.0, side * finger_q, 0.0))
+                .gravity_scale(0.0)
+                .lock_rotations()
+                ,
+            ColliderBuilder::cuboid(FINGER_HALF[0], FINGER_HALF[1], FINGER_HALF[2])
+                .translation(Vector::new(0.0, side * FINGER_HALF[1], FINGER_OFFSET_Z))
+                .mass(FINGER_MASS)
+                .friction(FINGER_FRICTION)
+                .friction_combine_rule(CoefficientCombineRule::Max)
+                .collision_groups(gripper_groups),
+        );
+        let limit = if task.fingers_locked() { 0.0 } else { FINGER_TRAVEL };
+        let joint = PrismaticJointBuilder::new(Vector::new(0.0, side, 0.0))
+            .limits([0.0, limit])
+            .motor_velocity(0.0, 1.0e4)
+            .motor_max_force(FINGER_MAX_FORCE);
+        let handle = world.insert_impulse_joint(palm, body, joint);
+        (body, handle)
+    };
+    let (finger_left, jl) = finger(1.0);
+    let (finger_right, jr) = finger(-1.0);
+    (
+        world,
+        Bodies {
+            palm,
+            finger_left,
+            finger_right,
+            finger_joints: [jl, jr],
+            block,
+        },
+    )
+}

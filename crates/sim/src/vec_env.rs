@@ -1,0 +1,59 @@
+//! A batch of environments stepped together (actors run many).
+
+use crate::env::{FetchEnv, GoalObs, SimError, Step};
+use crate::task::{Task, TaskSpec};
+
+/// `n` environments of one task, stepped in lock-step.
+pub struct VecEnv {
+    envs: Vec<FetchEnv>,
+}
+
+impl VecEnv {
+    /// `n` environments of `task`.
+    pub fn new(task: Task, n: usize) -> Self {
+        VecEnv {
+            envs: (0..n).map(|_| FetchEnv::new(task)).collect(),
+        }
+    }
+
+    /// Number of environments.
+    pub fn len(&self) -> usize {
+        self.envs.len()
+    }
+
+    /// Whether the batch is empty.
+    pub fn is_empty(&self) -> bool {
+        self.envs.is_empty()
+    }
+
+    /// The task's spec.
+    pub fn spec(&self) -> Option<TaskSpec> {
+        self.envs.first().map(FetchEnv::spec)
+    }
+
+    /// Resets environment `i` with `seed`.
+    pub fn reset(&mut self, i: usize, seed: u64) -> GoalObs {
+        self.envs[i].reset(seed)
+    }
+
+    /// Resets every environment, the i-th with `seeds[i]`.
+    pub fn reset_all(&mut self, seeds: &[u64]) -> Vec<GoalObs> {
+        assert_eq!(seeds.len(), self.envs.len(), "one seed per environment");
+        self.envs.iter_mut().zip(seeds).map(|(e, &s)| e.reset(s)).collect()
+    }
+
+    /// Steps every environment with its action. All actions are checked
+    /// before any environment moves, so a bad action leaves the batch unchanged.
+    pub fn step(&mut self, actions: &[[f32; 4]]) -> Result<Vec<Step>, SimError> {
+        assert_eq!(actions.len(), self.envs.len(), "one action per environment");
+        if let Some(a) = actions.iter().find(|a| a.iter().any(|x| !x.is_finite())) {
+            return Err(SimError::NonFiniteAction(a.to_vec()));
+        }
+        self.envs.iter_mut().zip(actions).map(|(e, a)| e.step(a)).collect()
+    }
+
+    /// The environments, for reading state.
+    pub fn envs(&self) -> &[FetchEnv] {
+        &self.envs
+    }
+}
