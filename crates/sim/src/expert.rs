@@ -25,8 +25,15 @@ const PUSH_Z: f32 = BLOCK_REST_Z - 0.005;
 const OVER_WALL_Z: f32 = WALL_CENTRE[2] + WALL_HALF[2] + BLOCK_HALF_SIZE + 0.06;
 /// Largest action component while carrying a block.
 const CARRY_SPEED: f32 = 0.8;
+/// Swing direction (x, z action components): a lob, so that the block drops
+/// into the bin steeply instead of sliding into its far wall.
+const SWING_NEAR: Swing = Swing { x: 0.5, z: 0.6 };
+/// The same for the far row of bins.
+const SWING_FAR: Swing = Swing { x: 1.0, z: 0.6 };
+/// How far short of the bin centre the throw aims: the block slides on landing.
+const THROW_AIM_SHORT: f32 = 0.035;
 /// Where a throw starts (x) and at what height.
-const THROW_START: [f32; 2] = [1.22, 0.62];
+const THROW_START: [f32; 2] = [1.2, 0.55];
 
 /// The scripted expert of a task.
 #[derive(Clone, Copy, Debug)]
@@ -116,10 +123,9 @@ fn grasped(o: &[f32]) -> bool {
     width < block_w + 0.015 && width > block_w - 0.01 && norm_xy(rel) < 0.015 && rel[2].abs() < 0.015
 }
 
-/// Whether the finger drives have come to rest.
-fn fingers_still(o: &[f32]) -> bool {
-    let v = (o[idx::FINGER_VEL].abs() + o[idx::FINGER_VEL + 1].abs()) / STEP_DT;
-    v < 0.02
+/// Whether the fingers are still closing (the squeeze has not built up yet).
+fn fingers_closing(o: &[f32]) -> bool {
+    (o[idx::FINGER_VEL] + o[idx::FINGER_VEL + 1]) / STEP_DT < -0.04
 }
 
 /// Grasp the block and wait for the grip to settle; `None` once it is held.
@@ -127,7 +133,7 @@ fn pick(o: &[f32]) -> Option<[f32; 4]> {
     let grip = v3(o, idx::GRIP);
     let block = v3(o, idx::BLOCK);
     if grasped(o) {
-        return (!fingers_still(o)).then(|| move_to(grip, block, -1.0));
+        return fingers_closing(o).then_some([0.0, 0.0, 0.0, -1.0]);
     }
     let rel = sub(block, grip);
     if norm_xy(rel) > 0.006 {
@@ -165,7 +171,24 @@ fn over_wall(o: &[f32], goal: [f32; 3]) -> [f32; 4] {
         }
         return carry(grip, [goal[0], goal[1], OVER_WALL_Z]);
     }
+    let over_goal = norm_xy(sub(block, place)) < 0.015;
+    let stalled = o[idx::GRIP_VEL + 2].abs() < 0.0005 && grip[2] > place[2] + 0.01;
+    if over_goal && stalled {
+        // The palm rests on the wall top (goals close to the wall): let go.
+        return [0.0, 0.0, 0.0, 1.0];
+    }
     carry(grip, place)
+}
+
+struct Swing {
+    x: f32,
+    z: f32,
+}
+
+impl Swing {
+    fn with_fingers(&self, dy: f32, f: f32) -> [f32; 4] {
+        [self.x, dy, self.z, f]
+    }
 }
 
 /// Landing x of a block released at `p` with velocity `v`, crossing height `z`.
@@ -188,18 +211,20 @@ fn throw(o: &[f32], goal: [f32; 3]) -> [f32; 4] {
     let bv_rel = v3(o, idx::BLOCK_VEL_REL).map(|x| x / STEP_DT);
     let bv = [gv[0] + bv_rel[0], gv[1] + bv_rel[1], gv[2] + bv_rel[2]];
     let dy = ((goal[1] - grip[1]) / ACTION_SCALE).clamp(-1.0, 1.0);
-    if gv[0] > 0.6 {
+    let swing = if goal[0] > BIN_WALLS_X[1] { SWING_FAR } else { SWING_NEAR };
+    if gv[0] > 0.3 {
         // In the swing: let go once the block would land at the bin centre.
-        let land = landing_x(block, bv, BLOCK_REST_Z + BIN_WALL_HEIGHT * 0.5);
-        if land >= goal[0] - 0.02 || grip[0] > 1.47 {
-            return [0.0, 0.0, 0.0, 1.0];
+        // Keep swinging while the fingers open so that they do not drag the block back.
+        let land = landing_x(block, bv, BLOCK_REST_Z);
+        if land >= goal[0] - THROW_AIM_SHORT || grip[0] > 1.47 {
+            return swing.with_fingers(dy, 1.0);
         }
-        return [1.0, dy, 0.5, -1.0];
+        return swing.with_fingers(dy, -1.0);
     }
     let start = [THROW_START[0], goal[1], THROW_START[1]];
     let d = sub(start, grip);
     if d.iter().all(|x| x.abs() < 0.015) {
-        return [1.0, dy, 0.5, -1.0];
+        return swing.with_fingers(dy, -1.0);
     }
     if grip[2] < THROW_START[1] - 0.05 {
         return move_to(grip, [grip[0], grip[1], THROW_START[1]], -1.0);

@@ -10,7 +10,7 @@ use rapier3d::prelude::*;
 use crate::task::*;
 
 /// Half extents of the palm box, which sits above the fingers.
-pub const PALM_HALF: [f32; 3] = [0.02, 0.08, 0.012];
+pub const PALM_HALF: [f32; 3] = [0.02, 0.07, 0.012];
 /// Height of the palm centre above the grip point.
 pub const PALM_OFFSET_Z: f32 = 0.044;
 /// Half extents of a finger pad (x, thickness, height).
@@ -28,7 +28,7 @@ pub const FINGER_FRICTION: f32 = 1.5;
 /// Friction coefficient of the block.
 pub const BLOCK_FRICTION: f32 = 1.0;
 /// Friction coefficient of the table, wall and bins.
-pub const TABLE_FRICTION: f32 = 0.5;
+pub const TABLE_FRICTION: f32 = 1.0;
 
 /// An axis-aligned fixed box of the scene (for drawing and tests).
 #[derive(Clone, Copy, Debug, PartialEq)]
