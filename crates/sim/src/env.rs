@@ -304,21 +304,117 @@ pub struct Snapshot {
     pub goal: [f32; 3],
 }
 
-impl FetchEnv {
-    /// Debug: pairs of bodies in contact with a non-zero impulse.
-    #[doc(hidden)]
-    pub fn debug_contacts(&self) -> Vec<String> {
-        let ep = self.episode.as_ref().unwrap();
-        let w = &ep.world;
-        let mut out = vec![];
-        for p in w.narrow_phase.contact_pairs() {
-            let imp: f32 = p.manifolds().iter().flat_map(|m| m.points.iter()).map(|c| c.data.impulse).sum();
-            if p.has_any_active_contact() {
-                let b1 = w.colliders[p.collider1].parent().unwrap();
-                let b2 = w.colliders[p.collider2].parent().unwrap();
-                out.push(format!("{:?}-{:?} imp={imp:.4} dist={:?}", b1.into_raw_parts(), b2.into_raw_parts(), p.manifolds().iter().flat_map(|m| m.points.iter()).map(|c| c.dist).collect::<Vec<_>>()));
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::Rng;
+
+    fn random_actions(seed: u64, n: usize) -> Vec<[f32; 4]> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        (0..n).map(|_| std::array::from_fn(|_| rng.random_range(-1.0..=1.0))).collect()
+    }
+
+    fn bits(o: &GoalObs) -> Vec<u32> {
+        o.observation.iter().chain(&o.achieved_goal).chain(&o.desired_goal).map(|x| x.to_bits()).collect()
+    }
+
+    #[test]
+    fn same_seed_gives_bit_identical_episodes() {
+        for task in Task::ALL {
+            let actions = random_actions(7, task.spec().episode_len);
+            let run = |seed| {
+                let mut env = FetchEnv::new(task);
+                let mut trace = bits(&env.reset(seed));
+                for a in &actions {
+                    trace.extend(bits(&env.step(a).unwrap().obs));
+                }
+                trace
+            };
+            assert_eq!(run(3), run(3), "{task}");
+            assert_ne!(run(3), run(4), "{task}: seeds must matter");
+        }
+    }
+
+    #[test]
+    fn reset_is_independent_of_history() {
+        let mut env = FetchEnv::new(Task::PickAndPlace);
+        let first = bits(&env.reset(11));
+        env.reset(12);
+        for a in random_actions(1, 20) {
+            env.step(&a).unwrap();
+        }
+        assert_eq!(bits(&env.reset(11)), first);
+    }
+
+    #[test]
+    fn non_finite_action_is_rejected_and_state_kept() {
+        let mut env = FetchEnv::new(Task::Push);
+        env.reset(0);
+        env.step(&[0.3, 0.2, 0.0, 0.0]).unwrap();
+        let before = (bits(&env.observe()), env.snapshot(), env.elapsed());
+        for bad in [[f32::NAN, 0.0, 0.0, 0.0], [0.0, f32::INFINITY, 0.0, 0.0]] {
+            assert!(matches!(env.step(&bad), Err(SimError::NonFiniteAction(_))));
+        }
+        assert_eq!(env.step(&[0.0; 3]), Err(SimError::WrongActionLength(3)));
+        assert_eq!((bits(&env.observe()), env.snapshot(), env.elapsed()), before);
+        assert_eq!(FetchEnv::new(Task::Push).step(&[0.0; 4]), Err(SimError::NotReset));
+    }
+
+    #[test]
+    fn out_of_range_actions_are_clipped() {
+        let (mut a, mut b) = (FetchEnv::new(Task::PickAndPlace), FetchEnv::new(Task::PickAndPlace));
+        a.reset(5);
+        b.reset(5);
+        let sa = a.step(&[7.0, -3.0, 1.5, -9.0]).unwrap();
+        let sb = b.step(&[1.0, -1.0, 1.0, -1.0]).unwrap();
+        assert_eq!(bits(&sa.obs), bits(&sb.obs));
+    }
+
+    #[test]
+    fn observation_layout_follows_spec() {
+        let mut env = FetchEnv::new(Task::PickAndPlace);
+        env.reset(2);
+        let s = env.step(&[0.5, -0.5, 0.2, 1.0]).unwrap();
+        let o = &s.obs.observation;
+        assert_eq!(o.len(), 25);
+        assert_eq!(&o[3..6], &s.obs.achieved_goal);
+        for i in 0..3 {
+            assert!((o[6 + i] - (o[3 + i] - o[i])).abs() < 1e-6, "block_rel_pos");
+        }
+        let snap = env.snapshot().unwrap();
+        assert_eq!(&o[0..3], &snap.grip);
+        // Gripper velocity times dt is the displacement over the step.
+        assert!(o[20] > 0.0 && o[21] < 0.0, "moved +x, -y: {:?}", &o[20..23]);
+
+        let mut reach = FetchEnv::new(Task::Reach);
+        let r = reach.reset(2);
+        assert_eq!(r.observation.len(), 10);
+        assert_eq!(&r.observation[0..3], &r.achieved_goal);
+    }
+
+    #[test]
+    fn reward_is_sparse_and_pure() {
+        let g = [1.0, 1.0, 1.0];
+        assert_eq!(compute_reward(&[1.0, 1.0, 1.04], &g, 0.05), 0.0);
+        assert_eq!(compute_reward(&[1.0, 1.0, 1.06], &g, 0.05), -1.0);
+        assert_eq!(compute_reward(&[1.0, 1.06, 1.0], &g, 0.05), -1.0);
+        let mut env = FetchEnv::new(Task::Reach);
+        env.reset(0);
+        let s = env.step(&[0.0; 4]).unwrap();
+        let r = compute_reward(&s.obs.achieved_goal, &s.obs.desired_goal, 0.05);
+        assert_eq!(s.reward, r);
+        assert_eq!(s.is_success, r == 0.0);
+    }
+
+    #[test]
+    fn episodes_end_at_their_length() {
+        for task in Task::ALL {
+            let mut env = FetchEnv::new(task);
+            env.reset(0);
+            let n = task.spec().episode_len;
+            for t in 1..=n {
+                assert_eq!(env.step(&[0.0; 4]).unwrap().done, t == n, "{task} step {t}");
             }
         }
-        out
     }
 }

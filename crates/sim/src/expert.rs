@@ -231,3 +231,92 @@ fn throw(o: &[f32], goal: [f32; 3]) -> [f32; 4] {
     }
     move_to(grip, start, -1.0)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::env::FetchEnv;
+    use crate::rollout::run_episode;
+
+    fn success_rate(task: Task, episodes: u64) -> f32 {
+        let mut env = FetchEnv::new(task);
+        let expert = Expert::new(task);
+        let ok = (0..episodes)
+            .filter(|&s| run_episode(&mut env, 1000 + s, |o| expert.act(o), |_| {}).unwrap().success)
+            .count();
+        ok as f32 / episodes as f32
+    }
+
+    // The bars over 200 episodes; here 100 seeds not used by the CLI default.
+    #[test]
+    fn reach_expert() {
+        assert!(success_rate(Task::Reach, 100) >= 0.99);
+    }
+
+    #[test]
+    fn push_expert() {
+        assert!(success_rate(Task::Push, 100) >= 0.90);
+    }
+
+    #[test]
+    fn pick_and_place_expert() {
+        assert!(success_rate(Task::PickAndPlace, 100) >= 0.95);
+    }
+
+    #[test]
+    fn pick_obstacle_expert() {
+        assert!(success_rate(Task::PickObstacle, 100) >= 0.90);
+    }
+
+    #[test]
+    fn pick_and_throw_expert() {
+        assert!(success_rate(Task::PickAndThrow, 100) >= 0.40);
+    }
+
+    #[test]
+    fn pick_and_place_expert_solves_goals_in_the_air() {
+        let mut env = FetchEnv::new(Task::PickAndPlace);
+        let expert = Expert::new(Task::PickAndPlace);
+        let (mut air, mut ok) = (0, 0);
+        for s in 0..100 {
+            if env.reset(s).desired_goal[2] > BLOCK_REST_Z + 0.1 {
+                air += 1;
+                ok += run_episode(&mut env, s, |o| expert.act(o), |_| {}).unwrap().success as usize;
+            }
+        }
+        assert!(air > 20 && ok as f32 >= 0.95 * air as f32, "{ok}/{air}");
+    }
+
+    #[test]
+    fn grasped_block_is_carried_by_friction_and_dropped_on_release() {
+        let mut env = FetchEnv::new(Task::PickAndPlace);
+        let mut obs = env.reset(3);
+        // Grasp with the expert's own routine.
+        for _ in 0..40 {
+            match pick(&obs.observation) {
+                Some(a) => obs = env.step(&a).unwrap().obs,
+                None => break,
+            }
+        }
+        assert!(grasped(&obs.observation), "expert failed to grasp");
+        let start = env.snapshot().unwrap().grip;
+        let lift_to = [start[0], start[1], start[2] + 0.2];
+        let mut worst: f32 = 0.0;
+        for _ in 0..50 {
+            let s = env.snapshot().unwrap();
+            obs = env.step(&move_to(s.grip, lift_to, -1.0)).unwrap().obs;
+            let s = env.snapshot().unwrap();
+            let b = s.block.unwrap();
+            let gap = ((b[0] - s.grip[0]).powi(2) + (b[1] - s.grip[1]).powi(2) + (b[2] - s.grip[2]).powi(2)).sqrt();
+            worst = worst.max(gap);
+        }
+        let s = env.snapshot().unwrap();
+        assert!((s.grip[2] - lift_to[2]).abs() < 0.005, "lifted to {:?}", s.grip);
+        eprintln!("held block: at most {worst:.4} m from the grip over 50 steps");
+        assert!(worst <= 0.01, "block drifted {worst} m from the grip");
+        for _ in 0..15 {
+            obs = env.step(&[0.0, 0.0, 0.0, 1.0]).unwrap().obs;
+        }
+        assert!(obs.achieved_goal[2] < BLOCK_REST_Z + 0.005, "block did not drop: {:?}", obs.achieved_goal);
+    }
+}

@@ -7,11 +7,13 @@
 
 pub mod env;
 pub mod expert;
+pub mod rollout;
 pub mod sampling;
 pub mod scene;
 pub mod task;
 pub mod vec_env;
 
 pub use env::{FetchEnv, GoalObs, SimError, Snapshot, Step, compute_reward, goal_distance};
+pub use rollout::{Outcome, run_episode};
 pub use task::{Task, TaskSpec};
 pub use vec_env::VecEnv;

@@ -40,3 +40,66 @@ pub fn goal<R: Rng>(task: Task, rng: &mut R) -> [f32; 3] {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    #[test]
+    fn starts_and_goals_lie_in_spec_ranges() {
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        for _ in 0..2000 {
+            for task in Task::ALL {
+                let g = task.gripper_start();
+                let goal = goal(task, &mut rng);
+                match task {
+                    Task::Reach => (0..3).for_each(|i| assert!((goal[i] - g[i]).abs() <= 0.15)),
+                    Task::Push | Task::PickAndPlace => {
+                        (0..2).for_each(|i| assert!((goal[i] - g[i]).abs() <= 0.15));
+                        assert!(goal[2] >= BLOCK_REST_Z && goal[2] <= BLOCK_REST_Z + 0.45);
+                        if task == Task::Push {
+                            assert_eq!(goal[2], BLOCK_REST_Z);
+                        }
+                    }
+                    Task::PickObstacle => {
+                        assert!((goal[0] - 1.3).abs() <= 0.2 && (goal[1] - 0.55).abs() <= 0.1);
+                        assert_eq!(goal[2], FLOOR_GOAL_Z);
+                    }
+                    Task::PickAndThrow => {
+                        assert!(BIN_CENTRES_X.contains(&goal[0]) && BIN_CENTRES_Y.contains(&goal[1]));
+                    }
+                }
+                if task.has_block() {
+                    let b = block_start(task, &mut rng);
+                    let (dx, dy) = (b[0] - g[0], b[1] - g[1]);
+                    assert_eq!(b[2], BLOCK_REST_Z);
+                    if matches!(task, Task::Push | Task::PickAndPlace) {
+                        assert!((dx * dx + dy * dy).sqrt() >= 0.1 && dx.abs() <= 0.15 && dy.abs() <= 0.15);
+                    } else {
+                        assert!(dx.abs() <= 0.06 && dy.abs() <= 0.06);
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn pick_and_place_lifts_half_its_goals() {
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let lifted = (0..4000).filter(|_| goal(Task::PickAndPlace, &mut rng)[2] > BLOCK_REST_Z).count();
+        assert!((1800..2200).contains(&lifted), "{lifted}");
+    }
+
+    #[test]
+    fn throw_goals_cover_all_bins() {
+        let mut rng = ChaCha8Rng::seed_from_u64(2);
+        let mut seen = std::collections::HashSet::new();
+        for _ in 0..400 {
+            let g = goal(Task::PickAndThrow, &mut rng);
+            seen.insert((g[0].to_bits(), g[1].to_bits()));
+        }
+        assert_eq!(seen.len(), 8);
+    }
+}

@@ -188,3 +188,90 @@ pub fn build(task: Task, grip: [f32; 3], finger_q: f32, block: Option<[f32; 3]>)
         },
     )
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::env::FetchEnv;
+
+    /// Lowest point of the gripper (finger pads).
+    fn gripper_bottom(grip: [f32; 3]) -> f32 {
+        grip[2] + FINGER_OFFSET_Z - FINGER_HALF[2]
+    }
+
+    #[test]
+    fn gripper_driven_into_table_stops_on_it() {
+        for task in [Task::Reach, Task::Push, Task::PickAndPlace] {
+            let mut env = FetchEnv::new(task);
+            env.reset(1);
+            let mut lowest = f32::MAX;
+            for _ in 0..40 {
+                env.step(&[0.0, 0.0, -1.0, 0.0]).unwrap();
+                lowest = lowest.min(gripper_bottom(env.snapshot().unwrap().grip));
+            }
+            let penetration = TABLE_TOP_Z - lowest;
+            eprintln!("{task}: gripper {penetration:+.4} m into the table");
+            assert!(penetration <= 0.005, "{task}: {penetration} m into the table");
+            assert!(penetration > -0.01, "{task}: never reached the table ({lowest})");
+        }
+    }
+
+    #[test]
+    fn gripper_driven_into_wall_stops_at_it() {
+        let mut env = FetchEnv::new(Task::PickObstacle);
+        env.reset(2);
+        let wall_face = WALL_CENTRE[1] + WALL_HALF[1];
+        let mut nearest = f32::MAX;
+        for t in 0..40 {
+            // Stay below the wall top, then push toward -y into the wall.
+            let a = if t < 2 { [0.0, 0.0, 0.0, 1.0] } else { [0.0, -1.0, -0.1, 1.0] };
+            env.step(&a).unwrap();
+            let s = env.snapshot().unwrap();
+            let palm = s.grip[1] - PALM_HALF[1];
+            let finger = s.finger_right[1] - 2.0 * FINGER_HALF[1];
+            nearest = nearest.min(palm.min(finger));
+        }
+        let penetration = wall_face - nearest;
+        eprintln!("gripper {penetration:+.4} m into the wall");
+        assert!(penetration <= 0.005, "{penetration} m into the wall");
+        assert!(penetration > -0.01, "never reached the wall ({nearest})");
+    }
+
+    #[test]
+    fn resting_block_stays_put() {
+        for task in [Task::Push, Task::PickAndPlace, Task::PickObstacle, Task::PickAndThrow] {
+            let mut env = FetchEnv::new(task);
+            let start = env.reset(4).achieved_goal;
+            // PickObstacle and PickAndThrow start the gripper above the block: lift it off.
+            for _ in 0..50 {
+                env.step(&[0.0, 0.0, 0.3, 0.0]).unwrap();
+            }
+            let end = env.observe().achieved_goal;
+            let drift = crate::env::goal_distance(&start, &end);
+            eprintln!("{task}: resting block drifted {drift:.6} m in 50 steps");
+            assert!(drift <= 0.001, "{task}: block drifted {drift} m");
+        }
+    }
+
+    #[test]
+    fn throw_bins_are_out_of_reach() {
+        let mut env = FetchEnv::new(Task::PickAndThrow);
+        env.reset(0);
+        for _ in 0..60 {
+            env.step(&[1.0, 0.0, 0.2, 0.0]).unwrap();
+        }
+        let s = env.snapshot().unwrap();
+        assert!(s.grip[0] + PALM_HALF[0] < BIN_WALLS_X[0], "gripper at {:?}", s.grip);
+    }
+
+    #[test]
+    fn fixed_geometry_matches_spec() {
+        assert_eq!(fixed_boxes(Task::Push).len(), 1);
+        assert_eq!(fixed_boxes(Task::PickObstacle).len(), 2);
+        // Two table parts plus 3 + 5 bin walls.
+        let throw = fixed_boxes(Task::PickAndThrow);
+        assert_eq!(throw.len(), 10);
+        let far = throw.iter().map(|b| b.centre[0] + b.half[0]).fold(0.0, f32::max);
+        assert!((far - 1.90).abs() < 0.006, "table ends at {far}");
+    }
+}
