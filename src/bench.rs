@@ -4,9 +4,9 @@ use std::time::Instant;
 
 use anyhow::Result;
 use clap::Subcommand;
+use qmp_sim::{FetchEnv, Task};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use qmp_sim::{FetchEnv, Task};
 
 /// What to measure.
 #[derive(Subcommand)]
@@ -32,7 +32,10 @@ pub fn run(what: Bench) -> Result<()> {
             let tasks = task.map_or(Task::ALL.to_vec(), |t| vec![t]);
             for t in tasks {
                 let rate = sim_steps_per_sec(t, steps)?;
-                println!("{}", serde_json::json!({"task": t.name(), "steps": steps, "steps_per_sec": rate.round()}));
+                println!(
+                    "{}",
+                    serde_json::json!({"task": t.name(), "steps": steps, "steps_per_sec": rate.round()})
+                );
             }
             Ok(())
         }

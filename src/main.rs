@@ -93,7 +93,9 @@ fn expert(task: Task, episodes: u64, seed: u64) -> Result<()> {
     let bar = progress(episodes, &format!("expert {task}"));
     let mut successes = 0u64;
     for i in 0..episodes {
-        let s = seed.checked_add(i).context("seed + episodes overflows u64")?;
+        let s = seed
+            .checked_add(i)
+            .context("seed + episodes overflows u64")?;
         successes += run_episode(&mut env, s, |o| policy.act(o), |_| {})?.success as u64;
         bar.inc(1);
         bar.set_message(format!("success {:.3}", successes as f64 / (i + 1) as f64));
@@ -112,13 +114,22 @@ fn render(task: Task, seed: u64, out: &std::path::Path) -> Result<()> {
     let mut env = FetchEnv::new(task);
     let policy = Expert::new(task);
     let mut frames = Vec::new();
-    let outcome = run_episode(&mut env, seed, |o| policy.act(o), |e| frames.extend(e.snapshot()))?;
+    let outcome = run_episode(
+        &mut env,
+        seed,
+        |o| policy.act(o),
+        |e| frames.extend(e.snapshot()),
+    )?;
     render::render_episode(task, &frames, out)?;
     eprintln!(
         "wrote {} ({} frames, expert {}, final distance {:.3} m)",
         out.display(),
         frames.len(),
-        if outcome.success { "succeeded" } else { "failed" },
+        if outcome.success {
+            "succeeded"
+        } else {
+            "failed"
+        },
         outcome.final_distance
     );
     Ok(())

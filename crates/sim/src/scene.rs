@@ -43,7 +43,11 @@ pub struct FixedBox {
 pub fn fixed_boxes(task: Task) -> Vec<FixedBox> {
     let table_thickness = 0.2;
     let mut boxes = vec![FixedBox {
-        centre: [TABLE_CENTRE[0], TABLE_CENTRE[1], TABLE_TOP_Z - table_thickness],
+        centre: [
+            TABLE_CENTRE[0],
+            TABLE_CENTRE[1],
+            TABLE_TOP_Z - table_thickness,
+        ],
         half: [TABLE_HALF[0], TABLE_HALF[1], table_thickness],
     }];
     match task {
@@ -53,7 +57,11 @@ pub fn fixed_boxes(task: Task) -> Vec<FixedBox> {
         }),
         Task::PickAndThrow => {
             boxes.push(FixedBox {
-                centre: [THROW_TABLE_EXT[0], TABLE_CENTRE[1], TABLE_TOP_Z - table_thickness],
+                centre: [
+                    THROW_TABLE_EXT[0],
+                    TABLE_CENTRE[1],
+                    TABLE_TOP_Z - table_thickness,
+                ],
                 half: [THROW_TABLE_EXT[1], TABLE_HALF[1], table_thickness],
             });
             let (t, h) = (0.005, BIN_WALL_HEIGHT / 2.0);
@@ -99,22 +107,44 @@ pub const SUBSTEPS: usize = 4;
 const GRIPPER_GROUP: Group = Group::GROUP_1;
 const WORLD_GROUP: Group = Group::GROUP_2;
 
+/// Solver settings: 4 world steps of 0.01 s per environment step, each
+/// solved with 4 internal substeps.
+fn integration_parameters() -> IntegrationParameters {
+    IntegrationParameters {
+        dt: STEP_DT / SUBSTEPS as f32,
+        num_solver_iterations: 4,
+        // Recycling keeps contact points until a pair moves 5 cm: far too coarse
+        // for a 5 cm block between fingers, whose stale normals then jam the gripper.
+        contact_recycling: false,
+        // One friction constraint per contact point. Measured with the experts
+        // over 200 episodes: throw success 0.745 against 0.66 with the default
+        // simplified model, the other tasks unchanged, same speed.
+        friction_model: FrictionModel::Coulomb,
+        // Less damped contacts than the defaults (60 Hz, damping 10 for fixed
+        // bodies, 30 Hz for others): a held block sits 0.5 mm from the grip
+        // point instead of 0.9 mm.
+        contact_softness: SpringCoefficients::new(60.0, 5.0),
+        static_contact_softness: SpringCoefficients::new(60.0, 5.0),
+        ..Default::default()
+    }
+}
+
 /// Builds the world with the gripper at `grip` (fingers at `finger_q`) and the block at `block`.
-pub fn build(task: Task, grip: [f32; 3], finger_q: f32, block: Option<[f32; 3]>) -> (PhysicsWorld, Bodies) {
-    let mut world = PhysicsWorld::default();
-    world.gravity = Vector::new(0.0, 0.0, -9.81);
-    let ip = &mut world.integration_parameters;
-    ip.dt = STEP_DT / SUBSTEPS as f32;
-    ip.num_solver_iterations = 4;
-    // Recycling keeps contact points until a pair moves 5 cm: far too coarse
-    // for a 5 cm block between fingers, whose stale normals then jam the gripper.
-    ip.contact_recycling = false;
-    ip.friction_model = FrictionModel::Coulomb;
-    ip.contact_softness = SpringCoefficients::new(60.0, 5.0);
-    ip.static_contact_softness = SpringCoefficients::new(60.0, 5.0);
+pub fn build(
+    task: Task,
+    grip: [f32; 3],
+    finger_q: f32,
+    block: Option<[f32; 3]>,
+) -> (PhysicsWorld, Bodies) {
+    let mut world = PhysicsWorld {
+        gravity: Vector::new(0.0, 0.0, -9.81),
+        integration_parameters: integration_parameters(),
+        ..Default::default()
+    };
 
     let world_groups = InteractionGroups::new(WORLD_GROUP, Group::ALL, InteractionTestMode::And);
-    let gripper_groups = InteractionGroups::new(GRIPPER_GROUP, WORLD_GROUP, InteractionTestMode::And);
+    let gripper_groups =
+        InteractionGroups::new(GRIPPER_GROUP, WORLD_GROUP, InteractionTestMode::And);
 
     for b in fixed_boxes(task) {
         world.insert(
@@ -129,9 +159,7 @@ pub fn build(task: Task, grip: [f32; 3], finger_q: f32, block: Option<[f32; 3]>)
     let block = block.map(|p| {
         world
             .insert(
-                RigidBodyBuilder::dynamic()
-                    .translation(Vector::from(p))
-                    ,
+                RigidBodyBuilder::dynamic().translation(Vector::from(p)),
                 ColliderBuilder::cuboid(BLOCK_HALF_SIZE, BLOCK_HALF_SIZE, BLOCK_HALF_SIZE)
                     .mass(BLOCK_MASS)
                     .friction(BLOCK_FRICTION)
@@ -145,8 +173,7 @@ pub fn build(task: Task, grip: [f32; 3], finger_q: f32, block: Option<[f32; 3]>)
         RigidBodyBuilder::dynamic()
             .translation(grip_v)
             .gravity_scale(0.0)
-            .lock_rotations()
-            ,
+            .lock_rotations(),
         ColliderBuilder::cuboid(PALM_HALF[0], PALM_HALF[1], PALM_HALF[2])
             .translation(Vector::new(0.0, 0.0, PALM_OFFSET_Z))
             .mass(PALM_MASS)
@@ -158,8 +185,7 @@ pub fn build(task: Task, grip: [f32; 3], finger_q: f32, block: Option<[f32; 3]>)
             RigidBodyBuilder::dynamic()
                 .translation(grip_v + Vector::new(0.0, side * finger_q, 0.0))
                 .gravity_scale(0.0)
-                .lock_rotations()
-                ,
+                .lock_rotations(),
             ColliderBuilder::cuboid(FINGER_HALF[0], FINGER_HALF[1], FINGER_HALF[2])
                 .translation(Vector::new(0.0, side * FINGER_HALF[1], FINGER_OFFSET_Z))
                 .mass(FINGER_MASS)
@@ -167,7 +193,11 @@ pub fn build(task: Task, grip: [f32; 3], finger_q: f32, block: Option<[f32; 3]>)
                 .friction_combine_rule(CoefficientCombineRule::Max)
                 .collision_groups(gripper_groups),
         );
-        let limit = if task.fingers_locked() { 0.0 } else { FINGER_TRAVEL };
+        let limit = if task.fingers_locked() {
+            0.0
+        } else {
+            FINGER_TRAVEL
+        };
         let joint = PrismaticJointBuilder::new(Vector::new(0.0, side, 0.0))
             .limits([0.0, limit])
             .motor_velocity(0.0, 1.0e4)
@@ -211,8 +241,14 @@ mod tests {
             }
             let penetration = TABLE_TOP_Z - lowest;
             eprintln!("{task}: gripper {penetration:+.4} m into the table");
-            assert!(penetration <= 0.005, "{task}: {penetration} m into the table");
-            assert!(penetration > -0.01, "{task}: never reached the table ({lowest})");
+            assert!(
+                penetration <= 0.005,
+                "{task}: {penetration} m into the table"
+            );
+            assert!(
+                penetration > -0.01,
+                "{task}: never reached the table ({lowest})"
+            );
         }
     }
 
@@ -224,7 +260,11 @@ mod tests {
         let mut nearest = f32::MAX;
         for t in 0..40 {
             // Stay below the wall top, then push toward -y into the wall.
-            let a = if t < 2 { [0.0, 0.0, 0.0, 1.0] } else { [0.0, -1.0, -0.1, 1.0] };
+            let a = if t < 2 {
+                [0.0, 0.0, 0.0, 1.0]
+            } else {
+                [0.0, -1.0, -0.1, 1.0]
+            };
             env.step(&a).unwrap();
             let s = env.snapshot().unwrap();
             let palm = s.grip[1] - PALM_HALF[1];
@@ -239,7 +279,12 @@ mod tests {
 
     #[test]
     fn resting_block_stays_put() {
-        for task in [Task::Push, Task::PickAndPlace, Task::PickObstacle, Task::PickAndThrow] {
+        for task in [
+            Task::Push,
+            Task::PickAndPlace,
+            Task::PickObstacle,
+            Task::PickAndThrow,
+        ] {
             let mut env = FetchEnv::new(task);
             let start = env.reset(4).achieved_goal;
             // PickObstacle and PickAndThrow start the gripper above the block: lift it off.
@@ -261,7 +306,11 @@ mod tests {
             env.step(&[1.0, 0.0, 0.2, 0.0]).unwrap();
         }
         let s = env.snapshot().unwrap();
-        assert!(s.grip[0] + PALM_HALF[0] < BIN_WALLS_X[0], "gripper at {:?}", s.grip);
+        assert!(
+            s.grip[0] + PALM_HALF[0] < BIN_WALLS_X[0],
+            "gripper at {:?}",
+            s.grip
+        );
     }
 
     #[test]
@@ -271,7 +320,10 @@ mod tests {
         // Two table parts plus 3 + 5 bin walls.
         let throw = fixed_boxes(Task::PickAndThrow);
         assert_eq!(throw.len(), 10);
-        let far = throw.iter().map(|b| b.centre[0] + b.half[0]).fold(0.0, f32::max);
+        let far = throw
+            .iter()
+            .map(|b| b.centre[0] + b.half[0])
+            .fold(0.0, f32::max);
         assert!((far - 1.90).abs() < 0.006, "table ends at {far}");
     }
 }

@@ -145,7 +145,11 @@ impl Task {
             _ => TABLE_CENTRE[0] + TABLE_HALF[0],
         };
         [
-            [TABLE_CENTRE[0] - TABLE_HALF[0], TABLE_CENTRE[1] - TABLE_HALF[1], TABLE_TOP_Z],
+            [
+                TABLE_CENTRE[0] - TABLE_HALF[0],
+                TABLE_CENTRE[1] - TABLE_HALF[1],
+                TABLE_TOP_Z,
+            ],
             [x_max, TABLE_CENTRE[1] + TABLE_HALF[1], 0.90],
         ]
     }
@@ -159,7 +163,9 @@ impl fmt::Display for Task {
 
 /// Error for an unknown task name.
 #[derive(Debug, thiserror::Error)]
-#[error("unknown task `{0}`: expected one of reach, push, pick-and-place, pick-obstacle, pick-and-throw")]
+#[error(
+    "unknown task `{0}`: expected one of reach, push, pick-and-place, pick-obstacle, pick-and-throw"
+)]
 pub struct UnknownTask(pub String);
 
 impl FromStr for Task {

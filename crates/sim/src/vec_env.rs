@@ -39,7 +39,11 @@ impl VecEnv {
     /// Resets every environment, the i-th with `seeds[i]`.
     pub fn reset_all(&mut self, seeds: &[u64]) -> Vec<GoalObs> {
         assert_eq!(seeds.len(), self.envs.len(), "one seed per environment");
-        self.envs.iter_mut().zip(seeds).map(|(e, &s)| e.reset(s)).collect()
+        self.envs
+            .iter_mut()
+            .zip(seeds)
+            .map(|(e, &s)| e.reset(s))
+            .collect()
     }
 
     /// Steps every environment with its action. All actions are checked
@@ -49,7 +53,11 @@ impl VecEnv {
         if let Some(a) = actions.iter().find(|a| a.iter().any(|x| !x.is_finite())) {
             return Err(SimError::NonFiniteAction(a.to_vec()));
         }
-        self.envs.iter_mut().zip(actions).map(|(e, a)| e.step(a)).collect()
+        self.envs
+            .iter_mut()
+            .zip(actions)
+            .map(|(e, a)| e.step(a))
+            .collect()
     }
 
     /// The environments, for reading state.
