@@ -65,3 +65,37 @@ impl VecEnv {
         &self.envs
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn batch_matches_single_environments() {
+        let mut batch = VecEnv::new(Task::Push, 3);
+        let seeds = [1, 2, 3];
+        let first = batch.reset_all(&seeds);
+        let actions = [
+            [0.5, 0.0, -0.2, 0.0],
+            [-0.3, 0.4, 0.0, 0.0],
+            [0.0, 0.0, 1.0, 0.0],
+        ];
+        let steps = batch.step(&actions).unwrap();
+        for i in 0..3 {
+            let mut env = FetchEnv::new(Task::Push);
+            assert_eq!(env.reset(seeds[i]), first[i]);
+            assert_eq!(env.step(&actions[i]).unwrap(), steps[i]);
+        }
+    }
+
+    #[test]
+    fn one_bad_action_leaves_the_whole_batch_unchanged() {
+        let mut batch = VecEnv::new(Task::Reach, 2);
+        batch.reset_all(&[0, 1]);
+        let before: Vec<_> = batch.envs().iter().map(FetchEnv::observe).collect();
+        let err = batch.step(&[[0.1; 4], [0.0, f32::NAN, 0.0, 0.0]]);
+        assert!(matches!(err, Err(SimError::NonFiniteAction(_))));
+        let after: Vec<_> = batch.envs().iter().map(FetchEnv::observe).collect();
+        assert_eq!(before, after);
+    }
+}
