@@ -1,0 +1,310 @@
+//! The DDPG agent: actor, critic, their targets and optimisers, the input
+//! normaliser, and the update of the paper (SPEC section 3).
+
+use candle_core::{Device, Tensor};
+use qmp_nets::{Activation, Adam, Grads, InputNormalizer, Mlp};
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::config::Config;
+use crate::replay::Batch;
+
+/// Result alias for tensor work.
+pub type Result<T> = std::result::Result<T, qmp_nets::NetError>;
+
+/// Losses and values of one update.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct UpdateStats {
+    /// Critic loss: mean squared TD error.
+    pub q_loss: f32,
+    /// Actor loss: `-mean Q(s, pi(s)) + action_l2 * mean(pi^2)`.
+    pub pi_loss: f32,
+    /// Mean Q of the actor's actions.
+    pub mean_q: f32,
+}
+
+/// The learning agent.
+#[derive(Clone, Debug)]
+pub struct Ddpg {
+    /// Online actor.
+    pub actor: Mlp,
+    /// Online critic.
+    pub critic: Mlp,
+    /// Target actor.
+    pub actor_target: Mlp,
+    /// Target critic.
+    pub critic_target: Mlp,
+    /// Actor optimiser.
+    pub actor_opt: Adam,
+    /// Critic optimiser.
+    pub critic_opt: Adam,
+    /// Input statistics.
+    pub norm: InputNormalizer,
+    /// Observation width.
+    pub obs_dim: usize,
+    /// Goal width.
+    pub goal_dim: usize,
+    /// Action width.
+    pub action_dim: usize,
+    gamma: f32,
+    polyak: f32,
+    action_l2: f32,
+    clip_target: bool,
+    /// Compute critic and actor gradients on two threads.
+    pub parallel: bool,
+}
+
+fn tensor(data: Vec<f32>, rows: usize, cols: usize) -> Result<Tensor> {
+    Ok(Tensor::from_vec(data, (rows, cols), &Device::Cpu)?)
+}
+
+fn to_vec(t: &Tensor) -> Result<Vec<f32>> {
+    Ok(t.flatten_all()?.to_vec1()?)
+}
+
+/// TD targets `r + gamma * q_next`, clipped to `[-1 / (1 - gamma), 0]` when `clip`.
+pub fn td_targets(rewards: &[f32], q_next: &[f32], gamma: f32, clip: bool) -> Vec<f32> {
+    let low = -1.0 / (1.0 - gamma);
+    rewards
+        .iter()
+        .zip(q_next)
+        .map(|(r, q)| {
+            let y = r + gamma * q;
+            if clip { y.clamp(low, 0.0) } else { y }
+        })
+        .collect()
+}
+
+impl Ddpg {
+    /// Fresh networks (Xavier) for the given widths; targets start as copies.
+    pub fn new<R: Rng>(
+        obs_dim: usize,
+        goal_dim: usize,
+        action_dim: usize,
+        config: &Config,
+        rng: &mut R,
+    ) -> Result<Self> {
+        let input = obs_dim + goal_dim;
+        let sizes = |inp: usize, out: usize| {
+            let mut s = vec![inp];
+            s.extend(&config.hidden);
+            s.push(out);
+            s
+        };
+        let actor = Mlp::new(&sizes(input, action_dim), Activation::Tanh, rng)?;
+        let critic = Mlp::new(&sizes(input + action_dim, 1), Activation::Linear, rng)?;
+        Ok(Ddpg {
+            actor_opt: Adam::new(&actor, config.actor_lr),
+            critic_opt: Adam::new(&critic, config.critic_lr),
+            actor_target: actor.clone(),
+            critic_target: critic.clone(),
+            actor,
+            critic,
+            norm: InputNormalizer::new(obs_dim, goal_dim),
+            obs_dim,
+            goal_dim,
+            action_dim,
+            gamma: config.gamma,
+            polyak: config.polyak,
+            action_l2: config.action_l2,
+            clip_target: config.clip_target,
+            parallel: config.threads > 1,
+        })
+    }
+
+    /// Normalised network inputs for `n` rows of observations and goals.
+    pub fn inputs(&self, obs: &[f32], goals: &[f32]) -> Result<Tensor> {
+        let n = obs.len() / self.obs_dim;
+        let mut x = Vec::with_capacity(n * (self.obs_dim + self.goal_dim));
+        for i in 0..n {
+            self.norm.push_row(
+                &obs[i * self.obs_dim..(i + 1) * self.obs_dim],
+                &goals[i * self.goal_dim..(i + 1) * self.goal_dim],
+                &mut x,
+            );
+        }
+        tensor(x, n, self.obs_dim + self.goal_dim)
+    }
+
+    /// Deterministic actions of the online actor, row-major.
+    pub fn act(&self, obs: &[f32], goals: &[f32]) -> Result<Vec<f32>> {
+        to_vec(&self.actor.forward(&self.inputs(obs, goals)?)?)
+    }
+
+    /// Deterministic actions of the target actor (QMP's own candidate).
+    pub fn act_target(&self, obs: &[f32], goals: &[f32]) -> Result<Vec<f32>> {
+        to_vec(&self.actor_target.forward(&self.inputs(obs, goals)?)?)
+    }
+
+    /// Online critic values `Q(o, g, a)` for rows of observations, goals, actions.
+    pub fn q_values(&self, obs: &[f32], goals: &[f32], actions: &[f32]) -> Result<Vec<f32>> {
+        let x = self.inputs(obs, goals)?;
+        let n = x.dims()[0];
+        let a = tensor(actions.to_vec(), n, self.action_dim)?;
+        to_vec(&self.critic.forward(&Tensor::cat(&[&x, &a], 1)?)?)
+    }
+
+    /// One gradient step of critic and actor on `batch` (both gradients are
+    /// taken with the critic as it was before the step, as the reference does).
+    /// With `parallel`, the critic and actor gradients are computed on two
+    /// threads: the two halves cost the same and share nothing but inputs.
+    pub fn update(&mut self, batch: &Batch) -> Result<UpdateStats> {
+        let n = batch.len();
+        let x = self.inputs(&batch.obs, &batch.goals)?;
+        let x_next = self.inputs(&batch.next_obs, &batch.goals)?;
+        let a = tensor(batch.actions.clone(), n, self.action_dim)?;
+        let this = &*self;
+        let (critic_part, actor_part) = if self.parallel {
+            std::thread::scope(|s| {
+                let critic = s.spawn(|| this.critic_gradients(&x, &x_next, &a, &batch.rewards));
+                let actor = this.actor_gradients(&x);
+                (
+                    critic.join().expect("critic gradient thread panicked"),
+                    actor,
+                )
+            })
+        } else {
+            (
+                this.critic_gradients(&x, &x_next, &a, &batch.rewards),
+                this.actor_gradients(&x),
+            )
+        };
+        let (critic_grads, q_loss) = critic_part?;
+        let (actor_grads, pi_loss, mean_q) = actor_part?;
+        self.critic_opt.step(&mut self.critic, &critic_grads)?;
+        self.actor_opt.step(&mut self.actor, &actor_grads)?;
+        Ok(UpdateStats {
+            q_loss,
+            pi_loss,
+            mean_q,
+        })
+    }
+
+    /// Gradient of the mean squared TD error, and that loss.
+    fn critic_gradients(
+        &self,
+        x: &Tensor,
+        x_next: &Tensor,
+        a: &Tensor,
+        rewards: &[f32],
+    ) -> Result<(Grads, f32)> {
+        let n = rewards.len();
+        let nf = n as f32;
+        // TD targets from the target networks.
+        let pi_next = self.actor_target.forward(x_next)?;
+        let q_next = to_vec(
+            &self
+                .critic_target
+                .forward(&Tensor::cat(&[x_next, &pi_next], 1)?)?,
+        )?;
+        let y = td_targets(rewards, &q_next, self.gamma, self.clip_target);
+        let trace = self.critic.forward_trace(&Tensor::cat(&[x, a], 1)?)?;
+        let q = to_vec(&trace.output)?;
+        let err: Vec<f32> = q.iter().zip(&y).map(|(q, y)| q - y).collect();
+        let loss = err.iter().map(|e| e * e).sum::<f32>() / nf;
+        let d_q = tensor(err.iter().map(|e| 2.0 * e / nf).collect(), n, 1)?;
+        let (grads, _) = self.critic.backward(&trace, &d_q, true, false)?;
+        Ok((grads.expect("asked for"), loss))
+    }
+
+    /// Gradient of `-mean Q(s, pi(s)) + action_l2 * mean(pi^2)` for the actor,
+    /// that loss and the mean Q.
+    fn actor_gradients(&self, x: &Tensor) -> Result<(Grads, f32, f32)> {
+        let n = x.dims()[0];
+        let nf = n as f32;
+        let trace = self.actor.forward_trace(x)?;
+        let pi = &trace.output;
+        let q_trace = self.critic.forward_trace(&Tensor::cat(&[x, pi], 1)?)?;
+        let mean_q = q_trace.output.mean_all()?.to_scalar::<f32>()?;
+        let d_q = Tensor::full(-1.0 / nf, (n, 1), &Device::Cpu)?;
+        // Only the critic's input gradient: its weights are not trained here.
+        let (_, d_in) = self.critic.backward(&q_trace, &d_q, false, true)?;
+        let in_dim = self.obs_dim + self.goal_dim;
+        let d_pi_q = d_in
+            .expect("asked for")
+            .narrow(1, in_dim, self.action_dim)?;
+        let l2_scale = self.action_l2 / (nf * self.action_dim as f32);
+        let d_pi = (d_pi_q + (pi * (2.0 * l2_scale) as f64)?)?;
+        let pi_l2 = pi.sqr()?.mean_all()?.to_scalar::<f32>()?;
+        let (grads, _) = self.actor.backward(&trace, &d_pi, true, false)?;
+        Ok((
+            grads.expect("asked for"),
+            -mean_q + self.action_l2 * pi_l2,
+            mean_q,
+        ))
+    }
+
+    /// Polyak-averages the targets toward the online networks.
+    pub fn update_targets(&mut self) -> Result<()> {
+        let tau = 1.0 - self.polyak;
+        self.actor_target.polyak_from(&self.actor, tau)?;
+        self.critic_target.polyak_from(&self.critic, tau)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    #[test]
+    fn td_targets_are_clipped_to_the_return_range() {
+        let y = td_targets(
+            &[-1.0, 0.0, -1.0, 0.0],
+            &[-10.0, 5.0, -60.0, -1.0],
+            0.98,
+            true,
+        );
+        let expected = [-1.0 + 0.98 * -10.0, 0.0, -50.0, -0.98];
+        for (y, e) in y.iter().zip(expected) {
+            assert!((y - e).abs() < 1e-4, "{y} vs {e}");
+        }
+        let y = td_targets(&[-1.0], &[-60.0], 0.98, false);
+        assert_eq!(y, vec![-1.0 + 0.98 * -60.0]);
+    }
+
+    fn toy_batch(n: usize, rng: &mut impl Rng) -> Batch {
+        let mut b = Batch::default();
+        for _ in 0..n {
+            let o: [f32; 3] = std::array::from_fn(|_| rng.random_range(-1.0..1.0));
+            b.obs.extend(o);
+            b.next_obs.extend(o);
+            b.goals.extend([0.0]);
+            let a: f32 = rng.random_range(-1.0..1.0);
+            b.actions.push(a);
+            // Reward 0 for positive actions, -1 otherwise: Q should learn to prefer a > 0.
+            b.rewards.push(if a > 0.0 { 0.0 } else { -1.0 });
+        }
+        b
+    }
+
+    #[test]
+    fn updates_reduce_the_critic_loss_and_the_actor_follows_the_critic() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+        let config = Config {
+            hidden: vec![32, 32],
+            gamma: 0.0,
+            action_l2: 0.0,
+            ..Config::default()
+        };
+        let mut agent = Ddpg::new(3, 1, 1, &config, &mut rng).unwrap();
+        let first = agent.update(&toy_batch(128, &mut rng)).unwrap();
+        let mut last = first;
+        for _ in 0..300 {
+            last = agent.update(&toy_batch(128, &mut rng)).unwrap();
+            agent.update_targets().unwrap();
+        }
+        assert!(last.q_loss < 0.5 * first.q_loss, "{first:?} -> {last:?}");
+        let acts = agent
+            .act(&[0.1, 0.2, 0.3, -0.5, 0.0, 0.5], &[0.0, 0.0])
+            .unwrap();
+        assert!(
+            acts.iter().all(|&a| a > 0.5),
+            "actor learned a > 0: {acts:?}"
+        );
+        let q = agent
+            .q_values(&[0.1, 0.2, 0.3, 0.1, 0.2, 0.3], &[0.0, 0.0], &[0.9, -0.9])
+            .unwrap();
+        assert!(q[0] > q[1], "critic prefers the rewarded action: {q:?}");
+    }
+}

@@ -1,0 +1,17 @@
+//! DDPG + Hindsight Experience Replay, as the QMP-HER paper ran it.
+//!
+//! What it is: the hyperparameters ([`Config`]), episodic replay with HER
+//! relabelling and energy prioritisation ([`replay`]), the DDPG agent and its
+//! update ([`Ddpg`]), exploration ([`explore`]), and the training loop of the
+//! paper's protocol ([`trainer`]) with checkpoints ([`checkpoint`]).
+//! What it is not: a transport. Episodes come in and weights go out as plain
+//! values; the distributed roles wrap this crate.
+
+pub mod config;
+pub mod ddpg;
+
+pub mod replay;
+
+pub use config::{Config, ConfigError, Prioritization};
+pub use ddpg::{Ddpg, UpdateStats};
+pub use replay::{Batch, ReplayBuffer};

@@ -1,0 +1,346 @@
+//! Policy files: `policy.safetensors` (weights and normaliser statistics) and
+//! `policy.json` (what the weights mean), side by side in one directory.
+//!
+//! The safetensors file is plain: Python reads it with
+//! `safetensors.numpy.load_file`; its header also carries the JSON metadata
+//! under the key `qmp`.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+use safetensors::{Dtype, SafeTensors, View};
+use serde::{Deserialize, Serialize};
+
+use crate::mlp::{Activation, Layer, Mlp};
+use crate::normalizer::{InputNormalizer, Normalizer};
+use crate::tensor::{from_vec, with_f32};
+use crate::{NetError, Result};
+
+/// Version of the policy file layout; bumped on any incompatible change.
+pub const FORMAT_VERSION: u32 = 1;
+/// File name of the weights.
+pub const WEIGHTS_FILE: &str = "policy.safetensors";
+/// File name of the metadata.
+pub const META_FILE: &str = "policy.json";
+
+/// What a policy's tensors mean.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PolicyMeta {
+    /// [`FORMAT_VERSION`] of the writer.
+    pub format_version: u32,
+    /// Task the policy was trained on (`pick-and-place`, ...).
+    pub task: String,
+    /// Observation fields the network reads, in order, with their widths.
+    pub obs_fields: Vec<(String, usize)>,
+    /// Observation width (sum of `obs_fields`).
+    pub obs_dim: usize,
+    /// Goal width; the goal follows the observation in the network input.
+    pub goal_dim: usize,
+    /// Action width.
+    pub action_dim: usize,
+    /// Hidden layer widths.
+    pub hidden: Vec<usize>,
+    /// Whether the critic is included.
+    pub has_critic: bool,
+}
+
+/// A policy as saved: actor, optional critic, input statistics.
+#[derive(Clone, Debug)]
+pub struct SavedPolicy {
+    /// Metadata.
+    pub meta: PolicyMeta,
+    /// The deterministic actor.
+    pub actor: Mlp,
+    /// The critic, if saved.
+    pub critic: Option<Mlp>,
+    /// Input normaliser.
+    pub norm: InputNormalizer,
+}
+
+struct Raw {
+    dtype: Dtype,
+    shape: Vec<usize>,
+    bytes: Vec<u8>,
+}
+
+impl View for &Raw {
+    fn dtype(&self) -> Dtype {
+        self.dtype
+    }
+    fn shape(&self) -> &[usize] {
+        &self.shape
+    }
+    fn data(&self) -> std::borrow::Cow<'_, [u8]> {
+        (&self.bytes).into()
+    }
+    fn data_len(&self) -> usize {
+        self.bytes.len()
+    }
+}
+
+fn f32_raw(data: &[f32], shape: Vec<usize>) -> Raw {
+    Raw {
+        dtype: Dtype::F32,
+        shape,
+        bytes: data.iter().flat_map(|x| x.to_le_bytes()).collect(),
+    }
+}
+
+fn f64_raw(data: &[f64], shape: Vec<usize>) -> Raw {
+    Raw {
+        dtype: Dtype::F64,
+        shape,
+        bytes: data.iter().flat_map(|x| x.to_le_bytes()).collect(),
+    }
+}
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> NetError + '_ {
+    move |source| NetError::Io {
+        path: path.display().to_string(),
+        source,
+    }
+}
+
+fn bad(path: &Path, reason: impl Into<String>) -> NetError {
+    NetError::BadFile {
+        path: path.display().to_string(),
+        reason: reason.into(),
+    }
+}
+
+/// Writes `bytes` to `path` through a temporary file and a rename, so a
+/// crash never leaves a half-written file behind.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let tmp = path.with_extension("tmp");
+    std::fs::write(&tmp, bytes).map_err(io(&tmp))?;
+    std::fs::rename(&tmp, path).map_err(io(path))
+}
+
+impl SavedPolicy {
+    /// Writes `dir/policy.safetensors` and `dir/policy.json`.
+    pub fn save(&self, dir: &Path) -> Result<()> {
+        std::fs::create_dir_all(dir).map_err(io(dir))?;
+        let mut raws: Vec<(String, Raw)> = Vec::new();
+        let mut nets = vec![("actor", &self.actor)];
+        if let Some(c) = &self.critic {
+            nets.push(("critic", c));
+        }
+        for (prefix, net) in nets {
+            for (name, t) in net.named_tensors(prefix) {
+                raws.push((name, with_f32(&t, |d| f32_raw(d, t.dims().to_vec()))?));
+            }
+        }
+        for (part, n) in [("obs", &self.norm.obs), ("goal", &self.norm.goal)] {
+            let d = n.dim();
+            raws.push((format!("norm.{part}.mean"), f32_raw(&n.mean, vec![d])));
+            raws.push((format!("norm.{part}.std"), f32_raw(&n.std, vec![d])));
+            raws.push((format!("norm.{part}.sum"), f64_raw(&n.sum, vec![d])));
+            raws.push((format!("norm.{part}.sumsq"), f64_raw(&n.sumsq, vec![d])));
+            raws.push((format!("norm.{part}.count"), f64_raw(&[n.count], vec![1])));
+        }
+        let meta = serde_json::to_string(&self.meta).expect("metadata serialises");
+        let header = HashMap::from([("qmp".to_string(), meta)]);
+        let bytes = safetensors::serialize(raws.iter().map(|(n, r)| (n.as_str(), r)), Some(header))
+            .map_err(|e| bad(dir, format!("cannot serialise: {e}")))?;
+        write_atomic(&dir.join(WEIGHTS_FILE), &bytes)?;
+        let json = serde_json::to_vec_pretty(&self.meta).expect("metadata serialises");
+        write_atomic(&dir.join(META_FILE), &json)
+    }
+
+    /// Reads a policy directory written by [`SavedPolicy::save`].
+    pub fn load(dir: &Path) -> Result<Self> {
+        let meta_path = dir.join(META_FILE);
+        let text = std::fs::read_to_string(&meta_path).map_err(io(&meta_path))?;
+        let version: serde_json::Value =
+            serde_json::from_str(&text).map_err(|e| bad(&meta_path, format!("not JSON: {e}")))?;
+        let found = version.get("format_version").and_then(|v| v.as_u64());
+        if found != Some(FORMAT_VERSION as u64) {
+            return Err(bad(
+                &meta_path,
+                format!(
+                    "policy format version {found:?}, this build reads {FORMAT_VERSION}: re-export the policy with this build"
+                ),
+            ));
+        }
+        let meta: PolicyMeta =
+            serde_json::from_str(&text).map_err(|e| bad(&meta_path, e.to_string()))?;
+        let path: PathBuf = dir.join(WEIGHTS_FILE);
+        let bytes = std::fs::read(&path).map_err(io(&path))?;
+        let st = SafeTensors::deserialize(&bytes)
+            .map_err(|e| bad(&path, format!("not a safetensors file: {e}")))?;
+        let f32s = |name: &str| -> Result<(Vec<f32>, Vec<usize>)> {
+            let t = st
+                .tensor(name)
+                .map_err(|_| bad(&path, format!("missing tensor `{name}`")))?;
+            if t.dtype() != Dtype::F32 {
+                return Err(bad(
+                    &path,
+                    format!("tensor `{name}` is {:?}, expected F32", t.dtype()),
+                ));
+            }
+            let v = t
+                .data()
+                .chunks_exact(4)
+                .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
+                .collect();
+            Ok((v, t.shape().to_vec()))
+        };
+        let f64s = |name: &str| -> Result<Vec<f64>> {
+            let t = st
+                .tensor(name)
+                .map_err(|_| bad(&path, format!("missing tensor `{name}`")))?;
+            if t.dtype() != Dtype::F64 {
+                return Err(bad(
+                    &path,
+                    format!("tensor `{name}` is {:?}, expected F64", t.dtype()),
+                ));
+            }
+            Ok(t.data()
+                .chunks_exact(8)
+                .map(|c| f64::from_le_bytes(c.try_into().unwrap()))
+                .collect())
+        };
+        let input = meta.obs_dim + meta.goal_dim;
+        let load_net = |prefix: &str, sizes: Vec<usize>, out: Activation| -> Result<Mlp> {
+            let mut layers = Vec::new();
+            for (i, s) in sizes.windows(2).enumerate() {
+                let (w, ws) = f32s(&format!("{prefix}.{i}.w"))?;
+                let (b, bs) = f32s(&format!("{prefix}.{i}.b"))?;
+                if ws != [s[0], s[1]] || bs != [s[1]] {
+                    return Err(bad(
+                        &path,
+                        format!(
+                            "{prefix} layer {i} has shape {ws:?}, metadata says {:?}",
+                            [s[0], s[1]]
+                        ),
+                    ));
+                }
+                layers.push(Layer {
+                    w: from_vec(w, &ws)?,
+                    b: from_vec(b, &bs)?,
+                });
+            }
+            Ok(Mlp { layers, out })
+        };
+        let mut actor_sizes = vec![input];
+        actor_sizes.extend(&meta.hidden);
+        actor_sizes.push(meta.action_dim);
+        let actor = load_net("actor", actor_sizes, Activation::Tanh)?;
+        let critic = if meta.has_critic {
+            let mut sizes = vec![input + meta.action_dim];
+            sizes.extend(&meta.hidden);
+            sizes.push(1);
+            Some(load_net("critic", sizes, Activation::Linear)?)
+        } else {
+            None
+        };
+        let norm_part = |part: &str, dim: usize| -> Result<Normalizer> {
+            let n = Normalizer {
+                mean: f32s(&format!("norm.{part}.mean"))?.0,
+                std: f32s(&format!("norm.{part}.std"))?.0,
+                sum: f64s(&format!("norm.{part}.sum"))?,
+                sumsq: f64s(&format!("norm.{part}.sumsq"))?,
+                count: f64s(&format!("norm.{part}.count"))?
+                    .first()
+                    .copied()
+                    .unwrap_or(0.0),
+            };
+            if n.dim() != dim || n.mean.len() != dim || n.std.len() != dim {
+                return Err(bad(
+                    &path,
+                    format!(
+                        "normaliser `{part}` has width {}, metadata says {dim}",
+                        n.dim()
+                    ),
+                ));
+            }
+            Ok(n)
+        };
+        let norm = InputNormalizer {
+            obs: norm_part("obs", meta.obs_dim)?,
+            goal: norm_part("goal", meta.goal_dim)?,
+        };
+        Ok(SavedPolicy {
+            meta,
+            actor,
+            critic,
+            norm,
+        })
+    }
+
+    /// Deterministic actions for a batch of raw (unnormalised) observations and goals.
+    pub fn act(&self, obs: &[f32], goals: &[f32]) -> Result<Vec<f32>> {
+        let (od, gd) = (self.meta.obs_dim, self.meta.goal_dim);
+        let n = obs.len() / od;
+        assert_eq!(goals.len(), n * gd, "one goal per observation");
+        let mut x = Vec::with_capacity(n * (od + gd));
+        for i in 0..n {
+            self.norm.push_row(
+                &obs[i * od..(i + 1) * od],
+                &goals[i * gd..(i + 1) * gd],
+                &mut x,
+            );
+        }
+        let y = self.actor.forward(&from_vec(x, &[n, od + gd])?)?;
+        Ok(y.flatten_all()?.to_vec1()?)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    fn policy() -> SavedPolicy {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+        let mut norm = InputNormalizer::new(3, 2);
+        norm.obs.update(&[0.0, 1.0, 2.0, 3.0, 5.0, 8.0]);
+        norm.goal.update(&[1.0, -1.0]);
+        SavedPolicy {
+            meta: PolicyMeta {
+                format_version: FORMAT_VERSION,
+                task: "reach".into(),
+                obs_fields: vec![("grip_pos".into(), 3)],
+                obs_dim: 3,
+                goal_dim: 2,
+                action_dim: 4,
+                hidden: vec![8, 8],
+                has_critic: true,
+            },
+            actor: Mlp::new(&[5, 8, 8, 4], Activation::Tanh, &mut rng).unwrap(),
+            critic: Some(Mlp::new(&[9, 8, 8, 1], Activation::Linear, &mut rng).unwrap()),
+            norm,
+        }
+    }
+
+    #[test]
+    fn save_then_load_gives_identical_actions() {
+        let dir = std::env::temp_dir().join(format!("qmp-policy-{}", std::process::id()));
+        let p = policy();
+        p.save(&dir).unwrap();
+        let q = SavedPolicy::load(&dir).unwrap();
+        let (obs, goals) = ([0.3, -2.0, 7.0, 1.0, 1.0, 1.0], [0.5, 0.2, -0.4, 9.0]);
+        assert_eq!(p.act(&obs, &goals).unwrap(), q.act(&obs, &goals).unwrap());
+        assert_eq!(p.norm, q.norm);
+        assert_eq!(q.meta, p.meta);
+        std::fs::remove_dir_all(dir).unwrap();
+    }
+
+    #[test]
+    fn other_format_versions_are_refused() {
+        let dir = std::env::temp_dir().join(format!("qmp-policy-v-{}", std::process::id()));
+        policy().save(&dir).unwrap();
+        let meta = dir.join(META_FILE);
+        let text = std::fs::read_to_string(&meta)
+            .unwrap()
+            .replace("\"format_version\": 1", "\"format_version\": 99");
+        std::fs::write(&meta, text).unwrap();
+        let err = SavedPolicy::load(&dir).unwrap_err().to_string();
+        assert!(
+            err.contains("format version Some(99)") && err.contains("re-export"),
+            "{err}"
+        );
+        std::fs::remove_dir_all(dir).unwrap();
+    }
+}
