@@ -22,6 +22,39 @@ pub enum Bench {
         #[arg(long, default_value_t = 50_000)]
         steps: u64,
     },
+    /// DDPG updates per second with the paper's networks, and the wall time of one cycle.
+    ///
+    /// Prints {"bench":"update","batch":..,"threads":..,"ms_per_update":..} per setting,
+    /// then {"bench":"cycle",..} for one full cycle of --cycle-task.
+    Learner {
+        /// Batch sizes to time.
+        #[arg(long, value_delimiter = ',', default_values_t = [256, 64])]
+        batch: Vec<usize>,
+        /// Thread counts to time (2 splits critic and actor gradients over two threads).
+        #[arg(long, value_delimiter = ',', default_values_t = [1, 2])]
+        threads: Vec<usize>,
+        /// Updates to time per setting.
+        #[arg(long, default_value_t = 300)]
+        updates: usize,
+        /// Task whose cycle is timed (warm-up first, untimed); `none` to skip.
+        #[arg(long, default_value = "push")]
+        cycle_task: String,
+        /// Threads for the timed cycle.
+        #[arg(long, default_value_t = 2)]
+        cycle_threads: usize,
+    },
+    /// Learner resident memory with a full replay buffer.
+    ///
+    /// Fills the buffer with copies of real random-action episodes, runs a
+    /// few updates, and prints {"bench":"memory","rss_mb":..,"peak_rss_mb":..,..}.
+    Memory {
+        /// Task whose episodes fill the buffer.
+        #[arg(long, default_value = "pick-obstacle")]
+        task: Task,
+        /// Buffer capacity in episodes.
+        #[arg(long, default_value_t = 10_000)]
+        episodes: usize,
+    },
 }
 
 /// Runs a benchmark.
@@ -39,7 +72,107 @@ pub fn run(what: Bench) -> Result<()> {
             }
             Ok(())
         }
+        Bench::Memory { task, episodes } => memory(task, episodes),
+        Bench::Learner {
+            batch,
+            threads,
+            updates,
+            cycle_task,
+            cycle_threads,
+        } => {
+            for &b in &batch {
+                for &t in &threads {
+                    let ms = update_ms(b, t, updates)?;
+                    println!(
+                        "{}",
+                        serde_json::json!({"bench": "update", "batch": b, "threads": t, "ms_per_update": (ms * 100.0).round() / 100.0, "updates_per_sec": (1000.0 / ms).round()})
+                    );
+                }
+            }
+            if cycle_task != "none" {
+                let task: Task = cycle_task.parse()?;
+                cycle_seconds(task, cycle_threads)?;
+            }
+            Ok(())
+        }
     }
+}
+
+/// Milliseconds per DDPG update on a random push-sized batch.
+fn update_ms(batch: usize, threads: usize, updates: usize) -> Result<f64> {
+    anyhow::ensure!(
+        batch > 0 && threads > 0 && updates > 0,
+        "batch, threads and updates must be > 0"
+    );
+    let config = qmp_learner::Config {
+        batch_size: batch,
+        threads,
+        ..Default::default()
+    };
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    let spec = Task::Push.spec();
+    let mut agent = qmp_learner::Ddpg::new(spec.obs_dim, spec.goal_dim, spec.action_dim, &config, &mut rng)?;
+    let mut b = qmp_learner::Batch::default();
+    for _ in 0..batch {
+        b.obs.extend((0..spec.obs_dim).map(|_| rng.random::<f32>()));
+        b.next_obs.extend((0..spec.obs_dim).map(|_| rng.random::<f32>()));
+        b.goals.extend((0..spec.goal_dim).map(|_| rng.random::<f32>()));
+        b.actions
+            .extend((0..spec.action_dim).map(|_| rng.random_range(-1.0..1.0f32)));
+        b.rewards.push(-1.0);
+    }
+    for _ in 0..20 {
+        agent.update(&b)?;
+    }
+    let start = Instant::now();
+    for i in 0..updates {
+        agent.update(&b)?;
+        if i % 20 == 19 {
+            agent.update_targets()?;
+        }
+    }
+    Ok(start.elapsed().as_secs_f64() * 1e3 / updates as f64)
+}
+
+/// Times one full training cycle after an untimed warm-up.
+fn cycle_seconds(task: Task, threads: usize) -> Result<()> {
+    let dir = std::env::temp_dir().join(format!("qmp-bench-cycle-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let config = qmp_learner::Config {
+        threads,
+        ..Default::default()
+    };
+    let opts = qmp_learner::trainer::TrainOptions {
+        task,
+        config,
+        cycles: 1,
+        seed: 0,
+        out: dir.clone(),
+    };
+    let mut run = qmp_learner::trainer::Run::start(&opts, "her")?;
+    let mut quiet = qmp_learner::trainer::Quiet;
+    run.warmup(&mut quiet)?;
+    let start = Instant::now();
+    let row = run.cycle(&mut quiet)?;
+    let total = start.elapsed().as_secs_f64();
+    let test_start = Instant::now();
+    run.test(1)?;
+    let test = test_start.elapsed().as_secs_f64();
+    let _ = std::fs::remove_dir_all(&dir);
+    println!(
+        "{}",
+        serde_json::json!({
+            "bench": "cycle", "task": task.name(), "threads": threads,
+            "episodes": run.learner.config.episodes_per_cycle,
+            "updates": run.learner.config.episodes_per_cycle * run.learner.config.batches_per_episode,
+            "batch": run.learner.config.batch_size,
+            "cycle_seconds": (total * 100.0).round() / 100.0,
+            "test_seconds": (test * 100.0).round() / 100.0,
+            "cycle_seconds_without_tests": ((total - test) * 100.0).round() / 100.0,
+            "row_seconds": row.seconds,
+        })
+    );
+    Ok(())
 }
 
 fn sim_steps_per_sec(task: Task, steps: u64) -> Result<f64> {
@@ -62,4 +195,56 @@ fn sim_steps_per_sec(task: Task, steps: u64) -> Result<f64> {
     let secs = start.elapsed().as_secs_f64();
     bar.finish_and_clear();
     Ok(steps as f64 / secs)
+}
+
+/// Resident and peak resident memory of this process, in MiB (Linux).
+fn rss_mib() -> (f64, f64) {
+    let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
+    let field = |name: &str| {
+        status
+            .lines()
+            .find(|l| l.starts_with(name))
+            .and_then(|l| l.split_whitespace().nth(1))
+            .and_then(|kb| kb.parse::<f64>().ok())
+            .map_or(f64::NAN, |kb| kb / 1024.0)
+    };
+    (field("VmRSS:"), field("VmHWM:"))
+}
+
+fn memory(task: Task, episodes: usize) -> Result<()> {
+    anyhow::ensure!(episodes > 0, "--episodes must be at least 1");
+    let config = qmp_learner::Config {
+        buffer_episodes: episodes,
+        ..Default::default()
+    };
+    let mut learner = qmp_learner::learner::Learner::new(task.spec(), config, 0)?;
+    let mut envs = qmp_sim::VecEnv::new(task, 10);
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    let real = qmp_actor::run_episodes(
+        &mut envs,
+        &(0..10).collect::<Vec<_>>(),
+        &qmp_actor::Behaviour::Random,
+        &mut rng,
+    )?;
+    let bar = crate::progress(episodes as u64, "fill replay");
+    for i in 0..episodes {
+        learner.store(&real[i % real.len()].episode)?;
+        if i % 500 == 0 {
+            bar.set_position(i as u64);
+        }
+    }
+    bar.finish_and_clear();
+    for _ in 0..5 {
+        learner.train()?;
+    }
+    let (rss, peak) = rss_mib();
+    println!(
+        "{}",
+        serde_json::json!({
+            "bench": "memory", "task": task.name(), "buffer_episodes": learner.replay.len(),
+            "buffer_mb": (learner.replay.bytes() as f64 / 1048576.0 * 10.0).round() / 10.0,
+            "rss_mb": (rss * 10.0).round() / 10.0, "peak_rss_mb": (peak * 10.0).round() / 10.0,
+        })
+    );
+    Ok(())
 }

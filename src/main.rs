@@ -3,7 +3,9 @@
 //! experts and (later) learning live in the crates it calls.
 
 mod bench;
+mod plot;
 mod render;
+mod train;
 
 use std::path::PathBuf;
 
@@ -38,14 +40,71 @@ enum Command {
         #[arg(long)]
         render: Option<PathBuf>,
     },
-    /// Draw one expert episode as an animated GIF (.gif) or a PNG strip (.png).
+    /// Draw one episode as an animated GIF (.gif) or a PNG strip (.png).
+    ///
+    /// Draws the task's scripted expert, or with --policy a trained run or an
+    /// exported policy (its deterministic actor).
     Render {
-        /// The task to draw.
-        task: Task,
+        /// The task to draw (taken from the policy when --policy is given).
+        task: Option<Task>,
+        /// A run directory or policy directory to draw instead of the expert.
+        #[arg(long)]
+        policy: Option<PathBuf>,
         /// Episode seed.
         #[arg(long, default_value_t = 0)]
         seed: u64,
         /// Output file; its extension picks the format.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Train a policy (embedded: all roles in this process).
+    ///
+    /// Writes DIR/progress.csv, DIR/success.png (redrawn every cycle),
+    /// DIR/config.toml (the resolved configuration) and a checkpoint after
+    /// every cycle; `--resume DIR` continues with the same cycle numbering.
+    Train {
+        /// reach, push, pick-and-place, pick-obstacle or pick-and-throw.
+        task: Option<Task>,
+        /// Training method.
+        #[arg(long, value_enum, default_value_t = train::Method::Her)]
+        method: train::Method,
+        /// TOML file of hyperparameters (see `crates/learner/src/config.rs` for every key).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Override one hyperparameter, e.g. --set batch_size=64 (repeatable).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+        /// Train until this many cycles are complete (default 50; on resume, the run's last cycle).
+        #[arg(long)]
+        cycles: Option<u64>,
+        /// Run seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Run directory (default runs/<task>-<method>-s<seed>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Continue the run in this directory from its last checkpoint.
+        #[arg(long, value_name = "DIR", conflicts_with_all = ["out", "seed"])]
+        resume: Option<PathBuf>,
+    },
+    /// Measure a trained run's or exported policy's deterministic success.
+    ///
+    /// Ends with one JSON line: {"task":..,"episodes":..,"success_rate":..}.
+    Eval {
+        /// Run directory or policy directory.
+        dir: PathBuf,
+        /// Number of episodes; episode i uses seed S + i.
+        #[arg(long, default_value_t = 100)]
+        episodes: u64,
+        /// First seed.
+        #[arg(long, default_value_t = 1_000_000)]
+        seed: u64,
+    },
+    /// Export a run's policy (actor, critic, normaliser, input layout) for reuse as a primitive.
+    ExportPrimitive {
+        /// Run directory.
+        dir: PathBuf,
+        /// Output directory, e.g. primitives/reach.
         #[arg(long)]
         out: PathBuf,
     },
@@ -57,6 +116,12 @@ enum Command {
 }
 
 fn main() -> Result<()> {
+    // The learner splits its own work over threads; candle's matrix products
+    // must not spread over the same cores again (oversubscription).
+    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        // SAFETY: no other thread exists yet.
+        unsafe { std::env::set_var("RAYON_NUM_THREADS", "1") };
+    }
     match Cli::parse().command {
         Command::Expert {
             task,
@@ -69,7 +134,40 @@ fn main() -> Result<()> {
             }
             expert(task, episodes, seed)
         }
-        Command::Render { task, seed, out } => render(task, seed, &out),
+        Command::Render {
+            task,
+            policy,
+            seed,
+            out,
+        } => match policy {
+            Some(dir) => render_policy(task, &dir, seed, &out),
+            None => render(
+                task.context("name a task to draw its expert, or give --policy DIR")?,
+                seed,
+                &out,
+            ),
+        },
+        Command::Train {
+            task,
+            method,
+            config,
+            set,
+            cycles,
+            seed,
+            out,
+            resume,
+        } => train::train(train::TrainArgs {
+            task,
+            method,
+            config,
+            set,
+            cycles,
+            seed,
+            out,
+            resume,
+        }),
+        Command::Eval { dir, episodes, seed } => train::eval(&dir, episodes, seed),
+        Command::ExportPrimitive { dir, out } => train::export_primitive(&dir, &out),
         Command::Bench { what } => bench::run(what),
     }
 }
@@ -93,9 +191,7 @@ fn expert(task: Task, episodes: u64, seed: u64) -> Result<()> {
     let bar = progress(episodes, &format!("expert {task}"));
     let mut successes = 0u64;
     for i in 0..episodes {
-        let s = seed
-            .checked_add(i)
-            .context("seed + episodes overflows u64")?;
+        let s = seed.checked_add(i).context("seed + episodes overflows u64")?;
         successes += run_episode(&mut env, s, |o| policy.act(o), |_| {})?.success as u64;
         bar.inc(1);
         bar.set_message(format!("success {:.3}", successes as f64 / (i + 1) as f64));
@@ -114,22 +210,47 @@ fn render(task: Task, seed: u64, out: &std::path::Path) -> Result<()> {
     let mut env = FetchEnv::new(task);
     let policy = Expert::new(task);
     let mut frames = Vec::new();
-    let outcome = run_episode(
-        &mut env,
-        seed,
-        |o| policy.act(o),
-        |e| frames.extend(e.snapshot()),
-    )?;
+    let outcome = run_episode(&mut env, seed, |o| policy.act(o), |e| frames.extend(e.snapshot()))?;
     render::render_episode(task, &frames, out)?;
     eprintln!(
         "wrote {} ({} frames, expert {}, final distance {:.3} m)",
         out.display(),
         frames.len(),
-        if outcome.success {
-            "succeeded"
-        } else {
-            "failed"
+        if outcome.success { "succeeded" } else { "failed" },
+        outcome.final_distance
+    );
+    Ok(())
+}
+
+fn render_policy(task: Option<Task>, dir: &std::path::Path, seed: u64, out: &std::path::Path) -> Result<()> {
+    let (policy_task, policy, what) = train::load_policy(dir)?;
+    if let Some(t) = task {
+        anyhow::ensure!(t == policy_task, "{what} was trained on {policy_task}, not {t}");
+    }
+    let mut env = FetchEnv::new(policy_task);
+    let mut frames = Vec::new();
+    let mut failure = None;
+    let outcome = run_episode(
+        &mut env,
+        seed,
+        |o| match policy.act(&o.observation, &o.desired_goal) {
+            Ok(a) => std::array::from_fn(|i| a[i]),
+            Err(e) => {
+                failure.get_or_insert(e);
+                [0.0; 4]
+            }
         },
+        |e| frames.extend(e.snapshot()),
+    )?;
+    if let Some(e) = failure {
+        return Err(e.into());
+    }
+    render::render_episode(policy_task, &frames, out)?;
+    eprintln!(
+        "wrote {} ({what}, {} frames, {}, final distance {:.3} m)",
+        out.display(),
+        frames.len(),
+        if outcome.success { "succeeded" } else { "failed" },
         outcome.final_distance
     );
     Ok(())

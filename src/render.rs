@@ -72,8 +72,7 @@ pub fn render_episode(task: Task, frames: &[Snapshot], out: &Path) -> Result<()>
         bail!("cannot render an empty episode to {}", out.display());
     }
     if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir)
-            .with_context(|| format!("creating directory {}", dir.display()))?;
+        std::fs::create_dir_all(dir).with_context(|| format!("creating directory {}", dir.display()))?;
     }
     let file = File::create(out).with_context(|| format!("creating {}", out.display()))?;
     let writer = BufWriter::new(file);
@@ -104,12 +103,7 @@ fn write_gif(scene: &Scene, frames: &[Snapshot], w: BufWriter<File>) -> Result<(
             let row = (y * FRAME_W) as usize;
             pixels.extend_from_slice(&cur.pix[row + x0 as usize..=row + x1 as usize]);
         }
-        let mut frame = gif::Frame::from_indexed_pixels(
-            (x1 - x0 + 1) as u16,
-            (y1 - y0 + 1) as u16,
-            pixels,
-            None,
-        );
+        let mut frame = gif::Frame::from_indexed_pixels((x1 - x0 + 1) as u16, (y1 - y0 + 1) as u16, pixels, None);
         frame.left = x0 as u16;
         frame.top = y0 as u16;
         frame.delay = GIF_DELAY;
@@ -123,13 +117,7 @@ fn write_gif(scene: &Scene, frames: &[Snapshot], w: BufWriter<File>) -> Result<(
 /// The bounding rectangle (inclusive) of the pixels that differ.
 fn changed_bounds(a: &Canvas, b: &Canvas) -> Option<(i32, i32, i32, i32)> {
     let mut bounds: Option<(i32, i32, i32, i32)> = None;
-    for (k, _) in a
-        .pix
-        .iter()
-        .zip(&b.pix)
-        .enumerate()
-        .filter(|(_, (p, q))| p != q)
-    {
+    for (k, _) in a.pix.iter().zip(&b.pix).enumerate().filter(|(_, (p, q))| p != q) {
         let (x, y) = (k as i32 % FRAME_W, k as i32 / FRAME_W);
         bounds = Some(match bounds {
             None => (x, y, x, y),
@@ -143,13 +131,7 @@ fn write_png_strip(scene: &Scene, frames: &[Snapshot], w: BufWriter<File>) -> Re
     let picks = strip_indices(frames.len());
     let mut rgb = Vec::with_capacity(picks.len() * (FRAME_W * FRAME_H * 3) as usize);
     for &i in &picks {
-        rgb.extend(
-            scene
-                .draw(frames, i)
-                .pix
-                .iter()
-                .flat_map(|&c| PALETTE[c as usize]),
-        );
+        rgb.extend(scene.draw(frames, i).pix.iter().flat_map(|&c| PALETTE[c as usize]));
     }
     let mut enc = png::Encoder::new(w, FRAME_W as u32, (FRAME_H as usize * picks.len()) as u32);
     enc.set_color(png::ColorType::Rgb);
@@ -166,9 +148,7 @@ fn strip_indices(n: usize) -> Vec<usize> {
         return (0..n).collect();
     }
     let last = STRIP_FRAMES - 1;
-    (0..STRIP_FRAMES)
-        .map(|k| (k * (n - 1) + last / 2) / last)
-        .collect()
+    (0..STRIP_FRAMES).map(|k| (k * (n - 1) + last / 2) / last).collect()
 }
 
 /// What stays fixed over an episode: the boxes and the two projections.
@@ -254,20 +234,8 @@ impl Scene {
                 origin[2] + FINGER_OFFSET_Z,
             ]
         };
-        p.draw_box(
-            c,
-            pad(now.finger_left, 1.0),
-            FINGER_HALF,
-            Some(FINGER),
-            None,
-        );
-        p.draw_box(
-            c,
-            pad(now.finger_right, -1.0),
-            FINGER_HALF,
-            Some(FINGER),
-            None,
-        );
+        p.draw_box(c, pad(now.finger_left, 1.0), FINGER_HALF, Some(FINGER), None);
+        p.draw_box(c, pad(now.finger_right, -1.0), FINGER_HALF, Some(FINGER), None);
         let palm = [now.grip[0], now.grip[1], now.grip[2] + PALM_OFFSET_Z];
         p.draw_box(c, palm, PALM_HALF, None, Some(GRIP));
     }
@@ -303,14 +271,7 @@ impl Panel {
         (self.left + u.round() as i32, PANEL_H - 1 - v.round() as i32)
     }
 
-    fn draw_box(
-        &self,
-        c: &mut Canvas,
-        centre: [f32; 3],
-        half: [f32; 3],
-        fill: Option<u8>,
-        edge: Option<u8>,
-    ) {
+    fn draw_box(&self, c: &mut Canvas, centre: [f32; 3], half: [f32; 3], fill: Option<u8>, edge: Option<u8>) {
         let lo: [f32; 3] = std::array::from_fn(|a| centre[a] - half[a]);
         let hi: [f32; 3] = std::array::from_fn(|a| centre[a] + half[a]);
         let ((xa, ya), (xb, yb)) = (self.px(lo), self.px(hi));
@@ -437,11 +398,7 @@ mod tests {
         render_episode(Task::PickAndThrow, &episode(), &gif_path).unwrap();
         render_episode(Task::PickAndThrow, &episode(), &png_path).unwrap();
         for p in [&gif_path, &png_path] {
-            assert!(
-                std::fs::metadata(p).unwrap().len() > 0,
-                "{} is empty",
-                p.display()
-            );
+            assert!(std::fs::metadata(p).unwrap().len() > 0, "{} is empty", p.display());
         }
         let file = std::io::BufReader::new(File::open(&png_path).unwrap());
         let reader = png::Decoder::new(file).read_info().unwrap();
@@ -454,10 +411,7 @@ mod tests {
     fn refuses_other_extensions() {
         let out = std::env::temp_dir().join("qmp-render-test.txt");
         let err = render_episode(Task::Push, &episode(), &out).unwrap_err();
-        assert!(
-            err.to_string().contains("output must end in .gif or .png"),
-            "{err}"
-        );
+        assert!(err.to_string().contains("output must end in .gif or .png"), "{err}");
         assert!(render_episode(Task::Push, &[], &out.with_extension("gif")).is_err());
     }
 

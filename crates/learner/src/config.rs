@@ -57,7 +57,9 @@ pub struct Config {
     pub random_eps: f32,
     /// Exploration: standard deviation of the Gaussian action noise.
     pub noise_eps: f32,
-    /// Threads for the matrix products (1 avoids oversubscription next to simulators).
+    /// Threads for an update: 2 computes critic and actor gradients in parallel
+    /// (right when nothing else runs during updates, as in the embedded trainer);
+    /// 1 keeps the learner on one core next to actors.
     pub threads: usize,
 }
 
@@ -82,7 +84,7 @@ impl Default for Config {
             test_episodes: 100,
             random_eps: 0.3,
             noise_eps: 0.2,
-            threads: 1,
+            threads: 2,
         }
     }
 }
@@ -159,12 +161,7 @@ impl Config {
 
     /// Checks every value against its range.
     pub fn validate(&self) -> Result<(), ConfigError> {
-        fn check(
-            ok: bool,
-            key: &'static str,
-            value: impl ToString,
-            rule: &'static str,
-        ) -> Result<(), ConfigError> {
+        fn check(ok: bool, key: &'static str, value: impl ToString, rule: &'static str) -> Result<(), ConfigError> {
             if ok {
                 Ok(())
             } else {
@@ -211,12 +208,7 @@ impl Config {
             self.action_l2,
             "must be >= 0",
         )?;
-        check(
-            self.batch_size > 0,
-            "batch_size",
-            self.batch_size,
-            "must be > 0",
-        )?;
+        check(self.batch_size > 0, "batch_size", self.batch_size, "must be > 0")?;
         check(
             self.buffer_episodes > 0,
             "buffer_episodes",
@@ -229,12 +221,7 @@ impl Config {
             self.relabel_prob,
             "must be in [0, 1]",
         )?;
-        check(
-            self.energy_clip > 0.0,
-            "energy_clip",
-            self.energy_clip,
-            "must be > 0",
-        )?;
+        check(self.energy_clip > 0.0, "energy_clip", self.energy_clip, "must be > 0")?;
         check(
             self.episodes_per_cycle > 0,
             "episodes_per_cycle",
@@ -253,12 +240,7 @@ impl Config {
             self.random_eps,
             "must be in [0, 1]",
         )?;
-        check(
-            self.noise_eps >= 0.0,
-            "noise_eps",
-            self.noise_eps,
-            "must be >= 0",
-        )?;
+        check(self.noise_eps >= 0.0, "noise_eps", self.noise_eps, "must be >= 0")?;
         check(self.threads > 0, "threads", self.threads, "must be > 0")?;
         Ok(())
     }
@@ -298,11 +280,7 @@ mod tests {
     fn file_and_overrides_apply_in_order() {
         let path = std::env::temp_dir().join(format!("qmp-config-{}.toml", std::process::id()));
         std::fs::write(&path, "batch_size = 64\nprioritization = \"uniform\"\n").unwrap();
-        let c = Config::load(
-            Some(&path),
-            &["batch_size=128".into(), "hidden=[64, 64]".into()],
-        )
-        .unwrap();
+        let c = Config::load(Some(&path), &["batch_size=128".into(), "hidden=[64, 64]".into()]).unwrap();
         assert_eq!(
             (c.batch_size, c.prioritization, c.hidden.clone()),
             (128, Prioritization::Uniform, vec![64, 64])
@@ -314,21 +292,13 @@ mod tests {
 
     #[test]
     fn unknown_keys_and_bad_values_name_the_key() {
-        let e = Config::load(None, &["batchsize=3".into()])
-            .unwrap_err()
-            .to_string();
+        let e = Config::load(None, &["batchsize=3".into()]).unwrap_err().to_string();
         assert!(e.contains("batchsize"), "{e}");
-        let e = Config::load(None, &["gamma=1.5".into()])
-            .unwrap_err()
-            .to_string();
+        let e = Config::load(None, &["gamma=1.5".into()]).unwrap_err().to_string();
         assert!(e.contains("`gamma`") && e.contains("[0, 1)"), "{e}");
-        let e = Config::load(None, &["batch_size=-4".into()])
-            .unwrap_err()
-            .to_string();
+        let e = Config::load(None, &["batch_size=-4".into()]).unwrap_err().to_string();
         assert!(e.contains("batch_size"), "{e}");
-        let e = Config::load(None, &["novalue".into()])
-            .unwrap_err()
-            .to_string();
+        let e = Config::load(None, &["novalue".into()]).unwrap_err().to_string();
         assert!(e.contains("key=value"), "{e}");
     }
 }

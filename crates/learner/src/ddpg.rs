@@ -2,7 +2,7 @@
 //! normaliser, and the update of the paper (SPEC section 3).
 
 use candle_core::{Device, Tensor};
-use qmp_nets::{Activation, Adam, Grads, InputNormalizer, Mlp};
+use qmp_nets::{Activation, Adam, Grads, InputNormalizer, Mlp, Policy};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
@@ -113,66 +113,84 @@ impl Ddpg {
     }
 
     /// Normalised network inputs for `n` rows of observations and goals.
-    pub fn inputs(&self, obs: &[f32], goals: &[f32]) -> Result<Tensor> {
+    fn inputs(&self, obs: &[f32], goals: &[f32]) -> Result<Tensor> {
         let n = obs.len() / self.obs_dim;
-        let mut x = Vec::with_capacity(n * (self.obs_dim + self.goal_dim));
-        for i in 0..n {
-            self.norm.push_row(
-                &obs[i * self.obs_dim..(i + 1) * self.obs_dim],
-                &goals[i * self.goal_dim..(i + 1) * self.goal_dim],
-                &mut x,
-            );
+        tensor(self.norm.normalize_batch(obs, goals), n, self.obs_dim + self.goal_dim)
+    }
+
+    /// The online actor and critic with the current statistics (what test
+    /// episodes and exported policies use). Cheap: tensors are shared.
+    pub fn policy(&self) -> Policy {
+        Policy {
+            actor: self.actor.clone(),
+            critic: Some(self.critic.clone()),
+            norm: self.norm.clone(),
         }
-        tensor(x, n, self.obs_dim + self.goal_dim)
     }
 
-    /// Deterministic actions of the online actor, row-major.
-    pub fn act(&self, obs: &[f32], goals: &[f32]) -> Result<Vec<f32>> {
-        to_vec(&self.actor.forward(&self.inputs(obs, goals)?)?)
-    }
-
-    /// Deterministic actions of the target actor (QMP's own candidate).
-    pub fn act_target(&self, obs: &[f32], goals: &[f32]) -> Result<Vec<f32>> {
-        to_vec(&self.actor_target.forward(&self.inputs(obs, goals)?)?)
-    }
-
-    /// Online critic values `Q(o, g, a)` for rows of observations, goals, actions.
-    pub fn q_values(&self, obs: &[f32], goals: &[f32], actions: &[f32]) -> Result<Vec<f32>> {
-        let x = self.inputs(obs, goals)?;
-        let n = x.dims()[0];
-        let a = tensor(actions.to_vec(), n, self.action_dim)?;
-        to_vec(&self.critic.forward(&Tensor::cat(&[&x, &a], 1)?)?)
+    /// The target actor with the online critic (QMP's behaviour: the target
+    /// actor proposes, the critic scores).
+    pub fn target_policy(&self) -> Policy {
+        Policy {
+            actor: self.actor_target.clone(),
+            critic: Some(self.critic.clone()),
+            norm: self.norm.clone(),
+        }
     }
 
     /// One gradient step of critic and actor on `batch` (both gradients are
     /// taken with the critic as it was before the step, as the reference does).
-    /// With `parallel`, the critic and actor gradients are computed on two
-    /// threads: the two halves cost the same and share nothing but inputs.
+    /// With `parallel`, the critic half (targets, TD error, critic backward,
+    /// critic Adam) and the actor half (actor forward, critic input gradient,
+    /// actor backward, actor Adam) run on two threads: they cost the same and
+    /// share nothing but their inputs and the old critic.
     pub fn update(&mut self, batch: &Batch) -> Result<UpdateStats> {
         let n = batch.len();
         let x = self.inputs(&batch.obs, &batch.goals)?;
         let x_next = self.inputs(&batch.next_obs, &batch.goals)?;
         let a = tensor(batch.actions.clone(), n, self.action_dim)?;
-        let this = &*self;
-        let (critic_part, actor_part) = if self.parallel {
+        let hp = self.hyper();
+        let Ddpg {
+            actor,
+            critic,
+            actor_target,
+            critic_target,
+            actor_opt,
+            critic_opt,
+            ..
+        } = self;
+        let (old_actor, old_critic) = (&*actor, &*critic);
+        let x_actor = x.clone(); // shares the data: tensors are reference-counted
+        let mut critic_half = move || -> Result<(Mlp, f32)> {
+            let (grads, loss) = critic_gradients(
+                old_critic,
+                actor_target,
+                critic_target,
+                hp,
+                &x,
+                &x_next,
+                &a,
+                &batch.rewards,
+            )?;
+            Ok((critic_opt.step(old_critic, &grads)?, loss))
+        };
+        let mut actor_half = move || -> Result<(Mlp, f32, f32)> {
+            let (grads, pi_loss, mean_q) = actor_gradients(old_actor, old_critic, hp, &x_actor)?;
+            Ok((actor_opt.step(old_actor, &grads)?, pi_loss, mean_q))
+        };
+        let (critic_part, actor_part) = if hp.parallel {
             std::thread::scope(|s| {
-                let critic = s.spawn(|| this.critic_gradients(&x, &x_next, &a, &batch.rewards));
-                let actor = this.actor_gradients(&x);
-                (
-                    critic.join().expect("critic gradient thread panicked"),
-                    actor,
-                )
+                let c = s.spawn(critic_half);
+                let a = actor_half();
+                (c.join().expect("critic update thread panicked"), a)
             })
         } else {
-            (
-                this.critic_gradients(&x, &x_next, &a, &batch.rewards),
-                this.actor_gradients(&x),
-            )
+            (critic_half(), actor_half())
         };
-        let (critic_grads, q_loss) = critic_part?;
-        let (actor_grads, pi_loss, mean_q) = actor_part?;
-        self.critic_opt.step(&mut self.critic, &critic_grads)?;
-        self.actor_opt.step(&mut self.actor, &actor_grads)?;
+        let (new_critic, q_loss) = critic_part?;
+        let (new_actor, pi_loss, mean_q) = actor_part?;
+        self.critic = new_critic;
+        self.actor = new_actor;
         Ok(UpdateStats {
             q_loss,
             pi_loss,
@@ -180,58 +198,15 @@ impl Ddpg {
         })
     }
 
-    /// Gradient of the mean squared TD error, and that loss.
-    fn critic_gradients(
-        &self,
-        x: &Tensor,
-        x_next: &Tensor,
-        a: &Tensor,
-        rewards: &[f32],
-    ) -> Result<(Grads, f32)> {
-        let n = rewards.len();
-        let nf = n as f32;
-        // TD targets from the target networks.
-        let pi_next = self.actor_target.forward(x_next)?;
-        let q_next = to_vec(
-            &self
-                .critic_target
-                .forward(&Tensor::cat(&[x_next, &pi_next], 1)?)?,
-        )?;
-        let y = td_targets(rewards, &q_next, self.gamma, self.clip_target);
-        let trace = self.critic.forward_trace(&Tensor::cat(&[x, a], 1)?)?;
-        let q = to_vec(&trace.output)?;
-        let err: Vec<f32> = q.iter().zip(&y).map(|(q, y)| q - y).collect();
-        let loss = err.iter().map(|e| e * e).sum::<f32>() / nf;
-        let d_q = tensor(err.iter().map(|e| 2.0 * e / nf).collect(), n, 1)?;
-        let (grads, _) = self.critic.backward(&trace, &d_q, true, false)?;
-        Ok((grads.expect("asked for"), loss))
-    }
-
-    /// Gradient of `-mean Q(s, pi(s)) + action_l2 * mean(pi^2)` for the actor,
-    /// that loss and the mean Q.
-    fn actor_gradients(&self, x: &Tensor) -> Result<(Grads, f32, f32)> {
-        let n = x.dims()[0];
-        let nf = n as f32;
-        let trace = self.actor.forward_trace(x)?;
-        let pi = &trace.output;
-        let q_trace = self.critic.forward_trace(&Tensor::cat(&[x, pi], 1)?)?;
-        let mean_q = q_trace.output.mean_all()?.to_scalar::<f32>()?;
-        let d_q = Tensor::full(-1.0 / nf, (n, 1), &Device::Cpu)?;
-        // Only the critic's input gradient: its weights are not trained here.
-        let (_, d_in) = self.critic.backward(&q_trace, &d_q, false, true)?;
-        let in_dim = self.obs_dim + self.goal_dim;
-        let d_pi_q = d_in
-            .expect("asked for")
-            .narrow(1, in_dim, self.action_dim)?;
-        let l2_scale = self.action_l2 / (nf * self.action_dim as f32);
-        let d_pi = (d_pi_q + (pi * (2.0 * l2_scale) as f64)?)?;
-        let pi_l2 = pi.sqr()?.mean_all()?.to_scalar::<f32>()?;
-        let (grads, _) = self.actor.backward(&trace, &d_pi, true, false)?;
-        Ok((
-            grads.expect("asked for"),
-            -mean_q + self.action_l2 * pi_l2,
-            mean_q,
-        ))
+    fn hyper(&self) -> Hyper {
+        Hyper {
+            gamma: self.gamma,
+            action_l2: self.action_l2,
+            clip_target: self.clip_target,
+            in_dim: self.obs_dim + self.goal_dim,
+            action_dim: self.action_dim,
+            parallel: self.parallel,
+        }
     }
 
     /// Polyak-averages the targets toward the online networks.
@@ -242,6 +217,64 @@ impl Ddpg {
     }
 }
 
+/// The scalars both halves of an update need.
+#[derive(Clone, Copy)]
+struct Hyper {
+    gamma: f32,
+    action_l2: f32,
+    clip_target: bool,
+    in_dim: usize,
+    action_dim: usize,
+    parallel: bool,
+}
+
+/// Gradient of the mean squared TD error, and that loss.
+#[allow(clippy::too_many_arguments)]
+fn critic_gradients(
+    critic: &Mlp,
+    actor_target: &Mlp,
+    critic_target: &Mlp,
+    hp: Hyper,
+    x: &Tensor,
+    x_next: &Tensor,
+    a: &Tensor,
+    rewards: &[f32],
+) -> Result<(Grads, f32)> {
+    let n = rewards.len();
+    let nf = n as f32;
+    // TD targets from the target networks.
+    let pi_next = actor_target.forward(x_next)?;
+    let q_next = to_vec(&critic_target.forward(&Tensor::cat(&[x_next, &pi_next], 1)?)?)?;
+    let y = td_targets(rewards, &q_next, hp.gamma, hp.clip_target);
+    let trace = critic.forward_trace(&Tensor::cat(&[x, a], 1)?)?;
+    let q = to_vec(&trace.output)?;
+    let err: Vec<f32> = q.iter().zip(&y).map(|(q, y)| q - y).collect();
+    let loss = err.iter().map(|e| e * e).sum::<f32>() / nf;
+    let d_q = tensor(err.iter().map(|e| 2.0 * e / nf).collect(), n, 1)?;
+    let (grads, _) = critic.backward(&trace, &d_q, true, false)?;
+    Ok((grads.expect("asked for"), loss))
+}
+
+/// Gradient of `-mean Q(s, pi(s)) + action_l2 * mean(pi^2)` for the actor,
+/// that loss and the mean Q.
+fn actor_gradients(actor: &Mlp, critic: &Mlp, hp: Hyper, x: &Tensor) -> Result<(Grads, f32, f32)> {
+    let n = x.dims()[0];
+    let nf = n as f32;
+    let trace = actor.forward_trace(x)?;
+    let pi = &trace.output;
+    let q_trace = critic.forward_trace(&Tensor::cat(&[x, pi], 1)?)?;
+    let mean_q = q_trace.output.mean_all()?.to_scalar::<f32>()?;
+    let d_q = Tensor::full(-1.0 / nf, (n, 1), &Device::Cpu)?;
+    // Only the critic's input gradient: its weights are not trained here.
+    let (_, d_in) = critic.backward(&q_trace, &d_q, false, true)?;
+    let d_pi_q = d_in.expect("asked for").narrow(1, hp.in_dim, hp.action_dim)?;
+    let l2_scale = hp.action_l2 / (nf * hp.action_dim as f32);
+    let d_pi = (d_pi_q + (pi * (2.0 * l2_scale) as f64)?)?;
+    let pi_l2 = pi.sqr()?.mean_all()?.to_scalar::<f32>()?;
+    let (grads, _) = actor.backward(&trace, &d_pi, true, false)?;
+    Ok((grads.expect("asked for"), -mean_q + hp.action_l2 * pi_l2, mean_q))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -249,12 +282,7 @@ mod tests {
 
     #[test]
     fn td_targets_are_clipped_to_the_return_range() {
-        let y = td_targets(
-            &[-1.0, 0.0, -1.0, 0.0],
-            &[-10.0, 5.0, -60.0, -1.0],
-            0.98,
-            true,
-        );
+        let y = td_targets(&[-1.0, 0.0, -1.0, 0.0], &[-10.0, 5.0, -60.0, -1.0], 0.98, true);
         let expected = [-1.0 + 0.98 * -10.0, 0.0, -50.0, -0.98];
         for (y, e) in y.iter().zip(expected) {
             assert!((y - e).abs() < 1e-4, "{y} vs {e}");
@@ -295,15 +323,12 @@ mod tests {
             agent.update_targets().unwrap();
         }
         assert!(last.q_loss < 0.5 * first.q_loss, "{first:?} -> {last:?}");
-        let acts = agent
-            .act(&[0.1, 0.2, 0.3, -0.5, 0.0, 0.5], &[0.0, 0.0])
-            .unwrap();
-        assert!(
-            acts.iter().all(|&a| a > 0.5),
-            "actor learned a > 0: {acts:?}"
-        );
-        let q = agent
+        let policy = agent.policy();
+        let acts = policy.act(&[0.1, 0.2, 0.3, -0.5, 0.0, 0.5], &[0.0, 0.0]).unwrap();
+        assert!(acts.iter().all(|&a| a > 0.5), "actor learned a > 0: {acts:?}");
+        let q = policy
             .q_values(&[0.1, 0.2, 0.3, 0.1, 0.2, 0.3], &[0.0, 0.0], &[0.9, -0.9])
+            .unwrap()
             .unwrap();
         assert!(q[0] > q[1], "critic prefers the rewarded action: {q:?}");
     }

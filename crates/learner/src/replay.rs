@@ -47,9 +47,7 @@ impl Batch {
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum ReplayError {
     /// The episode's shape differs from the buffer's.
-    #[error(
-        "episode has widths obs {obs}, goal {goal}, action {action} and {len} steps; this buffer holds {expected}"
-    )]
+    #[error("episode has widths obs {obs}, goal {goal}, action {action} and {len} steps; this buffer holds {expected}")]
     Shape {
         /// Observation width.
         obs: usize,
@@ -91,13 +89,7 @@ pub struct ReplayBuffer {
 
 impl ReplayBuffer {
     /// An empty buffer for episodes of `horizon` steps, holding `capacity` of them.
-    pub fn new(
-        obs_dim: usize,
-        goal_dim: usize,
-        action_dim: usize,
-        horizon: usize,
-        capacity: usize,
-    ) -> Self {
+    pub fn new(obs_dim: usize, goal_dim: usize, action_dim: usize, horizon: usize, capacity: usize) -> Self {
         ReplayBuffer {
             obs_dim,
             goal_dim,
@@ -133,11 +125,7 @@ impl ReplayBuffer {
 
     /// Bytes of episode storage.
     pub fn bytes(&self) -> usize {
-        4 * (self.obs.len()
-            + self.achieved.len()
-            + self.goals.len()
-            + self.actions.len()
-            + self.energy.len())
+        4 * (self.obs.len() + self.achieved.len() + self.goals.len() + self.actions.len() + self.energy.len())
     }
 
     /// Stores an episode, overwriting the oldest when full. Returns its slot.
@@ -160,11 +148,9 @@ impl ReplayBuffer {
         let i = self.next;
         let (t1, h) = (self.horizon + 1, self.horizon);
         self.obs[i * t1 * self.obs_dim..(i + 1) * t1 * self.obs_dim].copy_from_slice(&ep.obs);
-        self.achieved[i * t1 * self.goal_dim..(i + 1) * t1 * self.goal_dim]
-            .copy_from_slice(&ep.achieved);
+        self.achieved[i * t1 * self.goal_dim..(i + 1) * t1 * self.goal_dim].copy_from_slice(&ep.achieved);
         self.goals[i * self.goal_dim..(i + 1) * self.goal_dim].copy_from_slice(&ep.goal);
-        self.actions[i * h * self.action_dim..(i + 1) * h * self.action_dim]
-            .copy_from_slice(&ep.actions);
+        self.actions[i * h * self.action_dim..(i + 1) * h * self.action_dim].copy_from_slice(&ep.actions);
         self.energy[i] = trajectory_energy(&ep.achieved, self.goal_dim, energy_clip);
         self.next = (i + 1) % self.capacity;
         self.stored = (self.stored + 1).min(self.capacity);
@@ -201,9 +187,7 @@ impl ReplayBuffer {
                 }
                 let total = *self.cumulative.last().expect("not empty");
                 let u = rng.random_range(0.0..total);
-                self.cumulative
-                    .partition_point(|&c| c <= u)
-                    .min(self.stored - 1)
+                self.cumulative.partition_point(|&c| c <= u).min(self.stored - 1)
             }
         }
     }
@@ -268,8 +252,7 @@ impl ReplayBuffer {
         b.next_obs.extend_from_slice(self.obs_at(ep, t + 1));
         b.goals.extend_from_slice(goal);
         let a = (ep * self.horizon + t) * self.action_dim;
-        b.actions
-            .extend_from_slice(&self.actions[a..a + self.action_dim]);
+        b.actions.extend_from_slice(&self.actions[a..a + self.action_dim]);
         b.rewards.push(reward(self.achieved_at(ep, t + 1), goal));
     }
 
@@ -348,11 +331,7 @@ mod tests {
             assert_eq!(b.actions[i], t * 0.1);
             if g[0] != 100.0 {
                 relabelled += 1;
-                assert!(
-                    g[0] > t && g[0] <= H as f32,
-                    "future step: t={t}, goal step {}",
-                    g[0]
-                );
+                assert!(g[0] > t && g[0] <= H as f32, "future step: t={t}, goal step {}", g[0]);
             }
             let achieved_next = [t + 1.0, id, 0.0];
             assert_eq!(b.rewards[i], reward(&achieved_next, g));
@@ -360,7 +339,7 @@ mod tests {
         let share = relabelled as f32 / b.len() as f32;
         assert!((share - 0.8).abs() < 0.03, "relabelled share {share}");
         // Relabelling to the next step's achieved goal gives reward 0.
-        assert!(b.rewards.iter().any(|&r| r == 0.0) && b.rewards.iter().any(|&r| r == -1.0));
+        assert!(b.rewards.contains(&0.0) && b.rewards.contains(&-1.0));
     }
 
     #[test]
@@ -379,10 +358,7 @@ mod tests {
     #[test]
     fn wrong_shapes_are_refused() {
         let mut buf = ReplayBuffer::new(2, 3, 1, H + 1, 3);
-        assert!(matches!(
-            buf.store(&episode(0.0), 0.5),
-            Err(ReplayError::Shape { .. })
-        ));
+        assert!(matches!(buf.store(&episode(0.0), 0.5), Err(ReplayError::Shape { .. })));
     }
 
     #[test]
@@ -391,9 +367,7 @@ mod tests {
         // g * 0.01 of potential and 0.5 * 0.25^2 of kinetic energy at the first step.
         let still: Vec<f32> = (0..5).flat_map(|_| [1.0, 1.0, 0.4]).collect();
         assert_eq!(trajectory_energy(&still, 3, 0.5), 0.0);
-        let lift: Vec<f32> = (0..5)
-            .flat_map(|t| [1.0, 1.0, 0.4 + 0.01 * t as f32])
-            .collect();
+        let lift: Vec<f32> = (0..5).flat_map(|t| [1.0, 1.0, 0.4 + 0.01 * t as f32]).collect();
         let e = trajectory_energy(&lift, 3, 0.5);
         let first = G * 0.01 + 0.5 * (0.01f32 / DT).powi(2);
         let expected = first + 3.0 * G * 0.01;

@@ -47,18 +47,18 @@ impl Adam {
         }
     }
 
-    /// One Adam step of `net` along `grads`.
-    pub fn step(&mut self, net: &mut Mlp, grads: &Grads) -> Result<()> {
+    /// One Adam step along `grads`: the updated copy of `net` (parameter
+    /// tensors are replaced, never written in place, so readers of the old
+    /// network on other threads are unaffected).
+    pub fn step(&mut self, net: &Mlp, grads: &Grads) -> Result<Mlp> {
+        let mut net = net.clone();
         self.t += 1;
         let t = self.t as i32;
         // Bias corrections folded into the step size, as TensorFlow does.
         let step = self.lr * (1.0 - self.beta2.powi(t)).sqrt() / (1.0 - self.beta1.powi(t));
         let (b1, b2, eps) = (self.beta1, self.beta2, self.eps);
         for (i, (layer, (gw, gb))) in net.layers.iter_mut().zip(&grads.0).enumerate() {
-            for (j, (param, grad)) in [(&mut layer.w, gw), (&mut layer.b, gb)]
-                .into_iter()
-                .enumerate()
-            {
+            for (j, (param, grad)) in [(&mut layer.w, gw), (&mut layer.b, gb)].into_iter().enumerate() {
                 let (m, v) = (&mut self.m[2 * i + j], &mut self.v[2 * i + j]);
                 let updated = with_f32(param, |p| {
                     with_f32(grad, |g| {
@@ -76,7 +76,7 @@ impl Adam {
                 *param = from_vec(updated, param.dims())?;
             }
         }
-        Ok(())
+        Ok(net)
     }
 }
 
@@ -89,25 +89,15 @@ mod tests {
     #[test]
     fn first_step_moves_each_parameter_by_lr_against_its_gradient() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
-        let mut net = Mlp::new(&[2, 1], Activation::Linear, &mut rng).unwrap();
-        let before = net.layers[0]
-            .w
-            .flatten_all()
-            .unwrap()
-            .to_vec1::<f32>()
-            .unwrap();
+        let net = Mlp::new(&[2, 1], Activation::Linear, &mut rng).unwrap();
+        let before = net.layers[0].w.flatten_all().unwrap().to_vec1::<f32>().unwrap();
         let grads = Grads(vec![(
             from_vec(vec![0.5, -2.0], &[2, 1]).unwrap(),
             from_vec(vec![0.0], &[1]).unwrap(),
         )]);
         let mut adam = Adam::new(&net, 1e-3);
-        adam.step(&mut net, &grads).unwrap();
-        let after = net.layers[0]
-            .w
-            .flatten_all()
-            .unwrap()
-            .to_vec1::<f32>()
-            .unwrap();
+        let net = adam.step(&net, &grads).unwrap();
+        let after = net.layers[0].w.flatten_all().unwrap().to_vec1::<f32>().unwrap();
         // Adam's first step is lr * sign(g) (up to eps).
         assert!((after[0] - (before[0] - 1e-3)).abs() < 1e-7);
         assert!((after[1] - (before[1] + 1e-3)).abs() < 1e-7);

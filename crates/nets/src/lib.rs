@@ -16,9 +16,9 @@ pub mod policy;
 mod tensor;
 
 pub use adam::Adam;
-pub use mlp::{Activation, Grads, Mlp, Trace};
+pub use mlp::{Activation, Grads, Mlp, MlpState, Trace};
 pub use normalizer::{InputNormalizer, Normalizer};
-pub use policy::{FORMAT_VERSION, PolicyMeta, SavedPolicy};
+pub use policy::{FORMAT_VERSION, Policy, PolicyMeta, SavedPolicy};
 
 /// Errors of this crate.
 #[derive(Debug, thiserror::Error)]

@@ -50,6 +50,17 @@ pub struct Trace {
 /// Gradients of the loss with respect to each layer's (W, b).
 pub struct Grads(pub Vec<(Tensor, Tensor)>);
 
+/// An [`Mlp`] as plain numbers, for checkpoints and messages.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct MlpState {
+    /// Layer sizes, input first.
+    pub sizes: Vec<usize>,
+    /// Output non-linearity.
+    pub out: Activation,
+    /// Per layer: weights (row-major, inputs x outputs) then bias.
+    pub params: Vec<(Vec<f32>, Vec<f32>)>,
+}
+
 impl Mlp {
     /// Xavier-uniform weights (limit `sqrt(6 / (fan_in + fan_out))`), zero biases.
     pub fn new<R: Rng>(sizes: &[usize], out: Activation, rng: &mut R) -> Result<Self> {
@@ -59,9 +70,7 @@ impl Mlp {
             .map(|s| {
                 let (fan_in, fan_out) = (s[0], s[1]);
                 let limit = (6.0 / (fan_in + fan_out) as f32).sqrt();
-                let w: Vec<f32> = (0..fan_in * fan_out)
-                    .map(|_| rng.random_range(-limit..limit))
-                    .collect();
+                let w: Vec<f32> = (0..fan_in * fan_out).map(|_| rng.random_range(-limit..limit)).collect();
                 Ok(Layer {
                     w: from_vec(w, &[fan_in, fan_out])?,
                     b: Tensor::zeros(fan_out, DType::F32, &Device::Cpu)?,
@@ -162,22 +171,48 @@ impl Mlp {
             .collect()
     }
 
+    /// The parameters as plain vectors.
+    pub fn to_state(&self) -> Result<MlpState> {
+        let params = self
+            .layers
+            .iter()
+            .map(|l| Ok((with_f32(&l.w, <[f32]>::to_vec)?, with_f32(&l.b, <[f32]>::to_vec)?)))
+            .collect::<Result<_>>()?;
+        Ok(MlpState {
+            sizes: self.sizes(),
+            out: self.out,
+            params,
+        })
+    }
+
+    /// Rebuilds a network from [`Mlp::to_state`]; `None` if the shapes disagree.
+    pub fn from_state(state: &MlpState) -> Result<Option<Mlp>> {
+        if state.sizes.len() != state.params.len() + 1 {
+            return Ok(None);
+        }
+        let mut layers = Vec::with_capacity(state.params.len());
+        for (s, (w, b)) in state.sizes.windows(2).zip(&state.params) {
+            if w.len() != s[0] * s[1] || b.len() != s[1] {
+                return Ok(None);
+            }
+            layers.push(Layer {
+                w: from_vec(w.clone(), &[s[0], s[1]])?,
+                b: from_vec(b.clone(), &[s[1]])?,
+            });
+        }
+        Ok(Some(Mlp { layers, out: state.out }))
+    }
+
     /// Total number of parameters.
     pub fn num_params(&self) -> usize {
-        self.layers
-            .iter()
-            .map(|l| l.w.elem_count() + l.b.elem_count())
-            .sum()
+        self.layers.iter().map(|l| l.w.elem_count() + l.b.elem_count()).sum()
     }
 }
 
 fn lerp(target: &Tensor, online: &Tensor, tau: f32) -> Result<Tensor> {
     let out = with_f32(target, |t| {
         with_f32(online, |o| {
-            t.iter()
-                .zip(o)
-                .map(|(t, o)| t + tau * (o - t))
-                .collect::<Vec<f32>>()
+            t.iter().zip(o).map(|(t, o)| t + tau * (o - t)).collect::<Vec<f32>>()
         })
     })??;
     from_vec(out, target.dims())
@@ -225,12 +260,7 @@ mod tests {
                 let gw = gw.flatten_all().unwrap().to_vec1::<f32>().unwrap();
                 for k in [0, 3, gw.len() - 1] {
                     let mut plus = net.clone();
-                    let mut w = plus.layers[li]
-                        .w
-                        .flatten_all()
-                        .unwrap()
-                        .to_vec1::<f32>()
-                        .unwrap();
+                    let mut w = plus.layers[li].w.flatten_all().unwrap().to_vec1::<f32>().unwrap();
                     w[k] += eps;
                     plus.layers[li].w = from_vec(w.clone(), net.layers[li].w.dims()).unwrap();
                     let mut minus = net.clone();
@@ -269,12 +299,7 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(1);
         let net = Mlp::new(&[28, 256, 256, 256, 4], Activation::Tanh, &mut rng).unwrap();
         assert_eq!(net.sizes(), vec![28, 256, 256, 256, 4]);
-        let w = net.layers[1]
-            .w
-            .flatten_all()
-            .unwrap()
-            .to_vec1::<f32>()
-            .unwrap();
+        let w = net.layers[1].w.flatten_all().unwrap().to_vec1::<f32>().unwrap();
         let limit = (6.0f32 / 512.0).sqrt();
         assert!(w.iter().all(|x| x.abs() <= limit));
         let mean_abs = w.iter().map(|x| x.abs()).sum::<f32>() / w.len() as f32;
@@ -282,10 +307,18 @@ mod tests {
             (mean_abs - limit / 2.0).abs() < 0.01 * limit,
             "uniform: mean |w| = limit / 2"
         );
-        assert_eq!(
-            net.num_params(),
-            28 * 256 + 256 + 2 * (256 * 256 + 256) + 256 * 4 + 4
-        );
+        assert_eq!(net.num_params(), 28 * 256 + 256 + 2 * (256 * 256 + 256) + 256 * 4 + 4);
+    }
+
+    #[test]
+    fn state_round_trips() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let net = Mlp::new(&[3, 4, 2], Activation::Tanh, &mut rng).unwrap();
+        let back = Mlp::from_state(&net.to_state().unwrap()).unwrap().unwrap();
+        assert_eq!(back.to_state().unwrap(), net.to_state().unwrap());
+        let mut bad = net.to_state().unwrap();
+        bad.params[0].0.pop();
+        assert!(Mlp::from_state(&bad).unwrap().is_none());
     }
 
     #[test]
@@ -296,12 +329,7 @@ mod tests {
         target.layers[0].w = from_vec(vec![1.0], &[1, 1]).unwrap();
         online.layers[0].w = from_vec(vec![3.0], &[1, 1]).unwrap();
         target.polyak_from(&online, 0.05).unwrap();
-        let w = target.layers[0]
-            .w
-            .flatten_all()
-            .unwrap()
-            .to_vec1::<f32>()
-            .unwrap()[0];
+        let w = target.layers[0].w.flatten_all().unwrap().to_vec1::<f32>().unwrap()[0];
         assert!((w - (0.95 * 1.0 + 0.05 * 3.0)).abs() < 1e-6, "{w}");
     }
 }

@@ -89,6 +89,18 @@ impl InputNormalizer {
         self.obs.dim() + self.goal.dim()
     }
 
+    /// Normalised `obs ++ goal` rows for row-major batches of observations and goals.
+    pub fn normalize_batch(&self, obs: &[f32], goals: &[f32]) -> Vec<f32> {
+        let (od, gd) = (self.obs.dim(), self.goal.dim());
+        let n = obs.len() / od;
+        assert_eq!(goals.len(), n * gd, "one goal per observation");
+        let mut x = Vec::with_capacity(n * (od + gd));
+        for i in 0..n {
+            self.push_row(&obs[i * od..(i + 1) * od], &goals[i * gd..(i + 1) * gd], &mut x);
+        }
+        x
+    }
+
     /// Appends the normalised `obs ++ goal` row to `out`.
     pub fn push_row(&self, obs: &[f32], goal: &[f32], out: &mut Vec<f32>) {
         let (o, g) = (self.obs.dim(), self.goal.dim());
@@ -105,9 +117,7 @@ mod tests {
 
     #[test]
     fn statistics_match_a_direct_computation() {
-        let rows: Vec<f32> = (0..300)
-            .map(|i| ((i * 37 % 101) as f32) * 0.1 - 3.0)
-            .collect();
+        let rows: Vec<f32> = (0..300).map(|i| ((i * 37 % 101) as f32) * 0.1 - 3.0).collect();
         let mut n = Normalizer::new(3);
         n.update(&rows[..150]);
         n.update(&rows[150..]);

@@ -45,17 +45,59 @@ pub struct PolicyMeta {
     pub has_critic: bool,
 }
 
-/// A policy as saved: actor, optional critic, input statistics.
+/// The networks an actor needs to act (and, with a critic, to score candidates).
+#[derive(Clone, Debug)]
+pub struct Policy {
+    /// The deterministic actor.
+    pub actor: Mlp,
+    /// The critic, if any.
+    pub critic: Option<Mlp>,
+    /// Input normaliser.
+    pub norm: InputNormalizer,
+}
+
+/// A policy as saved: metadata and networks.
 #[derive(Clone, Debug)]
 pub struct SavedPolicy {
     /// Metadata.
     pub meta: PolicyMeta,
-    /// The deterministic actor.
-    pub actor: Mlp,
-    /// The critic, if saved.
-    pub critic: Option<Mlp>,
-    /// Input normaliser.
-    pub norm: InputNormalizer,
+    /// The networks.
+    pub policy: Policy,
+}
+
+impl Policy {
+    /// Observation width.
+    pub fn obs_dim(&self) -> usize {
+        self.norm.obs.dim()
+    }
+
+    /// Goal width.
+    pub fn goal_dim(&self) -> usize {
+        self.norm.goal.dim()
+    }
+
+    /// Normalised network inputs (obs ++ goal) for rows of raw observations and goals.
+    pub fn inputs(&self, obs: &[f32], goals: &[f32]) -> Result<candle_core::Tensor> {
+        let x = self.norm.normalize_batch(obs, goals);
+        let cols = self.norm.input_dim();
+        from_vec(x, &[obs.len() / self.obs_dim(), cols])
+    }
+
+    /// Deterministic actions for rows of raw observations and goals, row-major.
+    pub fn act(&self, obs: &[f32], goals: &[f32]) -> Result<Vec<f32>> {
+        let y = self.actor.forward(&self.inputs(obs, goals)?)?;
+        Ok(y.flatten_all()?.to_vec1()?)
+    }
+
+    /// Critic values `Q(o, g, a)`, one per row; `None` without a critic.
+    pub fn q_values(&self, obs: &[f32], goals: &[f32], actions: &[f32]) -> Result<Option<Vec<f32>>> {
+        let Some(critic) = &self.critic else { return Ok(None) };
+        let x = self.inputs(obs, goals)?;
+        let n = x.dims()[0];
+        let a = from_vec(actions.to_vec(), &[n, actions.len() / n.max(1)])?;
+        let q = critic.forward(&candle_core::Tensor::cat(&[&x, &a], 1)?)?;
+        Ok(Some(q.flatten_all()?.to_vec1()?))
+    }
 }
 
 struct Raw {
@@ -122,8 +164,8 @@ impl SavedPolicy {
     pub fn save(&self, dir: &Path) -> Result<()> {
         std::fs::create_dir_all(dir).map_err(io(dir))?;
         let mut raws: Vec<(String, Raw)> = Vec::new();
-        let mut nets = vec![("actor", &self.actor)];
-        if let Some(c) = &self.critic {
+        let mut nets = vec![("actor", &self.policy.actor)];
+        if let Some(c) = &self.policy.critic {
             nets.push(("critic", c));
         }
         for (prefix, net) in nets {
@@ -131,7 +173,7 @@ impl SavedPolicy {
                 raws.push((name, with_f32(&t, |d| f32_raw(d, t.dims().to_vec()))?));
             }
         }
-        for (part, n) in [("obs", &self.norm.obs), ("goal", &self.norm.goal)] {
+        for (part, n) in [("obs", &self.policy.norm.obs), ("goal", &self.policy.norm.goal)] {
             let d = n.dim();
             raws.push((format!("norm.{part}.mean"), f32_raw(&n.mean, vec![d])));
             raws.push((format!("norm.{part}.std"), f32_raw(&n.std, vec![d])));
@@ -163,21 +205,16 @@ impl SavedPolicy {
                 ),
             ));
         }
-        let meta: PolicyMeta =
-            serde_json::from_str(&text).map_err(|e| bad(&meta_path, e.to_string()))?;
+        let meta: PolicyMeta = serde_json::from_str(&text).map_err(|e| bad(&meta_path, e.to_string()))?;
         let path: PathBuf = dir.join(WEIGHTS_FILE);
         let bytes = std::fs::read(&path).map_err(io(&path))?;
-        let st = SafeTensors::deserialize(&bytes)
-            .map_err(|e| bad(&path, format!("not a safetensors file: {e}")))?;
+        let st = SafeTensors::deserialize(&bytes).map_err(|e| bad(&path, format!("not a safetensors file: {e}")))?;
         let f32s = |name: &str| -> Result<(Vec<f32>, Vec<usize>)> {
             let t = st
                 .tensor(name)
                 .map_err(|_| bad(&path, format!("missing tensor `{name}`")))?;
             if t.dtype() != Dtype::F32 {
-                return Err(bad(
-                    &path,
-                    format!("tensor `{name}` is {:?}, expected F32", t.dtype()),
-                ));
+                return Err(bad(&path, format!("tensor `{name}` is {:?}, expected F32", t.dtype())));
             }
             let v = t
                 .data()
@@ -191,10 +228,7 @@ impl SavedPolicy {
                 .tensor(name)
                 .map_err(|_| bad(&path, format!("missing tensor `{name}`")))?;
             if t.dtype() != Dtype::F64 {
-                return Err(bad(
-                    &path,
-                    format!("tensor `{name}` is {:?}, expected F64", t.dtype()),
-                ));
+                return Err(bad(&path, format!("tensor `{name}` is {:?}, expected F64", t.dtype())));
             }
             Ok(t.data()
                 .chunks_exact(8)
@@ -210,10 +244,7 @@ impl SavedPolicy {
                 if ws != [s[0], s[1]] || bs != [s[1]] {
                     return Err(bad(
                         &path,
-                        format!(
-                            "{prefix} layer {i} has shape {ws:?}, metadata says {:?}",
-                            [s[0], s[1]]
-                        ),
+                        format!("{prefix} layer {i} has shape {ws:?}, metadata says {:?}", [s[0], s[1]]),
                     ));
                 }
                 layers.push(Layer {
@@ -241,18 +272,12 @@ impl SavedPolicy {
                 std: f32s(&format!("norm.{part}.std"))?.0,
                 sum: f64s(&format!("norm.{part}.sum"))?,
                 sumsq: f64s(&format!("norm.{part}.sumsq"))?,
-                count: f64s(&format!("norm.{part}.count"))?
-                    .first()
-                    .copied()
-                    .unwrap_or(0.0),
+                count: f64s(&format!("norm.{part}.count"))?.first().copied().unwrap_or(0.0),
             };
             if n.dim() != dim || n.mean.len() != dim || n.std.len() != dim {
                 return Err(bad(
                     &path,
-                    format!(
-                        "normaliser `{part}` has width {}, metadata says {dim}",
-                        n.dim()
-                    ),
+                    format!("normaliser `{part}` has width {}, metadata says {dim}", n.dim()),
                 ));
             }
             Ok(n)
@@ -263,27 +288,8 @@ impl SavedPolicy {
         };
         Ok(SavedPolicy {
             meta,
-            actor,
-            critic,
-            norm,
+            policy: Policy { actor, critic, norm },
         })
-    }
-
-    /// Deterministic actions for a batch of raw (unnormalised) observations and goals.
-    pub fn act(&self, obs: &[f32], goals: &[f32]) -> Result<Vec<f32>> {
-        let (od, gd) = (self.meta.obs_dim, self.meta.goal_dim);
-        let n = obs.len() / od;
-        assert_eq!(goals.len(), n * gd, "one goal per observation");
-        let mut x = Vec::with_capacity(n * (od + gd));
-        for i in 0..n {
-            self.norm.push_row(
-                &obs[i * od..(i + 1) * od],
-                &goals[i * gd..(i + 1) * gd],
-                &mut x,
-            );
-        }
-        let y = self.actor.forward(&from_vec(x, &[n, od + gd])?)?;
-        Ok(y.flatten_all()?.to_vec1()?)
     }
 }
 
@@ -308,9 +314,11 @@ mod tests {
                 hidden: vec![8, 8],
                 has_critic: true,
             },
-            actor: Mlp::new(&[5, 8, 8, 4], Activation::Tanh, &mut rng).unwrap(),
-            critic: Some(Mlp::new(&[9, 8, 8, 1], Activation::Linear, &mut rng).unwrap()),
-            norm,
+            policy: Policy {
+                actor: Mlp::new(&[5, 8, 8, 4], Activation::Tanh, &mut rng).unwrap(),
+                critic: Some(Mlp::new(&[9, 8, 8, 1], Activation::Linear, &mut rng).unwrap()),
+                norm,
+            },
         }
     }
 
@@ -321,8 +329,13 @@ mod tests {
         p.save(&dir).unwrap();
         let q = SavedPolicy::load(&dir).unwrap();
         let (obs, goals) = ([0.3, -2.0, 7.0, 1.0, 1.0, 1.0], [0.5, 0.2, -0.4, 9.0]);
-        assert_eq!(p.act(&obs, &goals).unwrap(), q.act(&obs, &goals).unwrap());
-        assert_eq!(p.norm, q.norm);
+        assert_eq!(p.policy.act(&obs, &goals).unwrap(), q.policy.act(&obs, &goals).unwrap());
+        let acts = [0.1; 8];
+        assert_eq!(
+            p.policy.q_values(&obs, &goals, &acts).unwrap(),
+            q.policy.q_values(&obs, &goals, &acts).unwrap()
+        );
+        assert_eq!(p.policy.norm, q.policy.norm);
         assert_eq!(q.meta, p.meta);
         std::fs::remove_dir_all(dir).unwrap();
     }

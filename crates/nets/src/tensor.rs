@@ -7,11 +7,7 @@ use crate::Result;
 
 /// Calls `f` with the tensor's data as one contiguous f32 slice.
 pub(crate) fn with_f32<R>(t: &Tensor, f: impl FnOnce(&[f32]) -> R) -> Result<R> {
-    let t = if t.is_contiguous() {
-        t.clone()
-    } else {
-        t.contiguous()?
-    };
+    let t = if t.is_contiguous() { t.clone() } else { t.contiguous()? };
     let (storage, layout) = t.storage_and_layout();
     let Storage::Cpu(cpu) = &*storage else {
         return Err(candle_core::Error::Msg("qmp-nets runs on the CPU device only".into()).into());

@@ -51,9 +51,7 @@ pub struct Step {
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum SimError {
     /// The action has NaN or infinite entries.
-    #[error(
-        "action {0:?} has a non-finite entry; actions must be finite numbers (they are clipped to [-1, 1])"
-    )]
+    #[error("action {0:?} has a non-finite entry; actions must be finite numbers (they are clipped to [-1, 1])")]
     NonFiniteAction(Vec<f32>),
     /// The action does not have 4 entries.
     #[error("action has {0} entries; every task takes 4 (dx, dy, dz, fingers)")]
@@ -94,10 +92,7 @@ impl Episode {
         let b = &self.world.bodies;
         let y = |h: RigidBodyHandle| b[h].translation().y;
         let palm = y(self.bodies.palm);
-        [
-            y(self.bodies.finger_left) - palm,
-            palm - y(self.bodies.finger_right),
-        ]
+        [y(self.bodies.finger_left) - palm, palm - y(self.bodies.finger_right)]
     }
 }
 
@@ -137,11 +132,7 @@ impl FetchEnv {
             .has_block()
             .then(|| sampling::block_start(self.task, &mut rng));
         let goal = sampling::goal(self.task, &mut rng);
-        let finger_q = if self.task.fingers_locked() {
-            0.0
-        } else {
-            FINGER_TRAVEL
-        };
+        let finger_q = if self.task.fingers_locked() { 0.0 } else { FINGER_TRAVEL };
         let (world, bodies) = scene::build(self.task, start, finger_q, block);
         self.episode = Some(Episode {
             world,
@@ -207,8 +198,7 @@ impl FetchEnv {
         };
         for &h in &ep.bodies.finger_joints {
             if let Some(j) = ep.world.impulse_joints.get_mut(h, true) {
-                j.data
-                    .set_motor_velocity(JointAxis::LinX, finger_vel, 1.0e4);
+                j.data.set_motor_velocity(JointAxis::LinX, finger_vel, 1.0e4);
             }
         }
 
@@ -250,10 +240,7 @@ impl FetchEnv {
         let grip = ep.grip();
         let grip_vel = grip - ep.prev_grip;
         let fingers = ep.fingers();
-        let finger_vel = [
-            fingers[0] - ep.prev_fingers[0],
-            fingers[1] - ep.prev_fingers[1],
-        ];
+        let finger_vel = [fingers[0] - ep.prev_fingers[0], fingers[1] - ep.prev_fingers[1]];
         let mut o = Vec::with_capacity(self.spec.obs_dim);
         o.extend_from_slice(&grip.to_array());
         let achieved = match ep.bodies.block {
@@ -383,22 +370,13 @@ mod tests {
             assert!(matches!(env.step(&bad), Err(SimError::NonFiniteAction(_))));
         }
         assert_eq!(env.step(&[0.0; 3]), Err(SimError::WrongActionLength(3)));
-        assert_eq!(
-            (bits(&env.observe()), env.snapshot(), env.elapsed()),
-            before
-        );
-        assert_eq!(
-            FetchEnv::new(Task::Push).step(&[0.0; 4]),
-            Err(SimError::NotReset)
-        );
+        assert_eq!((bits(&env.observe()), env.snapshot(), env.elapsed()), before);
+        assert_eq!(FetchEnv::new(Task::Push).step(&[0.0; 4]), Err(SimError::NotReset));
     }
 
     #[test]
     fn out_of_range_actions_are_clipped() {
-        let (mut a, mut b) = (
-            FetchEnv::new(Task::PickAndPlace),
-            FetchEnv::new(Task::PickAndPlace),
-        );
+        let (mut a, mut b) = (FetchEnv::new(Task::PickAndPlace), FetchEnv::new(Task::PickAndPlace));
         a.reset(5);
         b.reset(5);
         let sa = a.step(&[7.0, -3.0, 1.5, -9.0]).unwrap();

@@ -91,11 +91,7 @@ fn push(o: &[f32], goal: [f32; 3]) -> [f32; 4] {
     let along = rel[0] * d[0] + rel[1] * d[1];
     let across = -rel[0] * d[1] + rel[1] * d[0];
     let standoff = BLOCK_HALF_SIZE + 0.025;
-    let behind = [
-        block[0] - d[0] * standoff,
-        block[1] - d[1] * standoff,
-        PUSH_Z,
-    ];
+    let behind = [block[0] - d[0] * standoff, block[1] - d[1] * standoff, PUSH_Z];
     let aligned = across.abs() < 0.012 && along < -0.02 && along > -0.07;
     if aligned && grip[2] < PUSH_Z + 0.01 {
         // Push along the goal line, slowing near the goal so the block does
@@ -106,12 +102,7 @@ fn push(o: &[f32], goal: [f32; 3]) -> [f32; 4] {
         let speed = (dist / ACTION_SCALE * 0.6).clamp(0.1, 0.5);
         let steer = (-across / ACTION_SCALE).clamp(-0.3, 0.3);
         let dz = ((PUSH_Z - grip[2]) / ACTION_SCALE).clamp(-1.0, 1.0);
-        return [
-            d[0] * speed - d[1] * steer,
-            d[1] * speed + d[0] * steer,
-            dz,
-            0.0,
-        ];
+        return [d[0] * speed - d[1] * steer, d[1] * speed + d[0] * steer, dz, 0.0];
     }
     let clear_z = BLOCK_REST_Z + BLOCK_HALF_SIZE + 0.04;
     if norm_xy(sub(grip, behind)) > 0.012 {
@@ -129,10 +120,7 @@ fn grasped(o: &[f32]) -> bool {
     let rel = sub(v3(o, idx::BLOCK), v3(o, idx::GRIP));
     let width = o[idx::FINGERS] + o[idx::FINGERS + 1];
     let block_w = 2.0 * BLOCK_HALF_SIZE;
-    width < block_w + 0.015
-        && width > block_w - 0.01
-        && norm_xy(rel) < 0.015
-        && rel[2].abs() < 0.015
+    width < block_w + 0.015 && width > block_w - 0.01 && norm_xy(rel) < 0.015 && rel[2].abs() < 0.015
 }
 
 /// Whether the fingers are still closing (the squeeze has not built up yet).
@@ -305,9 +293,7 @@ mod tests {
         for s in 0..100 {
             if env.reset(s).desired_goal[2] > BLOCK_REST_Z + 0.1 {
                 air += 1;
-                ok += run_episode(&mut env, s, |o| expert.act(o), |_| {})
-                    .unwrap()
-                    .success as usize;
+                ok += run_episode(&mut env, s, |o| expert.act(o), |_| {}).unwrap().success as usize;
             }
         }
         assert!(air > 20 && ok as f32 >= 0.95 * air as f32, "{ok}/{air}");
@@ -333,18 +319,11 @@ mod tests {
             obs = env.step(&move_to(s.grip, lift_to, -1.0)).unwrap().obs;
             let s = env.snapshot().unwrap();
             let b = s.block.unwrap();
-            let gap = ((b[0] - s.grip[0]).powi(2)
-                + (b[1] - s.grip[1]).powi(2)
-                + (b[2] - s.grip[2]).powi(2))
-            .sqrt();
+            let gap = ((b[0] - s.grip[0]).powi(2) + (b[1] - s.grip[1]).powi(2) + (b[2] - s.grip[2]).powi(2)).sqrt();
             worst = worst.max(gap);
         }
         let s = env.snapshot().unwrap();
-        assert!(
-            (s.grip[2] - lift_to[2]).abs() < 0.005,
-            "lifted to {:?}",
-            s.grip
-        );
+        assert!((s.grip[2] - lift_to[2]).abs() < 0.005, "lifted to {:?}", s.grip);
         eprintln!("held block: at most {worst:.4} m from the grip over 50 steps");
         assert!(worst <= 0.01, "block drifted {worst} m from the grip");
         for _ in 0..15 {

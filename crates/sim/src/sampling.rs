@@ -18,11 +18,7 @@ pub fn block_start<R: Rng>(task: Task, rng: &mut R) -> [f32; 3] {
                 return [g[0] + dx, g[1] + dy, BLOCK_REST_Z];
             }
         },
-        _ => [
-            g[0] + uniform(rng, 0.06),
-            g[1] + uniform(rng, 0.06),
-            BLOCK_REST_Z,
-        ],
+        _ => [g[0] + uniform(rng, 0.06), g[1] + uniform(rng, 0.06), BLOCK_REST_Z],
     }
 }
 
@@ -35,11 +31,7 @@ pub fn goal<R: Rng>(task: Task, rng: &mut R) -> [f32; 3] {
             g[1] + uniform(rng, 0.15),
             g[2] + uniform(rng, 0.15),
         ],
-        Task::Push => [
-            g[0] + uniform(rng, 0.15),
-            g[1] + uniform(rng, 0.15),
-            BLOCK_REST_Z,
-        ],
+        Task::Push => [g[0] + uniform(rng, 0.15), g[1] + uniform(rng, 0.15), BLOCK_REST_Z],
         Task::PickAndPlace => {
             let (x, y) = (g[0] + uniform(rng, 0.15), g[1] + uniform(rng, 0.15));
             let lift = if rng.random_bool(0.5) {
@@ -49,11 +41,7 @@ pub fn goal<R: Rng>(task: Task, rng: &mut R) -> [f32; 3] {
             };
             [x, y, BLOCK_REST_Z + lift]
         }
-        Task::PickObstacle => [
-            1.3 + uniform(rng, 0.2),
-            0.55 + uniform(rng, 0.1),
-            FLOOR_GOAL_Z,
-        ],
+        Task::PickObstacle => [1.3 + uniform(rng, 0.2), 0.55 + uniform(rng, 0.1), FLOOR_GOAL_Z],
         Task::PickAndThrow => {
             let i = rng.random_range(0..BIN_CENTRES_X.len() * BIN_CENTRES_Y.len());
             [BIN_CENTRES_X[i % 2], BIN_CENTRES_Y[i / 2], FLOOR_GOAL_Z]
@@ -88,9 +76,7 @@ mod tests {
                         assert_eq!(goal[2], FLOOR_GOAL_Z);
                     }
                     Task::PickAndThrow => {
-                        assert!(
-                            BIN_CENTRES_X.contains(&goal[0]) && BIN_CENTRES_Y.contains(&goal[1])
-                        );
+                        assert!(BIN_CENTRES_X.contains(&goal[0]) && BIN_CENTRES_Y.contains(&goal[1]));
                     }
                 }
                 if task.has_block() {
@@ -98,11 +84,7 @@ mod tests {
                     let (dx, dy) = (b[0] - g[0], b[1] - g[1]);
                     assert_eq!(b[2], BLOCK_REST_Z);
                     if matches!(task, Task::Push | Task::PickAndPlace) {
-                        assert!(
-                            (dx * dx + dy * dy).sqrt() >= 0.1
-                                && dx.abs() <= 0.15
-                                && dy.abs() <= 0.15
-                        );
+                        assert!((dx * dx + dy * dy).sqrt() >= 0.1 && dx.abs() <= 0.15 && dy.abs() <= 0.15);
                     } else {
                         assert!(dx.abs() <= 0.06 && dy.abs() <= 0.06);
                     }

@@ -43,11 +43,7 @@ pub struct FixedBox {
 pub fn fixed_boxes(task: Task) -> Vec<FixedBox> {
     let table_thickness = 0.2;
     let mut boxes = vec![FixedBox {
-        centre: [
-            TABLE_CENTRE[0],
-            TABLE_CENTRE[1],
-            TABLE_TOP_Z - table_thickness,
-        ],
+        centre: [TABLE_CENTRE[0], TABLE_CENTRE[1], TABLE_TOP_Z - table_thickness],
         half: [TABLE_HALF[0], TABLE_HALF[1], table_thickness],
     }];
     match task {
@@ -57,11 +53,7 @@ pub fn fixed_boxes(task: Task) -> Vec<FixedBox> {
         }),
         Task::PickAndThrow => {
             boxes.push(FixedBox {
-                centre: [
-                    THROW_TABLE_EXT[0],
-                    TABLE_CENTRE[1],
-                    TABLE_TOP_Z - table_thickness,
-                ],
+                centre: [THROW_TABLE_EXT[0], TABLE_CENTRE[1], TABLE_TOP_Z - table_thickness],
                 half: [THROW_TABLE_EXT[1], TABLE_HALF[1], table_thickness],
             });
             let (t, h) = (0.005, BIN_WALL_HEIGHT / 2.0);
@@ -130,12 +122,7 @@ fn integration_parameters() -> IntegrationParameters {
 }
 
 /// Builds the world with the gripper at `grip` (fingers at `finger_q`) and the block at `block`.
-pub fn build(
-    task: Task,
-    grip: [f32; 3],
-    finger_q: f32,
-    block: Option<[f32; 3]>,
-) -> (PhysicsWorld, Bodies) {
+pub fn build(task: Task, grip: [f32; 3], finger_q: f32, block: Option<[f32; 3]>) -> (PhysicsWorld, Bodies) {
     let mut world = PhysicsWorld {
         gravity: Vector::new(0.0, 0.0, -9.81),
         integration_parameters: integration_parameters(),
@@ -143,8 +130,7 @@ pub fn build(
     };
 
     let world_groups = InteractionGroups::new(WORLD_GROUP, Group::ALL, InteractionTestMode::And);
-    let gripper_groups =
-        InteractionGroups::new(GRIPPER_GROUP, WORLD_GROUP, InteractionTestMode::And);
+    let gripper_groups = InteractionGroups::new(GRIPPER_GROUP, WORLD_GROUP, InteractionTestMode::And);
 
     for b in fixed_boxes(task) {
         world.insert(
@@ -193,11 +179,7 @@ pub fn build(
                 .friction_combine_rule(CoefficientCombineRule::Max)
                 .collision_groups(gripper_groups),
         );
-        let limit = if task.fingers_locked() {
-            0.0
-        } else {
-            FINGER_TRAVEL
-        };
+        let limit = if task.fingers_locked() { 0.0 } else { FINGER_TRAVEL };
         let joint = PrismaticJointBuilder::new(Vector::new(0.0, side, 0.0))
             .limits([0.0, limit])
             .motor_velocity(0.0, 1.0e4)
@@ -241,14 +223,8 @@ mod tests {
             }
             let penetration = TABLE_TOP_Z - lowest;
             eprintln!("{task}: gripper {penetration:+.4} m into the table");
-            assert!(
-                penetration <= 0.005,
-                "{task}: {penetration} m into the table"
-            );
-            assert!(
-                penetration > -0.01,
-                "{task}: never reached the table ({lowest})"
-            );
+            assert!(penetration <= 0.005, "{task}: {penetration} m into the table");
+            assert!(penetration > -0.01, "{task}: never reached the table ({lowest})");
         }
     }
 
@@ -279,12 +255,7 @@ mod tests {
 
     #[test]
     fn resting_block_stays_put() {
-        for task in [
-            Task::Push,
-            Task::PickAndPlace,
-            Task::PickObstacle,
-            Task::PickAndThrow,
-        ] {
+        for task in [Task::Push, Task::PickAndPlace, Task::PickObstacle, Task::PickAndThrow] {
             let mut env = FetchEnv::new(task);
             let start = env.reset(4).achieved_goal;
             // PickObstacle and PickAndThrow start the gripper above the block: lift it off.
@@ -306,11 +277,7 @@ mod tests {
             env.step(&[1.0, 0.0, 0.2, 0.0]).unwrap();
         }
         let s = env.snapshot().unwrap();
-        assert!(
-            s.grip[0] + PALM_HALF[0] < BIN_WALLS_X[0],
-            "gripper at {:?}",
-            s.grip
-        );
+        assert!(s.grip[0] + PALM_HALF[0] < BIN_WALLS_X[0], "gripper at {:?}", s.grip);
     }
 
     #[test]
@@ -320,10 +287,7 @@ mod tests {
         // Two table parts plus 3 + 5 bin walls.
         let throw = fixed_boxes(Task::PickAndThrow);
         assert_eq!(throw.len(), 10);
-        let far = throw
-            .iter()
-            .map(|b| b.centre[0] + b.half[0])
-            .fold(0.0, f32::max);
+        let far = throw.iter().map(|b| b.centre[0] + b.half[0]).fold(0.0, f32::max);
         assert!((far - 1.90).abs() < 0.006, "table ends at {far}");
     }
 }

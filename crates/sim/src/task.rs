@@ -117,6 +117,23 @@ impl Task {
         }
     }
 
+    /// Names and widths of the observation's fields, in order (SPEC section 2).
+    pub fn observation_fields(self) -> &'static [(&'static str, usize)] {
+        const BLOCK: &[(&str, usize)] = &[
+            ("grip_pos", 3),
+            ("block_pos", 3),
+            ("block_rel_pos", 3),
+            ("finger_pos", 2),
+            ("block_rot", 3),
+            ("block_velp", 3),
+            ("block_velr", 3),
+            ("grip_velp", 3),
+            ("finger_vel", 2),
+        ];
+        const REACH: &[(&str, usize)] = &[("grip_pos", 3), ("finger_pos", 2), ("grip_velp", 3), ("finger_vel", 2)];
+        if self.has_block() { BLOCK } else { REACH }
+    }
+
     /// Whether the task has a block (all but Reach).
     pub fn has_block(self) -> bool {
         self != Task::Reach
@@ -163,9 +180,7 @@ impl fmt::Display for Task {
 
 /// Error for an unknown task name.
 #[derive(Debug, thiserror::Error)]
-#[error(
-    "unknown task `{0}`: expected one of reach, push, pick-and-place, pick-obstacle, pick-and-throw"
-)]
+#[error("unknown task `{0}`: expected one of reach, push, pick-and-place, pick-obstacle, pick-and-throw")]
 pub struct UnknownTask(pub String);
 
 impl FromStr for Task {
@@ -189,6 +204,14 @@ mod tests {
             assert_eq!(t.name().parse::<Task>().unwrap(), t);
         }
         assert!("pick".parse::<Task>().is_err());
+    }
+
+    #[test]
+    fn observation_fields_add_up() {
+        for t in Task::ALL {
+            let total: usize = t.observation_fields().iter().map(|f| f.1).sum();
+            assert_eq!(total, t.spec().obs_dim, "{t}");
+        }
     }
 
     #[test]

@@ -39,11 +39,7 @@ impl VecEnv {
     /// Resets every environment, the i-th with `seeds[i]`.
     pub fn reset_all(&mut self, seeds: &[u64]) -> Vec<GoalObs> {
         assert_eq!(seeds.len(), self.envs.len(), "one seed per environment");
-        self.envs
-            .iter_mut()
-            .zip(seeds)
-            .map(|(e, &s)| e.reset(s))
-            .collect()
+        self.envs.iter_mut().zip(seeds).map(|(e, &s)| e.reset(s)).collect()
     }
 
     /// Steps every environment with its action. All actions are checked
@@ -53,11 +49,7 @@ impl VecEnv {
         if let Some(a) = actions.iter().find(|a| a.iter().any(|x| !x.is_finite())) {
             return Err(SimError::NonFiniteAction(a.to_vec()));
         }
-        self.envs
-            .iter_mut()
-            .zip(actions)
-            .map(|(e, a)| e.step(a))
-            .collect()
+        self.envs.iter_mut().zip(actions).map(|(e, a)| e.step(a)).collect()
     }
 
     /// The environments, for reading state.
@@ -75,11 +67,7 @@ mod tests {
         let mut batch = VecEnv::new(Task::Push, 3);
         let seeds = [1, 2, 3];
         let first = batch.reset_all(&seeds);
-        let actions = [
-            [0.5, 0.0, -0.2, 0.0],
-            [-0.3, 0.4, 0.0, 0.0],
-            [0.0, 0.0, 1.0, 0.0],
-        ];
+        let actions = [[0.5, 0.0, -0.2, 0.0], [-0.3, 0.4, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]];
         let steps = batch.step(&actions).unwrap();
         for i in 0..3 {
             let mut env = FetchEnv::new(Task::Push);

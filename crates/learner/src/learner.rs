@@ -1,0 +1,104 @@
+//! The learner role: takes finished episodes, keeps replay, trains.
+
+use qmp_proto::Episode;
+use qmp_sim::{TaskSpec, compute_reward};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use crate::config::Config;
+use crate::ddpg::{Ddpg, UpdateStats};
+use crate::replay::{ReplayBuffer, ReplayError};
+
+/// Errors of the learner.
+#[derive(Debug, thiserror::Error)]
+pub enum LearnError {
+    /// The networks failed.
+    #[error(transparent)]
+    Net(#[from] qmp_nets::NetError),
+    /// An episode did not fit the buffer.
+    #[error(transparent)]
+    Replay(#[from] ReplayError),
+}
+
+/// Replay, agent and the sampling RNG.
+pub struct Learner {
+    /// The agent being trained.
+    pub agent: Ddpg,
+    /// Experience.
+    pub replay: ReplayBuffer,
+    /// Hyperparameters.
+    pub config: Config,
+    /// The task's dimensions and threshold.
+    pub spec: TaskSpec,
+    /// Sampling randomness.
+    pub rng: ChaCha8Rng,
+}
+
+impl Learner {
+    /// A fresh learner for `spec`.
+    pub fn new(spec: TaskSpec, config: Config, seed: u64) -> Result<Self, LearnError> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let agent = Ddpg::new(spec.obs_dim, spec.goal_dim, spec.action_dim, &config, &mut rng)?;
+        let replay = ReplayBuffer::new(
+            spec.obs_dim,
+            spec.goal_dim,
+            spec.action_dim,
+            spec.episode_len,
+            config.buffer_episodes,
+        );
+        Ok(Learner {
+            agent,
+            replay,
+            config,
+            spec,
+            rng,
+        })
+    }
+
+    /// The task's reward, as HER recomputes it on relabelled goals.
+    fn reward(threshold: f32) -> impl Fn(&[f32], &[f32]) -> f32 {
+        move |a: &[f32], g: &[f32]| compute_reward(&[a[0], a[1], a[2]], &[g[0], g[1], g[2]], threshold)
+    }
+
+    /// Stores an episode and updates the input statistics from relabelled
+    /// transitions of it (as the reference does after every stored episode).
+    pub fn store(&mut self, ep: &Episode) -> Result<(), LearnError> {
+        let slot = self.replay.store(ep, self.config.energy_clip)?;
+        let sample = self.replay.sample_episode(
+            slot,
+            self.spec.episode_len,
+            self.config.relabel_prob,
+            Self::reward(self.spec.threshold),
+            &mut self.rng,
+        );
+        self.agent.norm.obs.update(&sample.obs);
+        self.agent.norm.goal.update(&sample.goals);
+        Ok(())
+    }
+
+    /// `batches_per_episode` updates, then one target update; mean statistics.
+    pub fn train(&mut self) -> Result<UpdateStats, LearnError> {
+        let n = self.config.batches_per_episode;
+        let mut sum = UpdateStats::default();
+        for _ in 0..n {
+            let batch = self.replay.sample(
+                self.config.batch_size,
+                self.config.relabel_prob,
+                self.config.prioritization,
+                Self::reward(self.spec.threshold),
+                &mut self.rng,
+            );
+            let s = self.agent.update(&batch)?;
+            sum.q_loss += s.q_loss;
+            sum.pi_loss += s.pi_loss;
+            sum.mean_q += s.mean_q;
+        }
+        self.agent.update_targets()?;
+        let k = n.max(1) as f32;
+        Ok(UpdateStats {
+            q_loss: sum.q_loss / k,
+            pi_loss: sum.pi_loss / k,
+            mean_q: sum.mean_q / k,
+        })
+    }
+}

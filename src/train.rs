@@ -1,0 +1,217 @@
+//! `qmp train`, `qmp eval`, `qmp export-primitive`: CLI glue over `qmp-learner`.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use indicatif::ProgressBar;
+use qmp_actor::{Behaviour, evaluate};
+use qmp_learner::checkpoint::{ProgressRow, TrainState};
+use qmp_learner::trainer::{Observer, Phase, Run, TrainOptions};
+use qmp_learner::{Config, Ddpg};
+use qmp_nets::{FORMAT_VERSION, Policy, PolicyMeta, SavedPolicy};
+use qmp_sim::{Task, VecEnv};
+use rand::SeedableRng;
+
+use crate::plot::{Chart, Series};
+
+/// Training methods.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Method {
+    /// DDPG + HER, the paper's baseline.
+    Her,
+}
+
+/// Progress bar and per-cycle outputs.
+struct CliObserver {
+    bar: ProgressBar,
+    dir: PathBuf,
+    last_success: Option<f64>,
+}
+
+impl Observer for CliObserver {
+    fn episode(&mut self, phase: Phase, done: u64, total: u64) {
+        if done == 1 {
+            self.bar.set_length(total);
+            self.bar.set_position(0);
+            match phase {
+                Phase::Warmup => self.bar.set_prefix("warm-up"),
+                Phase::Cycle(n) => self.bar.set_prefix(format!("cycle {n}")),
+            }
+        }
+        self.bar.set_position(done);
+        if let Some(s) = self.last_success {
+            self.bar.set_message(format!("success {s:.2}"));
+        }
+    }
+
+    fn cycle(&mut self, row: &ProgressRow, state: &TrainState) {
+        self.last_success = Some(row.success_rate);
+        self.bar.println(format!(
+            "cycle {:>4}  success {:.3}  q_loss {:.4}  mean_q {:>7.3}  env_steps {:>8}  {:.1} s",
+            row.cycle, row.success_rate, row.q_loss, row.mean_q, row.env_steps, row.seconds
+        ));
+        if let Err(e) = success_chart(state).write_png(&self.dir.join("success.png")) {
+            self.bar.println(format!("warning: could not draw success.png: {e:#}"));
+        }
+    }
+}
+
+fn success_chart(state: &TrainState) -> Chart {
+    Chart {
+        title: format!("{} ({}): test success", state.task, state.method),
+        x_label: "cycle".into(),
+        y_label: "success rate".into(),
+        series: vec![Series {
+            label: format!("{} seed {}", state.method, state.seed),
+            points: state
+                .progress
+                .iter()
+                .map(|r| (r.cycle as f64, r.success_rate))
+                .collect(),
+            band: Vec::new(),
+        }],
+        y_range: Some((0.0, 1.0)),
+    }
+}
+
+/// Arguments of `qmp train`.
+pub struct TrainArgs {
+    pub task: Option<Task>,
+    pub method: Method,
+    pub config: Option<PathBuf>,
+    pub set: Vec<String>,
+    pub cycles: Option<u64>,
+    pub seed: u64,
+    pub out: Option<PathBuf>,
+    pub resume: Option<PathBuf>,
+}
+
+/// Runs `qmp train`.
+pub fn train(args: TrainArgs) -> Result<()> {
+    let mut run = match &args.resume {
+        Some(dir) => {
+            if args.config.is_some() || !args.set.is_empty() {
+                bail!("--resume continues with the run's own config.toml; --config and --set do not apply");
+            }
+            Run::resume(dir, args.task).with_context(|| format!("cannot resume {}", dir.display()))?
+        }
+        None => {
+            let task = args
+                .task
+                .context("name a task (e.g. `qmp train push`), or continue a run with --resume DIR")?;
+            let config = Config::load(args.config.as_deref(), &args.set)?;
+            let method = match args.method {
+                Method::Her => "her",
+            };
+            let out = args
+                .out
+                .clone()
+                .unwrap_or_else(|| PathBuf::from(format!("runs/{task}-{method}-s{}", args.seed)));
+            let opts = TrainOptions {
+                task,
+                config,
+                cycles: 0,
+                seed: args.seed,
+                out,
+            };
+            Run::start(&opts, method)?
+        }
+    };
+    let target = args.cycles.unwrap_or(if args.resume.is_some() {
+        run.state.cycle.max(1)
+    } else {
+        50
+    });
+    let dir = run.dir().to_path_buf();
+    eprintln!(
+        "training {} with {} into {} (cycles {}..={target})",
+        run.state.task,
+        run.state.method,
+        dir.display(),
+        run.state.cycle + 1
+    );
+    let mut obs = CliObserver {
+        bar: crate::progress(1, "warm-up"),
+        dir: dir.clone(),
+        last_success: None,
+    };
+    run.warmup(&mut obs)?;
+    while run.state.cycle < target {
+        run.cycle(&mut obs)?;
+    }
+    obs.bar.finish_and_clear();
+    let last = run.state.progress.last().map_or(0.0, |r| r.success_rate);
+    println!(
+        "{}",
+        serde_json::json!({
+            "task": run.state.task.name(), "method": run.state.method, "cycles": run.state.cycle,
+            "success_rate": last, "run": dir.display().to_string(),
+        })
+    );
+    Ok(())
+}
+
+/// A policy from a run directory (its checkpoint) or a policy directory (`policy.json`).
+pub fn load_policy(dir: &Path) -> Result<(Task, Policy, String)> {
+    if dir.join(qmp_nets::policy::META_FILE).exists() {
+        let saved = SavedPolicy::load(dir)?;
+        let task: Task = saved.meta.task.parse()?;
+        return Ok((task, saved.policy, format!("policy {}", dir.display())));
+    }
+    let state = TrainState::load(dir, None)
+        .with_context(|| format!("{} is neither a run nor a policy directory", dir.display()))?;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    let spec = state.task.spec();
+    let mut agent = Ddpg::new(spec.obs_dim, spec.goal_dim, spec.action_dim, &state.config, &mut rng)?;
+    state.agent.restore(&mut agent, dir)?;
+    Ok((
+        state.task,
+        agent.policy(),
+        format!("run {} after cycle {}", dir.display(), state.cycle),
+    ))
+}
+
+/// Runs `qmp eval`.
+pub fn eval(dir: &Path, episodes: u64, seed: u64) -> Result<()> {
+    anyhow::ensure!(episodes > 0, "--episodes must be at least 1");
+    let (task, policy, what) = load_policy(dir)?;
+    eprintln!("evaluating {what} on {task}, {episodes} episodes");
+    let seeds: Vec<u64> = (0..episodes).map(|i| seed + i).collect();
+    let mut envs = VecEnv::new(task, episodes.min(100) as usize);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let rate = evaluate(&mut envs, &seeds, &Behaviour::Deterministic(&policy), &mut rng)?;
+    println!(
+        "{}",
+        serde_json::json!({"task": task.name(), "episodes": episodes, "success_rate": rate})
+    );
+    Ok(())
+}
+
+/// Runs `qmp export-primitive`.
+pub fn export_primitive(dir: &Path, out: &Path) -> Result<()> {
+    let state = TrainState::load(dir, None).with_context(|| format!("{} is not a run directory", dir.display()))?;
+    let (task, policy, _) = load_policy(dir)?;
+    let spec = task.spec();
+    let meta = PolicyMeta {
+        format_version: FORMAT_VERSION,
+        task: task.name().to_string(),
+        obs_fields: task
+            .observation_fields()
+            .iter()
+            .map(|(n, w)| (n.to_string(), *w))
+            .collect(),
+        obs_dim: spec.obs_dim,
+        goal_dim: spec.goal_dim,
+        action_dim: spec.action_dim,
+        hidden: state.config.hidden.clone(),
+        has_critic: true,
+    };
+    SavedPolicy { meta, policy }.save(out)?;
+    eprintln!(
+        "exported {} (cycle {}) to {}",
+        dir.display(),
+        state.cycle,
+        out.display()
+    );
+    Ok(())
+}

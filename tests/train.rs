@@ -1,0 +1,170 @@
+//! Cross-process tests of `qmp train`, `qmp eval`, `qmp export-primitive`:
+//! outputs, resume, and refusals with clear messages.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn qmp(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_qmp"))
+        .args(args)
+        .output()
+        .expect("run qmp")
+}
+
+fn ok(out: &Output) -> String {
+    assert!(
+        out.status.success(),
+        "qmp failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+fn err(out: &Output) -> String {
+    assert!(!out.status.success(), "qmp should have failed");
+    let e = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(!e.contains("panicked"), "panic instead of an error: {e}");
+    e
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("qmp-train-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+/// A tiny but complete protocol: 2 warm-up episodes, 3 episodes a cycle.
+const SMALL: [&str; 12] = [
+    "--set",
+    "warmup_steps=100",
+    "--set",
+    "episodes_per_cycle=3",
+    "--set",
+    "batches_per_episode=2",
+    "--set",
+    "test_episodes=4",
+    "--set",
+    "hidden=[32, 32]",
+    "--set",
+    "batch_size=16",
+];
+
+fn train(task: &str, dir: &Path, cycles: &str) -> Output {
+    let mut args = vec!["train", task, "--cycles", cycles, "--out", dir.to_str().unwrap()];
+    args.extend(SMALL);
+    qmp(&args)
+}
+
+#[test]
+fn train_writes_outputs_and_resume_continues_the_numbering() {
+    let dir = tmp("resume");
+    let line = ok(&train("reach", &dir, "2"));
+    assert!(line.contains("\"cycles\":2"), "{line}");
+    for f in [
+        "progress.csv",
+        "success.png",
+        "config.toml",
+        "checkpoint.bin",
+        "episodes.bin",
+    ] {
+        assert!(dir.join(f).exists(), "missing {f}");
+    }
+    let config = std::fs::read_to_string(dir.join("config.toml")).unwrap();
+    assert!(
+        config.contains("batch_size = 16") && config.contains("gamma = 0.98"),
+        "resolved config: {config}"
+    );
+
+    ok(&qmp(&["train", "--resume", dir.to_str().unwrap(), "--cycles", "3"]));
+    let csv = std::fs::read_to_string(dir.join("progress.csv")).unwrap();
+    let cycles: Vec<&str> = csv.lines().skip(1).map(|l| l.split(',').next().unwrap()).collect();
+    assert_eq!(cycles, ["1", "2", "3"]);
+    assert!(csv.starts_with("cycle,episodes,env_steps,success_rate,q_loss,pi_loss,mean_q,seconds"));
+
+    // A run directory is not overwritten by a new run.
+    let e = err(&train("reach", &dir, "1"));
+    assert!(e.contains("already holds a run") && e.contains("--resume"), "{e}");
+    // Nor resumed as another task.
+    let e = err(&qmp(&["train", "push", "--resume", dir.to_str().unwrap()]));
+    assert!(e.contains("trains reach, not push"), "{e}");
+
+    // eval and export-primitive work on the run; the export evaluates the same.
+    let eval_run = ok(&qmp(&["eval", dir.to_str().unwrap(), "--episodes", "5"]));
+    let prim = dir.join("exported");
+    ok(&qmp(&[
+        "export-primitive",
+        dir.to_str().unwrap(),
+        "--out",
+        prim.to_str().unwrap(),
+    ]));
+    assert!(prim.join("policy.safetensors").exists() && prim.join("policy.json").exists());
+    let eval_prim = ok(&qmp(&["eval", prim.to_str().unwrap(), "--episodes", "5"]));
+    assert_eq!(eval_run, eval_prim, "exported policy acts exactly like the run's");
+    assert!(eval_run.contains("\"episodes\":5"), "{eval_run}");
+
+    let gif = dir.join("trained.gif");
+    ok(&qmp(&[
+        "render",
+        "--policy",
+        dir.to_str().unwrap(),
+        "--out",
+        gif.to_str().unwrap(),
+    ]));
+    assert!(std::fs::metadata(&gif).unwrap().len() > 1000);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn checkpoints_of_other_versions_are_refused() {
+    let dir = tmp("version");
+    ok(&train("reach", &dir, "1"));
+    let path = dir.join("checkpoint.bin");
+    let mut bytes = std::fs::read(&path).unwrap();
+    bytes[0] = 99; // the format version is the first field
+    std::fs::write(&path, bytes).unwrap();
+    let e = err(&qmp(&["train", "--resume", dir.to_str().unwrap()]));
+    assert!(e.contains("format version 99"), "{e}");
+    let e = err(&qmp(&["eval", dir.to_str().unwrap()]));
+    assert!(e.contains("format version 99"), "{e}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn bad_configs_name_the_key() {
+    let dir = tmp("config");
+    let e = err(&qmp(&[
+        "train",
+        "reach",
+        "--out",
+        dir.to_str().unwrap(),
+        "--set",
+        "gama=0.9",
+    ]));
+    assert!(e.contains("gama"), "{e}");
+    let e = err(&qmp(&[
+        "train",
+        "reach",
+        "--out",
+        dir.to_str().unwrap(),
+        "--set",
+        "gamma=2",
+    ]));
+    assert!(e.contains("`gamma`"), "{e}");
+    let file = std::env::temp_dir().join(format!("qmp-bad-{}.toml", std::process::id()));
+    std::fs::write(&file, "batch_size = \"big\"\n").unwrap();
+    let e = err(&qmp(&[
+        "train",
+        "reach",
+        "--out",
+        dir.to_str().unwrap(),
+        "--config",
+        file.to_str().unwrap(),
+    ]));
+    assert!(e.contains("batch_size"), "{e}");
+    let e = err(&qmp(&["train"]));
+    assert!(e.contains("name a task"), "{e}");
+    let e = err(&qmp(&["eval", "/nonexistent/run"]));
+    assert!(e.contains("/nonexistent/run"), "{e}");
+    let _ = std::fs::remove_file(file);
+    assert!(!dir.join("checkpoint.bin").exists(), "nothing trained on a bad config");
+}
