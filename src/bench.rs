@@ -148,8 +148,11 @@ fn cycle_seconds(task: Task, threads: usize) -> Result<()> {
         cycles: 1,
         seed: 0,
         out: dir.clone(),
+        method: qmp_learner::trainer::Method::Her,
+        primitives_dir: "primitives".into(),
+        primitives: Vec::new(),
     };
-    let mut run = qmp_learner::trainer::Run::start(&opts, "her")?;
+    let mut run = qmp_learner::trainer::Run::start(&opts)?;
     let mut quiet = qmp_learner::trainer::Quiet;
     run.warmup(&mut quiet)?;
     let start = Instant::now();

@@ -65,10 +65,11 @@ enum Command {
     Train {
         /// reach, push, pick-and-place, pick-obstacle or pick-and-throw.
         task: Option<Task>,
-        /// Training method.
-        #[arg(long, value_enum, default_value_t = train::Method::Her)]
-        method: train::Method,
-        /// TOML file of hyperparameters (see `crates/learner/src/config.rs` for every key).
+        /// Training method [default: qmp when the task's config lists primitives, else her].
+        #[arg(long, value_enum)]
+        method: Option<train::Method>,
+        /// TOML file of hyperparameters and QMP set-up, replacing the task's
+        /// shipped configs/<task>.toml (keys: crates/learner/src/config.rs).
         #[arg(long)]
         config: Option<PathBuf>,
         /// Override one hyperparameter, e.g. --set batch_size=64 (repeatable).
@@ -86,6 +87,12 @@ enum Command {
         /// Continue the run in this directory from its last checkpoint.
         #[arg(long, value_name = "DIR", conflicts_with_all = ["out", "seed"])]
         resume: Option<PathBuf>,
+        /// QMP / curriculum: use this primitive (repeatable; default: the task config's list).
+        #[arg(long = "primitive", value_name = "NAME")]
+        primitive: Vec<String>,
+        /// Where primitives live: DIR/<name>/policy.json.
+        #[arg(long, default_value = "primitives")]
+        primitives_dir: PathBuf,
     },
     /// Measure a trained run's or exported policy's deterministic success.
     ///
@@ -156,6 +163,8 @@ fn main() -> Result<()> {
             seed,
             out,
             resume,
+            primitive,
+            primitives_dir,
         } => train::train(train::TrainArgs {
             task,
             method,
@@ -165,6 +174,8 @@ fn main() -> Result<()> {
             seed,
             out,
             resume,
+            primitives: primitive,
+            primitives_dir,
         }),
         Command::Eval { dir, episodes, seed } => train::eval(&dir, episodes, seed),
         Command::ExportPrimitive { dir, out } => train::export_primitive(&dir, &out),

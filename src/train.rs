@@ -19,6 +19,31 @@ use crate::plot::{Chart, Series};
 pub enum Method {
     /// DDPG + HER, the paper's baseline.
     Her,
+    /// QMP-HER: the critic picks among primitive candidates and its own actor.
+    Qmp,
+    /// "PickPlace&HER": a fixed schedule of primitive stages, then HER.
+    Curriculum,
+}
+
+impl From<Method> for qmp_learner::trainer::Method {
+    fn from(m: Method) -> Self {
+        match m {
+            Method::Her => Self::Her,
+            Method::Qmp => Self::Qmp,
+            Method::Curriculum => Self::Curriculum,
+        }
+    }
+}
+
+/// The shipped configuration of a task (`configs/<task>.toml`, built in).
+pub fn task_config(task: Task) -> &'static str {
+    match task {
+        Task::Reach => include_str!("../configs/reach.toml"),
+        Task::Push => include_str!("../configs/push.toml"),
+        Task::PickAndPlace => include_str!("../configs/pick-and-place.toml"),
+        Task::PickObstacle => include_str!("../configs/pick-obstacle.toml"),
+        Task::PickAndThrow => include_str!("../configs/pick-and-throw.toml"),
+    }
 }
 
 /// Progress bar and per-cycle outputs.
@@ -77,21 +102,23 @@ fn success_chart(state: &TrainState) -> Chart {
 /// Arguments of `qmp train`.
 pub struct TrainArgs {
     pub task: Option<Task>,
-    pub method: Method,
+    pub method: Option<Method>,
     pub config: Option<PathBuf>,
     pub set: Vec<String>,
     pub cycles: Option<u64>,
     pub seed: u64,
     pub out: Option<PathBuf>,
     pub resume: Option<PathBuf>,
+    pub primitives: Vec<String>,
+    pub primitives_dir: PathBuf,
 }
 
 /// Runs `qmp train`.
 pub fn train(args: TrainArgs) -> Result<()> {
     let mut run = match &args.resume {
         Some(dir) => {
-            if args.config.is_some() || !args.set.is_empty() {
-                bail!("--resume continues with the run's own config.toml; --config and --set do not apply");
+            if args.config.is_some() || !args.set.is_empty() || !args.primitives.is_empty() {
+                bail!("--resume continues with the run's own configuration; --config, --set and --primitive do not apply");
             }
             Run::resume(dir, args.task).with_context(|| format!("cannot resume {}", dir.display()))?
         }
@@ -99,22 +126,28 @@ pub fn train(args: TrainArgs) -> Result<()> {
             let task = args
                 .task
                 .context("name a task (e.g. `qmp train push`), or continue a run with --resume DIR")?;
-            let config = Config::load(args.config.as_deref(), &args.set)?;
-            let method = match args.method {
-                Method::Her => "her",
+            let base_name = format!("configs/{task}.toml (built in)");
+            let config = Config::load_over(task_config(task), &base_name, args.config.as_deref(), &args.set)?;
+            let method: qmp_learner::trainer::Method = match args.method {
+                Some(m) => m.into(),
+                None if config.qmp.primitives.is_empty() => qmp_learner::trainer::Method::Her,
+                None => qmp_learner::trainer::Method::Qmp,
             };
             let out = args
                 .out
                 .clone()
-                .unwrap_or_else(|| PathBuf::from(format!("runs/{task}-{method}-s{}", args.seed)));
+                .unwrap_or_else(|| PathBuf::from(format!("runs/{task}-{}-s{}", method.name(), args.seed)));
             let opts = TrainOptions {
                 task,
                 config,
                 cycles: 0,
                 seed: args.seed,
                 out,
+                method,
+                primitives_dir: args.primitives_dir.clone(),
+                primitives: args.primitives.clone(),
             };
-            Run::start(&opts, method)?
+            Run::start(&opts)?
         }
     };
     let target = args.cycles.unwrap_or(if args.resume.is_some() {
@@ -149,6 +182,41 @@ pub fn train(args: TrainArgs) -> Result<()> {
         })
     );
     Ok(())
+}
+
+/// The current commit of the source tree, if it is a git checkout (`+dirty` with uncommitted changes).
+pub fn git_commit() -> Option<String> {
+    let out = std::process::Command::new("git").args(["rev-parse", "--short=12", "HEAD"]).output().ok()?;
+    if !out.status.success() {
+        return None;
+    }
+    let mut commit = String::from_utf8_lossy(&out.stdout).trim().to_string();
+    let dirty = std::process::Command::new("git")
+        .args(["status", "--porcelain", "--untracked-files=no"])
+        .output()
+        .is_ok_and(|o| !o.stdout.is_empty());
+    if dirty {
+        commit.push_str("+dirty");
+    }
+    Some(commit)
+}
+
+/// Appends this invocation to DIR/commands.txt (commit and command line), so
+/// that a run's provenance travels with it.
+fn record_command(dir: &Path) -> Result<()> {
+    use std::io::Write;
+    let path = dir.join("commands.txt");
+    let line = format!(
+        "{}\t{}\n",
+        git_commit().unwrap_or_else(|| "unknown-commit".into()),
+        std::env::args().collect::<Vec<_>>().join(" ")
+    );
+    std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&path)
+        .and_then(|mut f| f.write_all(line.as_bytes()))
+        .with_context(|| format!("cannot write {}", path.display()))
 }
 
 /// A policy from a run directory (its checkpoint) or a policy directory (`policy.json`).

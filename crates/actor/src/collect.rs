@@ -43,17 +43,18 @@ pub fn run_episodes<R: Rng>(
         })
         .collect();
     let mut success = vec![false; obs.len()];
-    for _ in 0..len {
+    for t in 0..len {
         let (o, g) = rows(&obs);
-        let actions = behaviour.actions(&o, &g, ad, rng)?;
+        let (actions, sources) = behaviour.actions(t, &o, &g, ad, rng)?;
         let batch: Vec<[f32; 4]> = actions
             .chunks_exact(ad)
             .map(|a| std::array::from_fn(|i| a[i]))
             .collect();
         let steps = envs.step(&batch)?;
-        for ((e, s), a) in eps.iter_mut().zip(&steps).zip(&batch) {
-            // Record the executed (clipped) action.
+        for (i, ((e, s), a)) in eps.iter_mut().zip(&steps).zip(&batch).enumerate() {
+            // Record the executed (clipped) action and where it came from.
             e.actions.extend(a.iter().map(|x| x.clamp(-1.0, 1.0)));
+            e.sources.extend(sources.get(i));
             e.obs.extend(&s.obs.observation);
             e.achieved.extend(s.obs.achieved_goal);
             e.len += 1;

@@ -21,7 +21,7 @@ use crate::config::Config;
 use crate::ddpg::Ddpg;
 
 /// Version of the checkpoint layout.
-pub const CHECKPOINT_VERSION: u32 = 1;
+pub const CHECKPOINT_VERSION: u32 = 2;
 /// Checkpoint file name.
 pub const STATE_FILE: &str = "checkpoint.bin";
 /// Episode log file name.
@@ -69,8 +69,12 @@ pub struct TrainState {
     pub version: u32,
     /// The task.
     pub task: Task,
-    /// Training method (`her`, ...).
+    /// Training method (`her`, `qmp`, `curriculum`).
     pub method: String,
+    /// Directory the primitives were loaded from (QMP and curriculum).
+    pub primitives_dir: String,
+    /// Primitives chosen with `--primitive` (empty: the configuration's).
+    pub primitive_names: Vec<String>,
     /// Resolved hyperparameters.
     pub config: Config,
     /// Run seed.

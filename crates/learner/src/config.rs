@@ -61,6 +61,8 @@ pub struct Config {
     /// (right when nothing else runs during updates, as in the embedded trainer);
     /// 1 keeps the learner on one core next to actors.
     pub threads: usize,
+    /// QMP's primitives and objectives, the curriculum baseline's schedule.
+    pub qmp: qmp_actor::QmpConfig,
 }
 
 impl Default for Config {
@@ -85,6 +87,7 @@ impl Default for Config {
             random_eps: 0.3,
             noise_eps: 0.2,
             threads: 2,
+            qmp: qmp_actor::QmpConfig::default(),
         }
     }
 }
@@ -123,6 +126,12 @@ pub enum ConfigError {
 impl Config {
     /// Reads `file` (if any), applies `overrides` (`key=value`, TOML values), validates.
     pub fn load(file: Option<&Path>, overrides: &[String]) -> Result<Config, ConfigError> {
+        Self::load_over("", "defaults", file, overrides)
+    }
+
+    /// As [`Config::load`], but without `file` the TOML text `base` (named
+    /// `base_name` in errors) is read instead: a task's shipped configuration.
+    pub fn load_over(base: &str, base_name: &str, file: Option<&Path>, overrides: &[String]) -> Result<Config, ConfigError> {
         let mut table = match file {
             Some(path) => {
                 let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
@@ -131,7 +140,7 @@ impl Config {
                 })?;
                 parse_table(&text, &path.display().to_string())?
             }
-            None => toml::Table::new(),
+            None => parse_table(base, base_name)?,
         };
         for o in overrides {
             let (key, value) = o.split_once('=').ok_or_else(|| ConfigError::Parse {
@@ -142,7 +151,7 @@ impl Config {
                 .or_else(|_| parse_table(&format!("v = \"{value}\""), &format!("--set {o}")))?;
             table.insert(key.trim().to_string(), parsed["v"].clone());
         }
-        let origin = file.map_or("--set".into(), |p| p.display().to_string());
+        let origin = file.map_or(format!("{base_name} or --set"), |p| p.display().to_string());
         let config: Config = table.clone().try_into().map_err(|e: toml::de::Error| {
             // serde names unknown keys but not the key of a mistyped value: find it.
             let key = table.iter().find(|(k, v)| {

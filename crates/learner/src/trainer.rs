@@ -9,7 +9,7 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use qmp_actor::{Behaviour, Exploration, evaluate, run_episodes};
+use qmp_actor::{Behaviour, Exploration, QmpSwitch, evaluate, run_episodes};
 use qmp_sim::{Task, VecEnv};
 use rand::{RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -32,6 +32,9 @@ pub enum TrainError {
     /// Checkpoint trouble.
     #[error(transparent)]
     Checkpoint(#[from] CheckpointError),
+    /// QMP set-up failed (primitives, objectives).
+    #[error(transparent)]
+    Qmp(#[from] qmp_actor::QmpError),
     /// Writing outputs failed.
     #[error("{path}: {source}")]
     Io {
@@ -43,6 +46,33 @@ pub enum TrainError {
     /// A run directory that does not fit the request.
     #[error("{0}")]
     Usage(String),
+}
+
+/// Training methods of the paper.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Method {
+    /// DDPG + HER.
+    Her,
+    /// QMP-HER: the critic's Q-switch over primitive candidates.
+    Qmp,
+    /// "PickPlace&HER": a fixed schedule of primitive stages, then HER.
+    Curriculum,
+}
+
+impl Method {
+    /// The name used on the command line and in checkpoints.
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Her => "her",
+            Method::Qmp => "qmp",
+            Method::Curriculum => "curriculum",
+        }
+    }
+
+    /// Parses [`Method::name`].
+    pub fn from_name(s: &str) -> Option<Method> {
+        [Method::Her, Method::Qmp, Method::Curriculum].into_iter().find(|m| m.name() == s)
+    }
 }
 
 /// What to train.
@@ -58,6 +88,12 @@ pub struct TrainOptions {
     pub seed: u64,
     /// Run directory.
     pub out: PathBuf,
+    /// Method.
+    pub method: Method,
+    /// Where primitives live (`<dir>/<name>/policy.json`).
+    pub primitives_dir: PathBuf,
+    /// `--primitive` choices (empty: the configuration's list).
+    pub primitives: Vec<String>,
 }
 
 /// Hooks for progress display; all default to doing nothing.
@@ -85,6 +121,10 @@ impl Observer for Quiet {}
 pub struct Run {
     /// The learner.
     pub learner: Learner,
+    /// The method.
+    pub method: Method,
+    /// Primitives and objectives (QMP and curriculum).
+    pub switch: Option<QmpSwitch>,
     /// Counters, progress and RNG (its `agent` field is refreshed on save).
     pub state: TrainState,
     log: EpisodeLog,
@@ -93,7 +133,8 @@ pub struct Run {
 
 impl Run {
     /// Starts a new run in `opts.out`, which must not hold a run already.
-    pub fn start(opts: &TrainOptions, method: &str) -> Result<Run, TrainError> {
+    pub fn start(opts: &TrainOptions) -> Result<Run, TrainError> {
+        let switch = load_switch(opts.method, &opts.config, opts.task, &opts.primitives_dir, &opts.primitives)?;
         let dir = &opts.out;
         if dir.join(crate::checkpoint::STATE_FILE).exists() {
             return Err(TrainError::Usage(format!(
@@ -116,7 +157,9 @@ impl Run {
         let state = TrainState {
             version: CHECKPOINT_VERSION,
             task: opts.task,
-            method: method.to_string(),
+            method: opts.method.name().to_string(),
+            primitives_dir: opts.primitives_dir.display().to_string(),
+            primitive_names: opts.primitives.clone(),
             config: opts.config.clone(),
             seed: opts.seed,
             cycle: 0,
@@ -128,17 +171,16 @@ impl Run {
             agent: AgentState::capture(&learner.agent)?,
             progress: Vec::new(),
         };
-        Ok(Run {
-            log: EpisodeLog::open(dir, 0)?,
-            learner,
-            state,
-            dir: dir.clone(),
-        })
+        Ok(Run { log: EpisodeLog::open(dir, 0)?, learner, state, dir: dir.clone(), method: opts.method, switch })
     }
 
     /// Reopens a run from its last checkpoint.
     pub fn resume(dir: &Path, expect_task: Option<Task>) -> Result<Run, TrainError> {
         let state = TrainState::load(dir, expect_task)?;
+        let method = Method::from_name(&state.method)
+            .ok_or_else(|| TrainError::Usage(format!("{}: unknown method `{}` in the checkpoint", dir.display(), state.method)))?;
+        let switch =
+            load_switch(method, &state.config, state.task, Path::new(&state.primitives_dir), &state.primitive_names)?;
         let mut learner = Learner::new(state.task.spec(), state.config.clone(), 0)?;
         state
             .agent
@@ -151,12 +193,7 @@ impl Run {
                 .map_err(LearnError::from)?;
         }
         let log = EpisodeLog::open(dir, state.episodes_logged)?;
-        Ok(Run {
-            learner,
-            state,
-            log,
-            dir: dir.to_path_buf(),
-        })
+        Ok(Run { learner, state, log, dir: dir.to_path_buf(), method, switch })
     }
 
     /// The run directory.
@@ -184,7 +221,9 @@ impl Run {
         let mut done = 0;
         while self.state.env_steps < self.learner.config.warmup_steps as u64 {
             let seed = self.state.rng.next_u64();
-            let out = run_episodes(&mut envs, &[seed], &Behaviour::Random, &mut self.state.rng)?;
+            let (policy, target) = (self.learner.agent.policy(), self.learner.agent.target_policy());
+            let behaviour = behaviour(self.method, self.switch.as_ref(), &self.learner.config, &policy, &target, true);
+            let out = run_episodes(&mut envs, &[seed], &behaviour, &mut self.state.rng)?;
             self.store(&out[0].episode)?;
             done += 1;
             obs.episode(Phase::Warmup, done, total);
@@ -197,21 +236,22 @@ impl Run {
         let start = Instant::now();
         let n = self.state.cycle + 1;
         let cfg = self.learner.config.clone();
-        let explore = Exploration {
-            random_eps: cfg.random_eps,
-            noise_eps: cfg.noise_eps,
-        };
         let mut envs = VecEnv::new(self.state.task, 1);
         let (mut q_loss, mut pi_loss, mut mean_q) = (0.0f64, 0.0f64, 0.0f64);
+        let mut names = Vec::new();
+        let mut counts: Vec<u64> = Vec::new();
         for e in 0..cfg.episodes_per_cycle {
-            let policy = self.learner.agent.policy();
+            let (policy, target) = (self.learner.agent.policy(), self.learner.agent.target_policy());
+            let behaviour = behaviour(self.method, self.switch.as_ref(), &self.learner.config, &policy, &target, false);
+            if names.is_empty() {
+                names = behaviour.source_names();
+                counts = vec![0; names.len()];
+            }
             let seed = self.state.rng.next_u64();
-            let out = run_episodes(
-                &mut envs,
-                &[seed],
-                &Behaviour::Explore(&policy, explore),
-                &mut self.state.rng,
-            )?;
+            let out = run_episodes(&mut envs, &[seed], &behaviour, &mut self.state.rng)?;
+            for &s in &out[0].episode.sources {
+                counts[s as usize] += 1;
+            }
             self.store(&out[0].episode)?;
             let s = self.learner.train()?;
             q_loss += s.q_loss as f64;
@@ -230,7 +270,7 @@ impl Run {
             pi_loss: pi_loss / k,
             mean_q: mean_q / k,
             seconds: start.elapsed().as_secs_f64(),
-            shares: Vec::new(),
+            shares: shares(&names, &counts),
         };
         self.state.cycle = n;
         self.state.progress.push(row.clone());
@@ -265,6 +305,69 @@ impl Run {
     }
 }
 
+/// The behaviour of `method`; `policy` is the online actor and critic,
+/// `target` the target actor with the online critic.
+fn behaviour<'a>(
+    method: Method,
+    switch: Option<&'a QmpSwitch>,
+    cfg: &'a Config,
+    policy: &'a qmp_nets::Policy,
+    target: &'a qmp_nets::Policy,
+    warmup: bool,
+) -> Behaviour<'a> {
+    let explore = Exploration { random_eps: cfg.random_eps, noise_eps: cfg.noise_eps };
+    match (method, switch) {
+        (Method::Her, _) if warmup => Behaviour::Random,
+        (Method::Her, _) | (_, None) => Behaviour::Explore(policy, explore),
+        (Method::Qmp, Some(switch)) => Behaviour::Qmp { learner: target, switch, warmup },
+        (Method::Curriculum, Some(switch)) => {
+            Behaviour::Curriculum { learner: policy, switch, stages: &cfg.qmp.curriculum, explore }
+        }
+    }
+}
+
+/// Loads primitives for QMP and the curriculum; `None` for HER.
+fn load_switch(
+    method: Method,
+    config: &Config,
+    task: Task,
+    dir: &Path,
+    only: &[String],
+) -> Result<Option<QmpSwitch>, TrainError> {
+    if method == Method::Her {
+        return Ok(None);
+    }
+    let mut only = only.to_vec();
+    if method == Method::Curriculum {
+        if config.qmp.curriculum.is_empty() {
+            return Err(TrainError::Usage(format!(
+                "--method curriculum needs a schedule: [[qmp.curriculum]] stages in the config of {task}"
+            )));
+        }
+        for s in &config.qmp.curriculum {
+            if !only.contains(&s.primitive) {
+                only.push(s.primitive.clone());
+            }
+        }
+    }
+    let switch = QmpSwitch::load(&config.qmp, task, dir, &only, config.random_eps)?;
+    for s in &config.qmp.curriculum {
+        if method == Method::Curriculum && switch.source_of(&s.primitive, &s.objective).is_none() {
+            return Err(TrainError::Usage(format!(
+                "curriculum stage uses {}/{}, which [[qmp.primitives]] does not list",
+                s.primitive, s.objective
+            )));
+        }
+    }
+    Ok(Some(switch))
+}
+
+/// Share of each source among `counts`.
+fn shares(names: &[String], counts: &[u64]) -> Vec<(String, f64)> {
+    let total: u64 = counts.iter().sum();
+    names.iter().zip(counts).map(|(n, &c)| (n.clone(), c as f64 / total.max(1) as f64)).collect()
+}
+
 /// Writes the progress table as CSV (shares as extra `share_<name>` columns).
 pub fn write_progress_csv(path: &Path, rows: &[ProgressRow]) -> Result<(), TrainError> {
     let mut names: Vec<&str> = Vec::new();
@@ -297,12 +400,12 @@ pub fn write_progress_csv(path: &Path, rows: &[ProgressRow]) -> Result<(), Train
     })
 }
 
-/// Trains `opts.task` with HER from scratch, or continues `opts.out` when `resume`.
+/// Trains `opts.task` from scratch, or continues `opts.out` when `resume`.
 pub fn train(opts: &TrainOptions, resume: bool, obs: &mut dyn Observer) -> Result<TrainState, TrainError> {
     let mut run = if resume {
         Run::resume(&opts.out, None)?
     } else {
-        Run::start(opts, "her")?
+        Run::start(opts)?
     };
     run.warmup(obs)?;
     while run.state.cycle < opts.cycles {

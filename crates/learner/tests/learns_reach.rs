@@ -1,7 +1,7 @@
 //! A short end-to-end training run: DDPG + HER must learn Reach.
 
 use qmp_learner::Config;
-use qmp_learner::trainer::{Quiet, Run, TrainOptions};
+use qmp_learner::trainer::{Method, Quiet, Run, TrainOptions};
 use qmp_sim::Task;
 
 #[test]
