@@ -156,6 +156,7 @@ pub fn train(args: TrainArgs) -> Result<()> {
         50
     });
     let dir = run.dir().to_path_buf();
+    record_command(&dir)?;
     eprintln!(
         "training {} with {} into {} (cycles {}..={target})",
         run.state.task,
@@ -274,9 +275,32 @@ pub fn export_primitive(dir: &Path, out: &Path) -> Result<()> {
         hidden: state.config.hidden.clone(),
         has_critic: true,
     };
-    SavedPolicy { meta, policy }.save(out)?;
+    let saved = SavedPolicy { meta, policy };
+    saved.save(out)?;
+    // Measure what was exported, on the seeds `qmp eval` uses by default.
+    let episodes = 100u64;
+    let seeds: Vec<u64> = (0..episodes).map(|i| 1_000_000 + i).collect();
+    let mut envs = VecEnv::new(task, 100);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1_000_000);
+    let success = evaluate(&mut envs, &seeds, &Behaviour::Deterministic(&saved.policy), &mut rng)?;
+    let commands = std::fs::read_to_string(dir.join("commands.txt")).unwrap_or_default();
+    let manifest = serde_json::json!({
+        "name": out.file_name().map(|n| n.to_string_lossy().to_string()),
+        "task": task.name(),
+        "method": state.method,
+        "seed": state.seed,
+        "cycles": state.cycle,
+        "primitives": state.primitive_names,
+        "training_commands": commands.lines().collect::<Vec<_>>(),
+        "export_commit": git_commit(),
+        "eval": {"episodes": episodes, "first_seed": 1_000_000, "success_rate": success},
+        "check": format!("qmp eval {} --episodes 100", out.display()),
+    });
+    let path = out.join("manifest.json");
+    std::fs::write(&path, serde_json::to_string_pretty(&manifest)? + "\n")
+        .with_context(|| format!("cannot write {}", path.display()))?;
     eprintln!(
-        "exported {} (cycle {}) to {}",
+        "exported {} (cycle {}) to {}: success {success:.2} over {episodes} episodes",
         dir.display(),
         state.cycle,
         out.display()
