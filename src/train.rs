@@ -118,7 +118,9 @@ pub fn train(args: TrainArgs) -> Result<()> {
     let mut run = match &args.resume {
         Some(dir) => {
             if args.config.is_some() || !args.set.is_empty() || !args.primitives.is_empty() {
-                bail!("--resume continues with the run's own configuration; --config, --set and --primitive do not apply");
+                bail!(
+                    "--resume continues with the run's own configuration; --config, --set and --primitive do not apply"
+                );
             }
             Run::resume(dir, args.task).with_context(|| format!("cannot resume {}", dir.display()))?
         }
@@ -187,7 +189,10 @@ pub fn train(args: TrainArgs) -> Result<()> {
 
 /// The current commit of the source tree, if it is a git checkout (`+dirty` with uncommitted changes).
 pub fn git_commit() -> Option<String> {
-    let out = std::process::Command::new("git").args(["rev-parse", "--short=12", "HEAD"]).output().ok()?;
+    let out = std::process::Command::new("git")
+        .args(["rev-parse", "--short=12", "HEAD"])
+        .output()
+        .ok()?;
     if !out.status.success() {
         return None;
     }

@@ -79,13 +79,23 @@ impl Behaviour<'_> {
     ) -> Result<(Vec<f32>, Vec<SourceId>)> {
         let rows = goals.len() / 3;
         match self {
-            Behaviour::Random => {
-                Ok(((0..rows).flat_map(|_| random_action(rng, action_dim)).collect(), vec![SOURCE_RANDOM; rows]))
-            }
+            Behaviour::Random => Ok((
+                (0..rows).flat_map(|_| random_action(rng, action_dim)).collect(),
+                vec![SOURCE_RANDOM; rows],
+            )),
             Behaviour::Deterministic(p) => Ok((p.act(obs, goals)?, vec![SOURCE_ACTOR; rows])),
             Behaviour::Explore(p, e) => explore(p, *e, obs, goals, action_dim, (SOURCE_ACTOR, SOURCE_RANDOM), rng),
-            Behaviour::Qmp { learner, switch, warmup } => switch.choose(learner, obs, goals, *warmup, rng),
-            Behaviour::Curriculum { learner, switch, stages, explore: e } => {
+            Behaviour::Qmp {
+                learner,
+                switch,
+                warmup,
+            } => switch.choose(learner, obs, goals, *warmup, rng),
+            Behaviour::Curriculum {
+                learner,
+                switch,
+                stages,
+                explore: e,
+            } => {
                 let mut start = 0;
                 for s in stages.iter() {
                     if t < start + s.steps {

@@ -137,7 +137,10 @@ impl Objective {
                 off += w;
             }
             let known: Vec<&str> = task.observation_fields().iter().map(|f| f.0).collect();
-            Err(err(format!("task {task} has no observation field `{f}` (it has goal, {})", known.join(", "))))
+            Err(err(format!(
+                "task {task} has no observation field `{f}` (it has goal, {})",
+                known.join(", ")
+            )))
         };
         let point = |src: &str, axis: usize| -> std::result::Result<Rule, QmpError> {
             if src == "goal" {
@@ -163,7 +166,9 @@ impl Objective {
             match c {
                 Some(Coord::Value(v)) => axes[i] = (Rule::Const(*v), 0.0),
                 Some(Coord::Ref(r)) => {
-                    let (src, ax) = r.rsplit_once('.').ok_or_else(|| err(format!("`{r}`: expected <source>.<x|y|z>")))?;
+                    let (src, ax) = r
+                        .rsplit_once('.')
+                        .ok_or_else(|| err(format!("`{r}`: expected <source>.<x|y|z>")))?;
                     let axis = match ax {
                         "x" => 0,
                         "y" => 1,
@@ -173,12 +178,18 @@ impl Objective {
                     axes[i] = (point(src, axis)?, 0.0);
                 }
                 None if spec.from.is_none() => {
-                    return Err(err(format!("axis {} is undefined: give `from` or x, y and z", ["x", "y", "z"][i])));
+                    return Err(err(format!(
+                        "axis {} is undefined: give `from` or x, y and z",
+                        ["x", "y", "z"][i]
+                    )));
                 }
                 None => {}
             }
         }
-        Ok(Objective { name: name.to_string(), axes })
+        Ok(Objective {
+            name: name.to_string(),
+            axes,
+        })
     }
 
     /// The goal this objective gives for one observation and episode goal.
@@ -208,14 +219,20 @@ impl Primitive {
     /// Loads `dir` and fits its input to `task`, refusing primitives whose
     /// fields the task does not have.
     pub fn load(name: &str, dir: &Path, task: Task) -> std::result::Result<Primitive, QmpError> {
-        let saved = SavedPolicy::load(dir).map_err(|source| QmpError::Load { name: name.into(), source })?;
+        let saved = SavedPolicy::load(dir).map_err(|source| QmpError::Load {
+            name: name.into(),
+            source,
+        })?;
         Self::fit(name, saved, task)
     }
 
     /// Fits an already loaded policy to `task`.
     pub fn fit(name: &str, saved: SavedPolicy, task: Task) -> std::result::Result<Primitive, QmpError> {
         let fields = task.observation_fields();
-        let bad = |reason: String| QmpError::Primitive { name: name.into(), reason };
+        let bad = |reason: String| QmpError::Primitive {
+            name: name.into(),
+            reason,
+        };
         if saved.meta.goal_dim != 3 || saved.meta.action_dim != 4 {
             return Err(bad(format!(
                 "takes a {}-d goal and gives {}-d actions; objectives are 3-d points and tasks take 4-d actions",
@@ -243,7 +260,12 @@ impl Primitive {
                 }
             }
         }
-        Ok(Primitive { name: name.into(), obs_dim: saved.meta.obs_dim, policy: saved.policy, adapter })
+        Ok(Primitive {
+            name: name.into(),
+            obs_dim: saved.meta.obs_dim,
+            policy: saved.policy,
+            adapter,
+        })
     }
 
     /// Appends this primitive's observation, cut out of a task observation.
@@ -298,16 +320,27 @@ pub struct Candidates {
 impl QmpSwitch {
     /// Builds the switch for `task` from `config`, loading primitives from
     /// `dir/<name>`; `only` restricts (or extends) the primitives by name.
-    pub fn load(config: &QmpConfig, task: Task, dir: &Path, only: &[String], random_eps: f32) -> std::result::Result<QmpSwitch, QmpError> {
+    pub fn load(
+        config: &QmpConfig,
+        task: Task,
+        dir: &Path,
+        only: &[String],
+        random_eps: f32,
+    ) -> std::result::Result<QmpSwitch, QmpError> {
         let specs: Vec<PrimitiveSpec> = if only.is_empty() {
             config.primitives.clone()
         } else {
             only.iter()
                 .map(|n| {
-                    config.primitives.iter().find(|p| &p.name == n).cloned().unwrap_or_else(|| PrimitiveSpec {
-                        name: n.clone(),
-                        objectives: config.objectives.keys().cloned().collect(),
-                    })
+                    config
+                        .primitives
+                        .iter()
+                        .find(|p| &p.name == n)
+                        .cloned()
+                        .unwrap_or_else(|| PrimitiveSpec {
+                            name: n.clone(),
+                            objectives: config.objectives.keys().cloned().collect(),
+                        })
                 })
                 .collect()
         };
@@ -338,7 +371,10 @@ impl QmpSwitch {
             let mut idx = Vec::new();
             for o in &s.objectives {
                 let spec = config.objectives.get(o).ok_or_else(|| {
-                    QmpError::Config(format!("primitive `{}` uses objective `{o}`, which [qmp.objectives] does not define", s.name))
+                    QmpError::Config(format!(
+                        "primitive `{}` uses objective `{o}`, which [qmp.objectives] does not define",
+                        s.name
+                    ))
                 })?;
                 let i = match objectives.iter().position(|x| &x.name == o) {
                     Some(i) => i,
@@ -448,7 +484,11 @@ impl QmpSwitch {
             match argmax(&q[e * k..(e + 1) * k]) {
                 Some(best) => {
                     actions.extend_from_slice(&cands.actions[(e * k + best) * 4..(e * k + best + 1) * 4]);
-                    let id = if with_actor && best == k - 1 { self.sources.actor() } else { best as SourceId };
+                    let id = if with_actor && best == k - 1 {
+                        self.sources.actor()
+                    } else {
+                        best as SourceId
+                    };
                     sources.push(id);
                 }
                 None => {
@@ -461,7 +501,14 @@ impl QmpSwitch {
     }
 
     /// The action of primitive `name` for objective `objective` (curriculum stages).
-    pub fn act_with(&self, name: &str, objective: &str, obs: &[f32], goals: &[f32], obs_dim: usize) -> Option<Result<Vec<f32>>> {
+    pub fn act_with(
+        &self,
+        name: &str,
+        objective: &str,
+        obs: &[f32],
+        goals: &[f32],
+        obs_dim: usize,
+    ) -> Option<Result<Vec<f32>>> {
         let (k, objs) = self.pairs.iter().find(|(k, _)| self.primitives[*k].name == name)?;
         let j = *objs.iter().find(|&&j| self.objectives[j].name == objective)?;
         let p = &self.primitives[*k];
@@ -491,4 +538,246 @@ pub fn argmax(q: &[f32]) -> Option<usize> {
         }
     }
     best.map(|(i, _)| i)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::{Device, Tensor};
+    use qmp_nets::mlp::Layer;
+    use qmp_nets::{Activation, FORMAT_VERSION, InputNormalizer, Mlp, PolicyMeta};
+    use rand::SeedableRng;
+
+    fn t(data: Vec<f32>, shape: &[usize]) -> Tensor {
+        Tensor::from_vec(data, shape, &Device::Cpu).unwrap()
+    }
+
+    /// A one-layer network `y = x W + b`.
+    fn linear(w: Vec<f32>, b: Vec<f32>, inputs: usize, out: Activation) -> Mlp {
+        let outputs = b.len();
+        Mlp {
+            layers: vec![Layer {
+                w: t(w, &[inputs, outputs]),
+                b: t(b, &[outputs]),
+            }],
+            out,
+        }
+    }
+
+    /// A primitive for `task_obs_fields` whose actor always outputs `action` (tanh of its bias).
+    fn constant_primitive(name: &str, fields: &[(&str, usize)], action: [f32; 4], task: Task) -> Primitive {
+        let obs_dim: usize = fields.iter().map(|f| f.1).sum();
+        let inputs = obs_dim + 3;
+        let actor = linear(
+            vec![0.0; inputs * 4],
+            action.iter().map(|a| a.atanh()).collect(),
+            inputs,
+            Activation::Tanh,
+        );
+        let saved = SavedPolicy {
+            meta: PolicyMeta {
+                format_version: FORMAT_VERSION,
+                task: "reach".into(),
+                obs_fields: fields.iter().map(|(n, w)| (n.to_string(), *w)).collect(),
+                obs_dim,
+                goal_dim: 3,
+                action_dim: 4,
+                hidden: vec![],
+                has_critic: false,
+            },
+            policy: Policy {
+                actor,
+                critic: None,
+                norm: InputNormalizer::new(obs_dim, 3),
+            },
+        };
+        Primitive::fit(name, saved, task).unwrap()
+    }
+
+    /// The learner: its actor outputs `own`; its critic scores Q = w . action.
+    fn learner(task: Task, own: [f32; 4], q_weights: [f32; 4]) -> Policy {
+        let od = task.spec().obs_dim;
+        let inputs = od + 3;
+        let actor = linear(
+            vec![0.0; inputs * 4],
+            own.iter().map(|a| a.atanh()).collect(),
+            inputs,
+            Activation::Tanh,
+        );
+        let mut w = vec![0.0; inputs + 4];
+        w[inputs..].copy_from_slice(&q_weights);
+        let critic = linear(w, vec![0.0], inputs + 4, Activation::Linear);
+        Policy {
+            actor,
+            critic: Some(critic),
+            norm: InputNormalizer::new(od, 3),
+        }
+    }
+
+    const REACH_FIELDS: [(&str, usize); 4] = [("grip_pos", 3), ("finger_pos", 2), ("grip_velp", 3), ("finger_vel", 2)];
+
+    fn config() -> QmpConfig {
+        let text = r#"
+            [[primitives]]
+            name = "a"
+            objectives = ["goal", "block+x"]
+            [[primitives]]
+            name = "b"
+            objectives = ["above-wall"]
+            [objectives.goal]
+            from = "goal"
+            [objectives."block+x"]
+            from = "block_pos"
+            offset = [0.1, 0.0, 0.0]
+            [objectives.above-wall]
+            x = "block_pos.x"
+            y = 0.75
+            z = 0.65
+        "#;
+        toml::from_str(text).unwrap()
+    }
+
+    fn switch(actions: [[f32; 4]; 2], random_eps: f32) -> QmpSwitch {
+        let task = Task::PickObstacle;
+        let c = config();
+        let prims = vec![
+            constant_primitive("a", &REACH_FIELDS, actions[0], task),
+            constant_primitive("b", &REACH_FIELDS, actions[1], task),
+        ];
+        QmpSwitch::build(&c, task, prims, &c.primitives, random_eps).unwrap()
+    }
+
+    fn obs_batch(n: usize) -> (Vec<f32>, Vec<f32>) {
+        let mut env = qmp_sim::FetchEnv::new(Task::PickObstacle);
+        let (mut o, mut g) = (Vec::new(), Vec::new());
+        for s in 0..n {
+            let r = env.reset(s as u64);
+            o.extend(r.observation);
+            g.extend(r.desired_goal);
+        }
+        (o, g)
+    }
+
+    #[test]
+    fn objectives_compute_the_goals_spec_gives() {
+        let task = Task::PickObstacle;
+        let c = config();
+        let (o, g) = obs_batch(1);
+        let block = &o[3..6];
+        let goal = Objective::compile("goal", &c.objectives["goal"], task).unwrap();
+        assert_eq!(goal.goal(&o, &g), [g[0], g[1], g[2]]);
+        let bx = Objective::compile("block+x", &c.objectives["block+x"], task).unwrap();
+        assert_eq!(bx.goal(&o, &g), [block[0] + 0.1, block[1], block[2]]);
+        let wall = Objective::compile("above-wall", &c.objectives["above-wall"], task).unwrap();
+        assert_eq!(wall.goal(&o, &g), [block[0], 0.75, 0.65]);
+        let bad = ObjectiveSpec {
+            from: Some("cup_pos".into()),
+            ..Default::default()
+        };
+        let e = Objective::compile("cup", &bad, task).unwrap_err().to_string();
+        assert!(e.contains("cup_pos") && e.contains("block_pos"), "{e}");
+        let half = ObjectiveSpec {
+            x: Some(Coord::Value(1.0)),
+            ..Default::default()
+        };
+        assert!(
+            Objective::compile("half", &half, task)
+                .unwrap_err()
+                .to_string()
+                .contains("axis y")
+        );
+    }
+
+    #[test]
+    fn the_candidate_the_critic_prefers_is_executed() {
+        // Q = a[0]: the candidate with the largest first component wins.
+        let sw = switch([[0.2, 0.0, 0.0, 0.0], [0.9, 0.0, 0.0, 0.0]], 0.0);
+        let (o, g) = obs_batch(3);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+        let me = learner(Task::PickObstacle, [0.5, 0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0]);
+        let (a, src) = sw.choose(&me, &o, &g, false, &mut rng).unwrap();
+        assert_eq!(src, vec![sw.source_of("b", "above-wall").unwrap(); 3]);
+        assert!((a[0] - 0.9).abs() < 1e-5);
+        // The learner's own candidate wins when it scores best...
+        let me = learner(Task::PickObstacle, [0.99, 0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0]);
+        let (_, src) = sw.choose(&me, &o, &g, false, &mut rng).unwrap();
+        assert_eq!(src, vec![sw.sources.actor(); 3]);
+        // ...but is left out during warm-up.
+        let (_, src) = sw.choose(&me, &o, &g, true, &mut rng).unwrap();
+        assert_eq!(src, vec![sw.source_of("b", "above-wall").unwrap(); 3]);
+    }
+
+    #[test]
+    fn executed_actions_are_candidates_or_random() {
+        let sw = switch([[0.3, -0.2, 0.1, 0.5], [-0.4, 0.6, 0.0, -0.5]], 0.5);
+        let (o, g) = obs_batch(8);
+        let me = learner(Task::PickObstacle, [0.1, 0.1, 0.1, 0.1], [0.0, 1.0, 0.0, 0.0]);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        let cands = sw.candidates(&o, &g, 25).unwrap();
+        let mut randoms = 0;
+        for _ in 0..50 {
+            let (a, src) = sw.choose(&me, &o, &g, false, &mut rng).unwrap();
+            for (e, (&s, act)) in src.iter().zip(a.chunks(4)).enumerate() {
+                if s == sw.sources.random() {
+                    randoms += 1;
+                    assert!(act.iter().all(|x| (-1.0..=1.0).contains(x)));
+                } else if s == sw.sources.actor() {
+                    assert!(act.iter().all(|x| (x - 0.1).abs() < 1e-5));
+                } else {
+                    let c = &cands.actions[(e * cands.per_env + s as usize) * 4..][..4];
+                    assert_eq!(act, c, "executed action is candidate {s}");
+                }
+            }
+        }
+        let share = randoms as f32 / 400.0;
+        assert!((share - 0.5).abs() < 0.1, "random share {share}");
+    }
+
+    #[test]
+    fn ties_go_to_the_first_candidate_and_non_finite_never_wins() {
+        assert_eq!(argmax(&[1.0, 3.0, 3.0, 2.0]), Some(1));
+        assert_eq!(argmax(&[f32::NAN, 0.5, f32::INFINITY, 0.2]), Some(1));
+        assert_eq!(argmax(&[f32::NAN, f32::NEG_INFINITY]), None);
+        // A critic that returns NaN for everything: the action is random, and labelled so.
+        let sw = switch([[0.2, 0.0, 0.0, 0.0], [0.9, 0.0, 0.0, 0.0]], 0.0);
+        let (o, g) = obs_batch(2);
+        let me = learner(Task::PickObstacle, [0.5, 0.0, 0.0, 0.0], [f32::NAN, 0.0, 0.0, 0.0]);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
+        let (_, src) = sw.choose(&me, &o, &g, false, &mut rng).unwrap();
+        assert_eq!(src, vec![sw.sources.random(); 2]);
+    }
+
+    #[test]
+    fn primitives_that_do_not_fit_the_task_are_refused() {
+        let block_fields = [("grip_pos", 3), ("block_pos", 3)];
+        let obs_dim = 6;
+        let saved = SavedPolicy {
+            meta: PolicyMeta {
+                format_version: FORMAT_VERSION,
+                task: "pick-and-place".into(),
+                obs_fields: block_fields.iter().map(|(n, w)| (n.to_string(), *w)).collect(),
+                obs_dim,
+                goal_dim: 3,
+                action_dim: 4,
+                hidden: vec![],
+                has_critic: false,
+            },
+            policy: Policy {
+                actor: linear(vec![0.0; 9 * 4], vec![0.0; 4], 9, Activation::Tanh),
+                critic: None,
+                norm: InputNormalizer::new(obs_dim, 3),
+            },
+        };
+        let e = Primitive::fit("pp", saved, Task::Reach).err().unwrap().to_string();
+        assert!(
+            e.contains("`pp`") && e.contains("block_pos") && e.contains("reach"),
+            "{e}"
+        );
+        let c = config();
+        let e = QmpSwitch::load(&c, Task::Push, Path::new("/nonexistent"), &[], 0.3)
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(e.contains("primitive `a`") && e.contains("/nonexistent"), "{e}");
+    }
 }

@@ -131,7 +131,12 @@ impl Config {
 
     /// As [`Config::load`], but without `file` the TOML text `base` (named
     /// `base_name` in errors) is read instead: a task's shipped configuration.
-    pub fn load_over(base: &str, base_name: &str, file: Option<&Path>, overrides: &[String]) -> Result<Config, ConfigError> {
+    pub fn load_over(
+        base: &str,
+        base_name: &str,
+        file: Option<&Path>,
+        overrides: &[String],
+    ) -> Result<Config, ConfigError> {
         let mut table = match file {
             Some(path) => {
                 let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {

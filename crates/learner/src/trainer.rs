@@ -71,7 +71,9 @@ impl Method {
 
     /// Parses [`Method::name`].
     pub fn from_name(s: &str) -> Option<Method> {
-        [Method::Her, Method::Qmp, Method::Curriculum].into_iter().find(|m| m.name() == s)
+        [Method::Her, Method::Qmp, Method::Curriculum]
+            .into_iter()
+            .find(|m| m.name() == s)
     }
 }
 
@@ -134,7 +136,13 @@ pub struct Run {
 impl Run {
     /// Starts a new run in `opts.out`, which must not hold a run already.
     pub fn start(opts: &TrainOptions) -> Result<Run, TrainError> {
-        let switch = load_switch(opts.method, &opts.config, opts.task, &opts.primitives_dir, &opts.primitives)?;
+        let switch = load_switch(
+            opts.method,
+            &opts.config,
+            opts.task,
+            &opts.primitives_dir,
+            &opts.primitives,
+        )?;
         let dir = &opts.out;
         if dir.join(crate::checkpoint::STATE_FILE).exists() {
             return Err(TrainError::Usage(format!(
@@ -171,16 +179,33 @@ impl Run {
             agent: AgentState::capture(&learner.agent)?,
             progress: Vec::new(),
         };
-        Ok(Run { log: EpisodeLog::open(dir, 0)?, learner, state, dir: dir.clone(), method: opts.method, switch })
+        Ok(Run {
+            log: EpisodeLog::open(dir, 0)?,
+            learner,
+            state,
+            dir: dir.clone(),
+            method: opts.method,
+            switch,
+        })
     }
 
     /// Reopens a run from its last checkpoint.
     pub fn resume(dir: &Path, expect_task: Option<Task>) -> Result<Run, TrainError> {
         let state = TrainState::load(dir, expect_task)?;
-        let method = Method::from_name(&state.method)
-            .ok_or_else(|| TrainError::Usage(format!("{}: unknown method `{}` in the checkpoint", dir.display(), state.method)))?;
-        let switch =
-            load_switch(method, &state.config, state.task, Path::new(&state.primitives_dir), &state.primitive_names)?;
+        let method = Method::from_name(&state.method).ok_or_else(|| {
+            TrainError::Usage(format!(
+                "{}: unknown method `{}` in the checkpoint",
+                dir.display(),
+                state.method
+            ))
+        })?;
+        let switch = load_switch(
+            method,
+            &state.config,
+            state.task,
+            Path::new(&state.primitives_dir),
+            &state.primitive_names,
+        )?;
         let mut learner = Learner::new(state.task.spec(), state.config.clone(), 0)?;
         state
             .agent
@@ -193,7 +218,14 @@ impl Run {
                 .map_err(LearnError::from)?;
         }
         let log = EpisodeLog::open(dir, state.episodes_logged)?;
-        Ok(Run { learner, state, log, dir: dir.to_path_buf(), method, switch })
+        Ok(Run {
+            learner,
+            state,
+            log,
+            dir: dir.to_path_buf(),
+            method,
+            switch,
+        })
     }
 
     /// The run directory.
@@ -222,7 +254,14 @@ impl Run {
         while self.state.env_steps < self.learner.config.warmup_steps as u64 {
             let seed = self.state.rng.next_u64();
             let (policy, target) = (self.learner.agent.policy(), self.learner.agent.target_policy());
-            let behaviour = behaviour(self.method, self.switch.as_ref(), &self.learner.config, &policy, &target, true);
+            let behaviour = behaviour(
+                self.method,
+                self.switch.as_ref(),
+                &self.learner.config,
+                &policy,
+                &target,
+                true,
+            );
             let out = run_episodes(&mut envs, &[seed], &behaviour, &mut self.state.rng)?;
             self.store(&out[0].episode)?;
             done += 1;
@@ -242,7 +281,14 @@ impl Run {
         let mut counts: Vec<u64> = Vec::new();
         for e in 0..cfg.episodes_per_cycle {
             let (policy, target) = (self.learner.agent.policy(), self.learner.agent.target_policy());
-            let behaviour = behaviour(self.method, self.switch.as_ref(), &self.learner.config, &policy, &target, false);
+            let behaviour = behaviour(
+                self.method,
+                self.switch.as_ref(),
+                &self.learner.config,
+                &policy,
+                &target,
+                false,
+            );
             if names.is_empty() {
                 names = behaviour.source_names();
                 counts = vec![0; names.len()];
@@ -315,14 +361,24 @@ fn behaviour<'a>(
     target: &'a qmp_nets::Policy,
     warmup: bool,
 ) -> Behaviour<'a> {
-    let explore = Exploration { random_eps: cfg.random_eps, noise_eps: cfg.noise_eps };
+    let explore = Exploration {
+        random_eps: cfg.random_eps,
+        noise_eps: cfg.noise_eps,
+    };
     match (method, switch) {
         (Method::Her, _) if warmup => Behaviour::Random,
         (Method::Her, _) | (_, None) => Behaviour::Explore(policy, explore),
-        (Method::Qmp, Some(switch)) => Behaviour::Qmp { learner: target, switch, warmup },
-        (Method::Curriculum, Some(switch)) => {
-            Behaviour::Curriculum { learner: policy, switch, stages: &cfg.qmp.curriculum, explore }
-        }
+        (Method::Qmp, Some(switch)) => Behaviour::Qmp {
+            learner: target,
+            switch,
+            warmup,
+        },
+        (Method::Curriculum, Some(switch)) => Behaviour::Curriculum {
+            learner: policy,
+            switch,
+            stages: &cfg.qmp.curriculum,
+            explore,
+        },
     }
 }
 
@@ -365,7 +421,11 @@ fn load_switch(
 /// Share of each source among `counts`.
 fn shares(names: &[String], counts: &[u64]) -> Vec<(String, f64)> {
     let total: u64 = counts.iter().sum();
-    names.iter().zip(counts).map(|(n, &c)| (n.clone(), c as f64 / total.max(1) as f64)).collect()
+    names
+        .iter()
+        .zip(counts)
+        .map(|(n, &c)| (n.clone(), c as f64 / total.max(1) as f64))
+        .collect()
 }
 
 /// Writes the progress table as CSV (shares as extra `share_<name>` columns).
