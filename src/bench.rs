@@ -43,6 +43,26 @@ pub enum Bench {
         #[arg(long, default_value_t = 2)]
         cycle_threads: usize,
     },
+    /// Cost of QMP's candidate generation and scoring next to the environment step.
+    ///
+    /// Steps --envs environments in lock-step; per step, times the simulator
+    /// and, separately, the Q-switch (all primitive candidates plus the actor's,
+    /// scored in one critic pass). Prints {"bench":"qmp",..} with microseconds
+    /// per environment step for each.
+    Qmp {
+        /// Task (its shipped config names the primitives).
+        #[arg(long, default_value = "push")]
+        task: Task,
+        /// Environments stepped together (the candidate batch grows with them).
+        #[arg(long, value_delimiter = ',', default_values_t = [1, 8, 32])]
+        envs: Vec<usize>,
+        /// Lock-step steps to time per setting.
+        #[arg(long, default_value_t = 500)]
+        steps: usize,
+        /// Where primitives live.
+        #[arg(long, default_value = "primitives")]
+        primitives_dir: std::path::PathBuf,
+    },
     /// Learner resident memory with a full replay buffer.
     ///
     /// Fills the buffer with copies of real random-action episodes, runs a
@@ -73,6 +93,12 @@ pub fn run(what: Bench) -> Result<()> {
             Ok(())
         }
         Bench::Memory { task, episodes } => memory(task, episodes),
+        Bench::Qmp { task, envs, steps, primitives_dir } => {
+            for n in envs {
+                qmp_cost(task, n, steps, &primitives_dir)?;
+            }
+            Ok(())
+        }
         Bench::Learner {
             batch,
             threads,
@@ -247,6 +273,48 @@ fn memory(task: Task, episodes: usize) -> Result<()> {
             "bench": "memory", "task": task.name(), "buffer_episodes": learner.replay.len(),
             "buffer_mb": (learner.replay.bytes() as f64 / 1048576.0 * 10.0).round() / 10.0,
             "rss_mb": (rss * 10.0).round() / 10.0, "peak_rss_mb": (peak * 10.0).round() / 10.0,
+        })
+    );
+    Ok(())
+}
+
+fn qmp_cost(task: Task, n: usize, steps: usize, dir: &std::path::Path) -> Result<()> {
+    anyhow::ensure!(n > 0 && steps > 0, "--envs and --steps must be > 0");
+    let config = qmp_learner::Config::load_over(crate::train::task_config(task), "task config", None, &[])?;
+    let switch = qmp_actor::QmpSwitch::load(&config.qmp, task, dir, &[], 0.0)?;
+    let spec = task.spec();
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    let agent = qmp_learner::Ddpg::new(spec.obs_dim, spec.goal_dim, spec.action_dim, &config, &mut rng)?;
+    let learner = agent.target_policy();
+    let mut envs = qmp_sim::VecEnv::new(task, n);
+    let mut obs = envs.reset_all(&(0..n as u64).collect::<Vec<_>>());
+    let (mut sim, mut qmp) = (0.0f64, 0.0f64);
+    for t in 0..steps {
+        let o: Vec<f32> = obs.iter().flat_map(|g| g.observation.iter().copied()).collect();
+        let g: Vec<f32> = obs.iter().flat_map(|g| g.desired_goal).collect();
+        let start = Instant::now();
+        let (actions, _) = switch.choose(&learner, &o, &g, false, &mut rng)?;
+        qmp += start.elapsed().as_secs_f64();
+        let batch: Vec<[f32; 4]> = actions.chunks_exact(4).map(|a| [a[0], a[1], a[2], a[3]]).collect();
+        let start = Instant::now();
+        let steps_out = envs.step(&batch)?;
+        sim += start.elapsed().as_secs_f64();
+        obs = if (t + 1) % spec.episode_len == 0 {
+            envs.reset_all(&(0..n as u64).map(|i| i + t as u64).collect::<Vec<_>>())
+        } else {
+            steps_out.into_iter().map(|s| s.obs).collect()
+        };
+    }
+    let per = (steps * n) as f64;
+    let (sim_us, qmp_us) = (sim / per * 1e6, qmp / per * 1e6);
+    println!(
+        "{}",
+        serde_json::json!({
+            "bench": "qmp", "task": task.name(), "envs": n,
+            "candidates_per_env": switch.sources.names.len() - 1,
+            "sim_us_per_env_step": (sim_us * 10.0).round() / 10.0,
+            "switch_us_per_env_step": (qmp_us * 10.0).round() / 10.0,
+            "switch_over_sim": (qmp_us / sim_us * 1000.0).round() / 1000.0,
         })
     );
     Ok(())
