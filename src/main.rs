@@ -115,6 +115,19 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Draw the success curves of runs on one chart: one line per method
+    /// (mean over its seeds) with the min-max band.
+    Plot {
+        /// Run directories (each with progress.csv).
+        #[arg(required = true)]
+        runs: Vec<PathBuf>,
+        /// Output PNG.
+        #[arg(long)]
+        out: PathBuf,
+        /// Chart title.
+        #[arg(long, default_value = "test success")]
+        title: String,
+    },
     /// Speed measurements.
     Bench {
         #[command(subcommand)]
@@ -180,6 +193,7 @@ fn main() -> Result<()> {
         Command::Eval { dir, episodes, seed } => train::eval(&dir, episodes, seed),
         Command::ExportPrimitive { dir, out } => train::export_primitive(&dir, &out),
         Command::Bench { what } => bench::run(what),
+        Command::Plot { runs, out, title } => train::plot_runs(&runs, &out, &title),
     }
 }
 

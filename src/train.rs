@@ -312,3 +312,66 @@ pub fn export_primitive(dir: &Path, out: &Path) -> Result<()> {
     );
     Ok(())
 }
+
+/// Success per cycle from a run's progress.csv.
+fn read_success(dir: &Path) -> Result<Vec<(u64, f64)>> {
+    let path = dir.join("progress.csv");
+    let text = std::fs::read_to_string(&path).with_context(|| format!("cannot read {}", path.display()))?;
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
+    let col = header.iter().position(|h| *h == "success_rate").with_context(|| format!("{}: no success_rate column", path.display()))?;
+    lines
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            Ok((f[0].parse()?, f[col].parse()?))
+        })
+        .collect()
+}
+
+/// Runs `qmp plot`: groups runs by method (from their checkpoints), draws mean and min-max band.
+pub fn plot_runs(runs: &[PathBuf], out: &Path, title: &str) -> Result<()> {
+    let mut groups: Vec<(String, Vec<Vec<(u64, f64)>>)> = Vec::new();
+    for dir in runs {
+        // The method from the checkpoint, else from a default run name `<task>-<method>-s<seed>`.
+        let name = dir.file_name().map_or("run".into(), |n| n.to_string_lossy().to_string());
+        let method = match TrainState::load(dir, None) {
+            Ok(s) => s.method,
+            Err(_) => name.rsplit('-').nth(1).unwrap_or(&name).to_string(),
+        };
+        let label = match method.as_str() {
+            "qmp" => "QMP-HER".to_string(),
+            "her" => "HER".to_string(),
+            "curriculum" => "PickPlace&HER".to_string(),
+            _ => name,
+        };
+        let curve = read_success(dir)?;
+        match groups.iter_mut().find(|(l, _)| *l == label) {
+            Some((_, c)) => c.push(curve),
+            None => groups.push((label, vec![curve])),
+        }
+    }
+    let series = groups
+        .into_iter()
+        .map(|(label, curves)| {
+            let max_cycle = curves.iter().filter_map(|c| c.last().map(|p| p.0)).min().unwrap_or(0);
+            let (mut points, mut band) = (Vec::new(), Vec::new());
+            for cycle in 1..=max_cycle {
+                let vals: Vec<f64> =
+                    curves.iter().filter_map(|c| c.iter().find(|p| p.0 == cycle).map(|p| p.1)).collect();
+                if vals.len() == curves.len() {
+                    let mean = vals.iter().sum::<f64>() / vals.len() as f64;
+                    let (lo, hi) = vals.iter().fold((f64::MAX, f64::MIN), |(a, b), &v| (a.min(v), b.max(v)));
+                    points.push((cycle as f64, mean));
+                    if curves.len() > 1 {
+                        band.push((cycle as f64, lo, hi));
+                    }
+                }
+            }
+            Series { label: format!("{label} ({} seeds)", curves.len()), points, band }
+        })
+        .collect();
+    Chart { title: title.to_string(), x_label: "cycle".into(), y_label: "success rate".into(), series, y_range: Some((0.0, 1.0)) }
+        .write_png(out)?;
+    eprintln!("wrote {}", out.display());
+    Ok(())
+}
