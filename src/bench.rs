@@ -93,7 +93,12 @@ pub fn run(what: Bench) -> Result<()> {
             Ok(())
         }
         Bench::Memory { task, episodes } => memory(task, episodes),
-        Bench::Qmp { task, envs, steps, primitives_dir } => {
+        Bench::Qmp {
+            task,
+            envs,
+            steps,
+            primitives_dir,
+        } => {
             for n in envs {
                 qmp_cost(task, n, steps, &primitives_dir)?;
             }

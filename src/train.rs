@@ -313,13 +313,19 @@ pub fn export_primitive(dir: &Path, out: &Path) -> Result<()> {
     Ok(())
 }
 
+/// (cycle, success rate) points of one run.
+type Curve = Vec<(u64, f64)>;
+
 /// Success per cycle from a run's progress.csv.
-fn read_success(dir: &Path) -> Result<Vec<(u64, f64)>> {
+fn read_success(dir: &Path) -> Result<Curve> {
     let path = dir.join("progress.csv");
     let text = std::fs::read_to_string(&path).with_context(|| format!("cannot read {}", path.display()))?;
     let mut lines = text.lines();
     let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
-    let col = header.iter().position(|h| *h == "success_rate").with_context(|| format!("{}: no success_rate column", path.display()))?;
+    let col = header
+        .iter()
+        .position(|h| *h == "success_rate")
+        .with_context(|| format!("{}: no success_rate column", path.display()))?;
     lines
         .map(|l| {
             let f: Vec<&str> = l.split(',').collect();
@@ -328,12 +334,17 @@ fn read_success(dir: &Path) -> Result<Vec<(u64, f64)>> {
         .collect()
 }
 
-/// Runs `qmp plot`: groups runs by method (from their checkpoints), draws mean and min-max band.
+/// Runs `qmp plot`: groups runs by method (from their checkpoints), draws mean and min-max band,
+/// and prints a markdown table of cycles to 80/90/95% success per run.
 pub fn plot_runs(runs: &[PathBuf], out: &Path, title: &str) -> Result<()> {
-    let mut groups: Vec<(String, Vec<Vec<(u64, f64)>>)> = Vec::new();
+    println!("| run | method | cycles | first cycle >= 0.80 | >= 0.90 | >= 0.95 | final success |");
+    println!("|---|---|---|---|---|---|---|");
+    let mut groups: Vec<(String, Vec<Curve>)> = Vec::new();
     for dir in runs {
         // The method from the checkpoint, else from a default run name `<task>-<method>-s<seed>`.
-        let name = dir.file_name().map_or("run".into(), |n| n.to_string_lossy().to_string());
+        let name = dir
+            .file_name()
+            .map_or("run".into(), |n| n.to_string_lossy().to_string());
         let method = match TrainState::load(dir, None) {
             Ok(s) => s.method,
             Err(_) => name.rsplit('-').nth(1).unwrap_or(&name).to_string(),
@@ -345,6 +356,21 @@ pub fn plot_runs(runs: &[PathBuf], out: &Path, title: &str) -> Result<()> {
             _ => name,
         };
         let curve = read_success(dir)?;
+        let first = |t: f64| {
+            curve
+                .iter()
+                .find(|p| p.1 >= t)
+                .map_or("-".to_string(), |p| p.0.to_string())
+        };
+        println!(
+            "| {} | {label} | {} | {} | {} | {} | {:.2} |",
+            dir.display(),
+            curve.len(),
+            first(0.8),
+            first(0.9),
+            first(0.95),
+            curve.last().map_or(0.0, |p| p.1)
+        );
         match groups.iter_mut().find(|(l, _)| *l == label) {
             Some((_, c)) => c.push(curve),
             None => groups.push((label, vec![curve])),
@@ -356,22 +382,36 @@ pub fn plot_runs(runs: &[PathBuf], out: &Path, title: &str) -> Result<()> {
             let max_cycle = curves.iter().filter_map(|c| c.last().map(|p| p.0)).min().unwrap_or(0);
             let (mut points, mut band) = (Vec::new(), Vec::new());
             for cycle in 1..=max_cycle {
-                let vals: Vec<f64> =
-                    curves.iter().filter_map(|c| c.iter().find(|p| p.0 == cycle).map(|p| p.1)).collect();
+                let vals: Vec<f64> = curves
+                    .iter()
+                    .filter_map(|c| c.iter().find(|p| p.0 == cycle).map(|p| p.1))
+                    .collect();
                 if vals.len() == curves.len() {
                     let mean = vals.iter().sum::<f64>() / vals.len() as f64;
-                    let (lo, hi) = vals.iter().fold((f64::MAX, f64::MIN), |(a, b), &v| (a.min(v), b.max(v)));
+                    let (lo, hi) = vals
+                        .iter()
+                        .fold((f64::MAX, f64::MIN), |(a, b), &v| (a.min(v), b.max(v)));
                     points.push((cycle as f64, mean));
                     if curves.len() > 1 {
                         band.push((cycle as f64, lo, hi));
                     }
                 }
             }
-            Series { label: format!("{label} ({} seeds)", curves.len()), points, band }
+            Series {
+                label: format!("{label} ({} seeds)", curves.len()),
+                points,
+                band,
+            }
         })
         .collect();
-    Chart { title: title.to_string(), x_label: "cycle".into(), y_label: "success rate".into(), series, y_range: Some((0.0, 1.0)) }
-        .write_png(out)?;
+    Chart {
+        title: title.to_string(),
+        x_label: "cycle".into(),
+        y_label: "success rate".into(),
+        series,
+        y_range: Some((0.0, 1.0)),
+    }
+    .write_png(out)?;
     eprintln!("wrote {}", out.display());
     Ok(())
 }

@@ -564,8 +564,8 @@ mod tests {
         }
     }
 
-    /// A primitive for `task_obs_fields` whose actor always outputs `action` (tanh of its bias).
-    fn constant_primitive(name: &str, fields: &[(&str, usize)], action: [f32; 4], task: Task) -> Primitive {
+    /// A saved policy of `task_name` reading `fields` whose actor always outputs `action` (tanh of its bias).
+    fn constant_policy(task_name: &str, fields: &[(&str, usize)], action: [f32; 4]) -> SavedPolicy {
         let obs_dim: usize = fields.iter().map(|f| f.1).sum();
         let inputs = obs_dim + 3;
         let actor = linear(
@@ -574,10 +574,10 @@ mod tests {
             inputs,
             Activation::Tanh,
         );
-        let saved = SavedPolicy {
+        SavedPolicy {
             meta: PolicyMeta {
                 format_version: FORMAT_VERSION,
-                task: "reach".into(),
+                task: task_name.into(),
                 obs_fields: fields.iter().map(|(n, w)| (n.to_string(), *w)).collect(),
                 obs_dim,
                 goal_dim: 3,
@@ -590,8 +590,11 @@ mod tests {
                 critic: None,
                 norm: InputNormalizer::new(obs_dim, 3),
             },
-        };
-        Primitive::fit(name, saved, task).unwrap()
+        }
+    }
+
+    fn constant_primitive(name: &str, fields: &[(&str, usize)], action: [f32; 4], task: Task) -> Primitive {
+        Primitive::fit(name, constant_policy("reach", fields, action), task).unwrap()
     }
 
     /// The learner: its actor outputs `own`; its critic scores Q = w . action.
@@ -749,25 +752,7 @@ mod tests {
 
     #[test]
     fn primitives_that_do_not_fit_the_task_are_refused() {
-        let block_fields = [("grip_pos", 3), ("block_pos", 3)];
-        let obs_dim = 6;
-        let saved = SavedPolicy {
-            meta: PolicyMeta {
-                format_version: FORMAT_VERSION,
-                task: "pick-and-place".into(),
-                obs_fields: block_fields.iter().map(|(n, w)| (n.to_string(), *w)).collect(),
-                obs_dim,
-                goal_dim: 3,
-                action_dim: 4,
-                hidden: vec![],
-                has_critic: false,
-            },
-            policy: Policy {
-                actor: linear(vec![0.0; 9 * 4], vec![0.0; 4], 9, Activation::Tanh),
-                critic: None,
-                norm: InputNormalizer::new(obs_dim, 3),
-            },
-        };
+        let saved = constant_policy("pick-and-place", &[("grip_pos", 3), ("block_pos", 3)], [0.0; 4]);
         let e = Primitive::fit("pp", saved, Task::Reach).err().unwrap().to_string();
         assert!(
             e.contains("`pp`") && e.contains("block_pos") && e.contains("reach"),

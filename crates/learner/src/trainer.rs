@@ -252,22 +252,23 @@ impl Run {
         let mut envs = VecEnv::new(self.state.task, 1);
         let mut done = 0;
         while self.state.env_steps < self.learner.config.warmup_steps as u64 {
-            let seed = self.state.rng.next_u64();
-            let (policy, target) = (self.learner.agent.policy(), self.learner.agent.target_policy());
-            let behaviour = behaviour(
-                self.method,
-                self.switch.as_ref(),
-                &self.learner.config,
-                &policy,
-                &target,
-                true,
-            );
-            let out = run_episodes(&mut envs, &[seed], &behaviour, &mut self.state.rng)?;
-            self.store(&out[0].episode)?;
+            let (episode, _) = self.collect(&mut envs, true)?;
+            self.store(&episode)?;
             done += 1;
             obs.episode(Phase::Warmup, done, total);
         }
         Ok(())
+    }
+
+    /// One episode with the method's behaviour and the current networks; also
+    /// the names of the sources its `sources` refer to.
+    fn collect(&mut self, envs: &mut VecEnv, warmup: bool) -> Result<(qmp_proto::Episode, Vec<String>), TrainError> {
+        let seed = self.state.rng.next_u64();
+        let (policy, target) = (self.learner.agent.policy(), self.learner.agent.target_policy());
+        let cfg = &self.learner.config;
+        let behaviour = behaviour(self.method, self.switch.as_ref(), cfg, &policy, &target, warmup);
+        let mut out = run_episodes(envs, &[seed], &behaviour, &mut self.state.rng)?;
+        Ok((out.remove(0).episode, behaviour.source_names()))
     }
 
     /// One cycle of the protocol; returns its progress row (already checkpointed).
@@ -280,25 +281,15 @@ impl Run {
         let mut names = Vec::new();
         let mut counts: Vec<u64> = Vec::new();
         for e in 0..cfg.episodes_per_cycle {
-            let (policy, target) = (self.learner.agent.policy(), self.learner.agent.target_policy());
-            let behaviour = behaviour(
-                self.method,
-                self.switch.as_ref(),
-                &self.learner.config,
-                &policy,
-                &target,
-                false,
-            );
+            let (episode, source_names) = self.collect(&mut envs, false)?;
             if names.is_empty() {
-                names = behaviour.source_names();
-                counts = vec![0; names.len()];
+                counts = vec![0; source_names.len()];
+                names = source_names;
             }
-            let seed = self.state.rng.next_u64();
-            let out = run_episodes(&mut envs, &[seed], &behaviour, &mut self.state.rng)?;
-            for &s in &out[0].episode.sources {
+            for &s in &episode.sources {
                 counts[s as usize] += 1;
             }
-            self.store(&out[0].episode)?;
+            self.store(&episode)?;
             let s = self.learner.train()?;
             q_loss += s.q_loss as f64;
             pi_loss += s.pi_loss as f64;

@@ -22,8 +22,11 @@ fn her_learns_reach_within_a_few_short_cycles() {
         cycles: 8,
         seed: 1,
         out: dir.clone(),
+        method: Method::Her,
+        primitives_dir: "primitives".into(),
+        primitives: Vec::new(),
     };
-    let mut run = Run::start(&opts, "her").unwrap();
+    let mut run = Run::start(&opts).unwrap();
     run.warmup(&mut Quiet).unwrap();
     let mut best = 0.0;
     for _ in 0..8 {
