@@ -765,4 +765,45 @@ mod tests {
             .to_string();
         assert!(e.contains("primitive `a`") && e.contains("/nonexistent"), "{e}");
     }
+
+    #[test]
+    fn curriculum_follows_its_stages_then_hands_over_to_the_actor() {
+        let sw = switch([[0.2, 0.0, 0.0, 0.0], [0.9, 0.0, 0.0, 0.0]], 0.0);
+        let stages = vec![
+            CurriculumStage {
+                steps: 20,
+                primitive: "b".into(),
+                objective: "above-wall".into(),
+            },
+            CurriculumStage {
+                steps: 20,
+                primitive: "a".into(),
+                objective: "goal".into(),
+            },
+        ];
+        let me = learner(Task::PickObstacle, [-0.5, 0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0]);
+        let explore = crate::Exploration {
+            random_eps: 0.0,
+            noise_eps: 0.0,
+        };
+        let b = crate::Behaviour::Curriculum {
+            learner: &me,
+            switch: &sw,
+            stages: &stages,
+            explore,
+        };
+        let (o, g) = obs_batch(2);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        for (t, source, a0) in [
+            (0, "b/above-wall", 0.9),
+            (19, "b/above-wall", 0.9),
+            (20, "a/goal", 0.2),
+            (39, "a/goal", 0.2),
+            (40, "actor", -0.5),
+        ] {
+            let (a, src) = b.actions(t, &o, &g, 4, &mut rng).unwrap();
+            assert_eq!(sw.sources.names[src[0] as usize], source, "step {t}");
+            assert!((a[0] - a0).abs() < 1e-5, "step {t}: {}", a[0]);
+        }
+    }
 }
