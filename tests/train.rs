@@ -168,3 +168,68 @@ fn bad_configs_name_the_key() {
     let _ = std::fs::remove_file(file);
     assert!(!dir.join("checkpoint.bin").exists(), "nothing trained on a bad config");
 }
+
+#[test]
+fn a_killed_run_resumes_from_its_last_checkpoint() {
+    let dir = tmp("kill");
+    let mut args = vec!["train", "reach", "--cycles", "1000", "--out", dir.to_str().unwrap()];
+    args.extend(SMALL);
+    let mut child = Command::new(env!("CARGO_BIN_EXE_qmp")).args(&args).spawn().unwrap();
+    let csv = dir.join("progress.csv");
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(60);
+    while std::fs::read_to_string(&csv).map_or(0, |t| t.lines().count()) < 3 {
+        assert!(std::time::Instant::now() < deadline, "no progress within 60 s");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    child.kill().unwrap(); // SIGKILL, mid-cycle most likely
+    child.wait().unwrap();
+    let done = std::fs::read_to_string(&csv).unwrap().lines().count() as u64 - 1;
+    let target = (done + 2).to_string();
+    ok(&qmp(&["train", "--resume", dir.to_str().unwrap(), "--cycles", &target]));
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let cycles: Vec<u64> = text
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').next().unwrap().parse().unwrap())
+        .collect();
+    assert_eq!(
+        cycles,
+        (1..=done + 2).collect::<Vec<_>>(),
+        "numbering continues without gaps"
+    );
+    // Episodes grow by the same amount every cycle: nothing of the killed cycle leaked in.
+    let episodes: Vec<u64> = text
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(1).unwrap().parse().unwrap())
+        .collect();
+    for w in episodes.windows(2) {
+        assert_eq!(w[1] - w[0], 3, "episodes per cycle: {episodes:?}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_resumed_run_matches_an_uninterrupted_one() {
+    let (a, b) = (tmp("straight"), tmp("resumed"));
+    ok(&train("push", &a, "3"));
+    ok(&train("push", &b, "1"));
+    ok(&qmp(&["train", "--resume", b.to_str().unwrap(), "--cycles", "3"]));
+    // Everything but the wall-clock column must agree to the last digit.
+    let strip = |d: &Path| -> Vec<String> {
+        let text = std::fs::read_to_string(d.join("progress.csv")).unwrap();
+        text.lines()
+            .map(|l| {
+                l.split(',')
+                    .enumerate()
+                    .filter(|(i, _)| *i != 7)
+                    .map(|(_, f)| f)
+                    .collect::<Vec<_>>()
+                    .join(",")
+            })
+            .collect()
+    };
+    assert_eq!(strip(&a), strip(&b));
+    let _ = std::fs::remove_dir_all(&a);
+    let _ = std::fs::remove_dir_all(&b);
+}
