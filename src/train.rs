@@ -71,12 +71,23 @@ impl Observer for CliObserver {
 
     fn cycle(&mut self, row: &ProgressRow, state: &TrainState) {
         self.last_success = Some(row.success_rate);
-        self.bar.println(format!(
+        self.say(format!(
             "cycle {:>4}  success {:.3}  q_loss {:.4}  mean_q {:>7.3}  env_steps {:>8}  {:.1} s",
             row.cycle, row.success_rate, row.q_loss, row.mean_q, row.env_steps, row.seconds
         ));
         if let Err(e) = success_chart(state).write_png(&self.dir.join("success.png")) {
-            self.bar.println(format!("warning: could not draw success.png: {e:#}"));
+            self.say(format!("warning: could not draw success.png: {e:#}"));
+        }
+    }
+}
+
+impl CliObserver {
+    /// A line above the bar on a terminal; a plain line in logs (the bar is hidden there).
+    fn say(&self, line: String) {
+        if self.bar.is_hidden() {
+            eprintln!("{line}");
+        } else {
+            self.bar.println(line);
         }
     }
 }
