@@ -100,12 +100,12 @@ pub enum QmpError {
         reason: String,
     },
     /// Loading the policy failed.
-    #[error("primitive `{name}`: {source}")]
+    #[error("primitive `{name}`: {cause}")]
     Load {
         /// Its name.
         name: String,
         /// The cause.
-        source: qmp_nets::NetError,
+        cause: qmp_nets::NetError,
     },
 }
 
@@ -221,7 +221,7 @@ impl Primitive {
     pub fn load(name: &str, dir: &Path, task: Task) -> std::result::Result<Primitive, QmpError> {
         let saved = SavedPolicy::load(dir).map_err(|source| QmpError::Load {
             name: name.into(),
-            source,
+            cause: source,
         })?;
         Self::fit(name, saved, task)
     }
@@ -351,7 +351,18 @@ impl QmpSwitch {
         }
         let mut prims = Vec::new();
         for s in &specs {
-            prims.push(Primitive::load(&s.name, &dir.join(&s.name), task)?);
+            let path = dir.join(&s.name);
+            if !path.join(qmp_nets::policy::META_FILE).exists() {
+                return Err(QmpError::Primitive {
+                    name: s.name.clone(),
+                    reason: format!(
+                        "no policy at {}: train one and export it there (`qmp export-primitive RUN --out {}`), or point --primitives-dir elsewhere",
+                        path.display(),
+                        path.display()
+                    ),
+                });
+            }
+            prims.push(Primitive::load(&s.name, &path, task)?);
         }
         Self::build(config, task, prims, &specs, random_eps)
     }

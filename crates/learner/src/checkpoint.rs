@@ -101,12 +101,12 @@ pub struct TrainState {
 #[derive(Debug, thiserror::Error)]
 pub enum CheckpointError {
     /// File system trouble.
-    #[error("{path}: {source}")]
+    #[error("{path}: {cause}")]
     Io {
         /// The file.
         path: String,
         /// The cause.
-        source: std::io::Error,
+        cause: std::io::Error,
     },
     /// Not a checkpoint of this build, or damaged.
     #[error("{path}: {reason}")]
@@ -124,7 +124,7 @@ pub enum CheckpointError {
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> CheckpointError + '_ {
     move |source| CheckpointError::Io {
         path: path.display().to_string(),
-        source,
+        cause: source,
     }
 }
 

@@ -96,12 +96,12 @@ impl Default for Config {
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
     /// The file could not be read.
-    #[error("cannot read config {path}: {source}")]
+    #[error("cannot read config {path}: {cause}")]
     Read {
         /// The file.
         path: String,
         /// The cause.
-        source: std::io::Error,
+        cause: std::io::Error,
     },
     /// TOML syntax error or unknown key.
     #[error("config {origin}: {message}")]
@@ -141,7 +141,7 @@ impl Config {
             Some(path) => {
                 let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
                     path: path.display().to_string(),
-                    source,
+                    cause: source,
                 })?;
                 parse_table(&text, &path.display().to_string())?
             }

@@ -36,12 +36,12 @@ pub enum TrainError {
     #[error(transparent)]
     Qmp(#[from] qmp_actor::QmpError),
     /// Writing outputs failed.
-    #[error("{path}: {source}")]
+    #[error("{path}: {cause}")]
     Io {
         /// The file.
         path: String,
         /// The cause.
-        source: std::io::Error,
+        cause: std::io::Error,
     },
     /// A run directory that does not fit the request.
     #[error("{0}")]
@@ -153,12 +153,12 @@ impl Run {
         }
         std::fs::create_dir_all(dir).map_err(|source| TrainError::Io {
             path: dir.display().to_string(),
-            source,
+            cause: source,
         })?;
         let config_text = toml::to_string_pretty(&opts.config).expect("config serialises");
         std::fs::write(dir.join("config.toml"), config_text).map_err(|source| TrainError::Io {
             path: dir.join("config.toml").display().to_string(),
-            source,
+            cause: source,
         })?;
         let spec = opts.task.spec();
         let learner = Learner::new(spec, opts.config.clone(), opts.seed ^ 0x5eed_1ea4)?;
@@ -447,7 +447,7 @@ pub fn write_progress_csv(path: &Path, rows: &[ProgressRow]) -> Result<(), Train
     }
     qmp_nets::policy::write_atomic(path, out.as_bytes()).map_err(|e| TrainError::Io {
         path: path.display().to_string(),
-        source: std::io::Error::other(e.to_string()),
+        cause: std::io::Error::other(e.to_string()),
     })
 }
 

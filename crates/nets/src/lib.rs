@@ -27,12 +27,12 @@ pub enum NetError {
     #[error("tensor operation failed: {0}")]
     Candle(#[from] candle_core::Error),
     /// Reading or writing a file failed.
-    #[error("{path}: {source}")]
+    #[error("{path}: {cause}")]
     Io {
         /// The file.
         path: String,
         /// The cause.
-        source: std::io::Error,
+        cause: std::io::Error,
     },
     /// A saved file does not have the expected content.
     #[error("{path}: {reason}")]

@@ -140,7 +140,7 @@ fn f64_raw(data: &[f64], shape: Vec<usize>) -> Raw {
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> NetError + '_ {
     move |source| NetError::Io {
         path: path.display().to_string(),
-        source,
+        cause: source,
     }
 }
 
