@@ -306,7 +306,13 @@ pub fn export_primitive(dir: &Path, out: &Path) -> Result<()> {
         "method": state.method,
         "seed": state.seed,
         "cycles": state.cycle,
-        "primitives": state.primitive_names,
+        "primitives": if state.method == "her" {
+            Vec::new()
+        } else if state.primitive_names.is_empty() {
+            state.config.qmp.primitives.iter().map(|p| p.name.clone()).collect()
+        } else {
+            state.primitive_names.clone()
+        },
         "training_commands": commands.lines().collect::<Vec<_>>(),
         "export_commit": git_commit(),
         "eval": {"episodes": episodes, "first_seed": 1_000_000, "success_rate": success},
