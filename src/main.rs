@@ -3,6 +3,7 @@
 //! experts and (later) learning live in the crates it calls.
 
 mod bench;
+mod node;
 mod plot;
 mod render;
 mod train;
@@ -62,38 +63,25 @@ enum Command {
     /// Writes DIR/progress.csv, DIR/success.png (redrawn every cycle),
     /// DIR/config.toml (the resolved configuration) and a checkpoint after
     /// every cycle; `--resume DIR` continues with the same cycle numbering.
-    Train {
-        /// reach, push, pick-and-place, pick-obstacle or pick-and-throw.
-        task: Option<Task>,
-        /// Training method [default: qmp when the task's config lists primitives, else her].
-        #[arg(long, value_enum)]
-        method: Option<train::Method>,
-        /// TOML file of hyperparameters and QMP set-up, replacing the task's
-        /// shipped configs/<task>.toml (keys: crates/learner/src/config.rs).
-        #[arg(long)]
-        config: Option<PathBuf>,
-        /// Override one hyperparameter, e.g. --set batch_size=64 (repeatable).
-        #[arg(long = "set", value_name = "KEY=VALUE")]
-        set: Vec<String>,
-        /// Train until this many cycles are complete (default 50; on resume, the run's last cycle).
-        #[arg(long)]
-        cycles: Option<u64>,
-        /// Run seed.
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        /// Run directory (default runs/<task>-<method>-s<seed>).
-        #[arg(long)]
-        out: Option<PathBuf>,
-        /// Continue the run in this directory from its last checkpoint.
-        #[arg(long, value_name = "DIR", conflicts_with_all = ["out", "seed"])]
-        resume: Option<PathBuf>,
-        /// QMP / curriculum: use this primitive (repeatable; default: the task config's list).
-        #[arg(long = "primitive", value_name = "NAME")]
-        primitive: Vec<String>,
-        /// Where primitives live: DIR/<name>/policy.json.
-        #[arg(long, default_value = "primitives")]
-        primitives_dir: PathBuf,
-    },
+    Train(train::TrainArgs),
+    /// Distributed: the learner role. Receives episodes from `qmp actor`s,
+    /// trains, publishes weights, status and metrics, checkpoints.
+    ///
+    /// Takes the same training arguments as `qmp train` (task, method,
+    /// config, cycles, --resume). Listens on tcp/127.0.0.1:7447 unless
+    /// --listen says otherwise. Topics and metrics: docs/distributed.md.
+    Learner(node::LearnerCli),
+    /// Distributed: an actor. Steps --envs simulators, asks the
+    /// primitive-server for candidates, publishes finished episodes.
+    ///
+    /// Everything about the run (task, method, configuration, weights) comes
+    /// from the learner; start as many actors as there are cores to spare.
+    Actor(node::ActorCli),
+    /// Distributed: serves the frozen primitives under --primitives-dir to actors.
+    PrimitiveServer(node::ServerCli),
+    /// Live metrics of a run (cycle, success, env steps/s, updates/s, policy
+    /// lag, actors alive, primitive shares).
+    Tap(node::TapCli),
     /// Measure a trained run's or exported policy's deterministic success.
     ///
     /// Ends with one JSON line: {"task":..,"episodes":..,"success_rate":..}.
@@ -167,29 +155,11 @@ fn main() -> Result<()> {
                 &out,
             ),
         },
-        Command::Train {
-            task,
-            method,
-            config,
-            set,
-            cycles,
-            seed,
-            out,
-            resume,
-            primitive,
-            primitives_dir,
-        } => train::train(train::TrainArgs {
-            task,
-            method,
-            config,
-            set,
-            cycles,
-            seed,
-            out,
-            resume,
-            primitives: primitive,
-            primitives_dir,
-        }),
+        Command::Train(args) => train::train(args),
+        Command::Learner(args) => node::learner(args),
+        Command::Actor(args) => node::actor(args),
+        Command::PrimitiveServer(args) => node::primitive_server(args),
+        Command::Tap(args) => node::tap(args),
         Command::Eval { dir, episodes, seed } => train::eval(&dir, episodes, seed),
         Command::ExportPrimitive { dir, out } => train::export_primitive(&dir, &out),
         Command::Bench { what } => bench::run(what),

@@ -8,7 +8,7 @@ use qmp_actor::{Behaviour, evaluate};
 use qmp_learner::checkpoint::{ProgressRow, TrainState};
 use qmp_learner::trainer::{Observer, Phase, Run, TrainOptions};
 use qmp_learner::{Config, Ddpg};
-use qmp_nets::{FORMAT_VERSION, Policy, PolicyMeta, SavedPolicy};
+use qmp_nets::{Policy, SavedPolicy};
 use qmp_sim::{Task, VecEnv};
 use rand::SeedableRng;
 
@@ -47,7 +47,7 @@ pub fn task_config(task: Task) -> &'static str {
 }
 
 /// Progress bar and per-cycle outputs.
-struct CliObserver {
+pub struct CliObserver {
     bar: ProgressBar,
     dir: PathBuf,
     last_success: Option<f64>,
@@ -82,6 +82,20 @@ impl Observer for CliObserver {
 }
 
 impl CliObserver {
+    /// An observer drawing DIR/success.png every cycle.
+    pub fn new(dir: &Path) -> CliObserver {
+        CliObserver {
+            bar: crate::progress(1, "warm-up"),
+            dir: dir.to_path_buf(),
+            last_success: None,
+        }
+    }
+
+    /// Removes the progress bar.
+    pub fn finish(&self) {
+        self.bar.finish_and_clear();
+    }
+
     /// A line above the bar on a terminal; a plain line in logs (the bar is hidden there).
     fn say(&self, line: String) {
         if self.bar.is_hidden() {
@@ -110,30 +124,52 @@ fn success_chart(state: &TrainState) -> Chart {
     }
 }
 
-/// Arguments of `qmp train`.
+/// Arguments of `qmp train` (and of `qmp learner`).
+#[derive(clap::Args, Debug)]
 pub struct TrainArgs {
+    /// reach, push, pick-and-place, pick-obstacle or pick-and-throw.
     pub task: Option<Task>,
+    /// Training method [default: qmp when the task's config lists primitives, else her].
+    #[arg(long, value_enum)]
     pub method: Option<Method>,
+    /// TOML file of hyperparameters and QMP set-up, replacing the task's
+    /// shipped configs/<task>.toml (keys: crates/learner/src/config.rs).
+    #[arg(long)]
     pub config: Option<PathBuf>,
+    /// Override one hyperparameter, e.g. --set batch_size=64 (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
     pub set: Vec<String>,
+    /// Train until this many cycles are complete (default 50; on resume, the run's last cycle).
+    #[arg(long)]
     pub cycles: Option<u64>,
+    /// Run seed.
+    #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Run directory (default runs/<task>-<method>-s<seed>).
+    #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Continue the run in this directory from its last checkpoint.
+    #[arg(long, value_name = "DIR", conflicts_with_all = ["out", "seed"])]
     pub resume: Option<PathBuf>,
+    /// QMP / curriculum: use this primitive (repeatable; default: the task config's list).
+    #[arg(long = "primitive", value_name = "NAME")]
     pub primitives: Vec<String>,
+    /// Where primitives live: DIR/<name>/policy.json.
+    #[arg(long, default_value = "primitives")]
     pub primitives_dir: PathBuf,
 }
 
-/// Runs `qmp train`.
-pub fn train(args: TrainArgs) -> Result<()> {
-    let mut run = match &args.resume {
+/// Opens the run `args` describe (new or resumed) and the cycle to train
+/// to; without `acting`, no primitives are loaded (the distributed learner).
+pub fn open_run(args: &TrainArgs, acting: bool) -> Result<(Run, u64)> {
+    let run = match &args.resume {
         Some(dir) => {
             if args.config.is_some() || !args.set.is_empty() || !args.primitives.is_empty() {
                 bail!(
                     "--resume continues with the run's own configuration; --config, --set and --primitive do not apply"
                 );
             }
-            Run::resume(dir, args.task).with_context(|| format!("cannot resume {}", dir.display()))?
+            Run::resume_with(dir, args.task, acting).with_context(|| format!("cannot resume {}", dir.display()))?
         }
         None => {
             let task = args
@@ -160,7 +196,7 @@ pub fn train(args: TrainArgs) -> Result<()> {
                 primitives_dir: args.primitives_dir.clone(),
                 primitives: args.primitives.clone(),
             };
-            Run::start(&opts)?
+            Run::start_with(&opts, acting)?
         }
     };
     let target = args.cycles.unwrap_or(if args.resume.is_some() {
@@ -168,6 +204,12 @@ pub fn train(args: TrainArgs) -> Result<()> {
     } else {
         50
     });
+    Ok((run, target))
+}
+
+/// Runs `qmp train`.
+pub fn train(args: TrainArgs) -> Result<()> {
+    let (mut run, target) = open_run(&args, true)?;
     let dir = run.dir().to_path_buf();
     record_command(&dir)?;
     eprintln!(
@@ -177,16 +219,12 @@ pub fn train(args: TrainArgs) -> Result<()> {
         dir.display(),
         run.state.cycle + 1
     );
-    let mut obs = CliObserver {
-        bar: crate::progress(1, "warm-up"),
-        dir: dir.clone(),
-        last_success: None,
-    };
+    let mut obs = CliObserver::new(&dir);
     run.warmup(&mut obs)?;
     while run.state.cycle < target {
         run.cycle(&mut obs)?;
     }
-    obs.bar.finish_and_clear();
+    obs.finish();
     let last = run.state.progress.last().map_or(0.0, |r| r.success_rate);
     println!(
         "{}",
@@ -220,7 +258,7 @@ pub fn git_commit() -> Option<String> {
 
 /// Appends this invocation to DIR/commands.txt (commit and command line), so
 /// that a run's provenance travels with it.
-fn record_command(dir: &Path) -> Result<()> {
+pub fn record_command(dir: &Path) -> Result<()> {
     use std::io::Write;
     let path = dir.join("commands.txt");
     let line = format!(
@@ -276,21 +314,7 @@ pub fn eval(dir: &Path, episodes: u64, seed: u64) -> Result<()> {
 pub fn export_primitive(dir: &Path, out: &Path) -> Result<()> {
     let state = TrainState::load(dir, None).with_context(|| format!("{} is not a run directory", dir.display()))?;
     let (task, policy, _) = load_policy(dir)?;
-    let spec = task.spec();
-    let meta = PolicyMeta {
-        format_version: FORMAT_VERSION,
-        task: task.name().to_string(),
-        obs_fields: task
-            .observation_fields()
-            .iter()
-            .map(|(n, w)| (n.to_string(), *w))
-            .collect(),
-        obs_dim: spec.obs_dim,
-        goal_dim: spec.goal_dim,
-        action_dim: spec.action_dim,
-        hidden: state.config.hidden.clone(),
-        has_critic: true,
-    };
+    let meta = qmp_learner::trainer::policy_meta(task, &state.config, true);
     let saved = SavedPolicy { meta, policy };
     saved.save(out)?;
     // Measure what was exported, on the seeds `qmp eval` uses by default.

@@ -103,7 +103,11 @@ impl Behaviour<'_> {
                             .act_with(&s.primitive, &s.objective, obs, goals, learner.obs_dim())
                             .expect("stages are checked when the switch is built")?;
                         let id = switch.source_of(&s.primitive, &s.objective).expect("checked");
-                        return Ok((a, vec![id; rows]));
+                        match a {
+                            Some(a) => return Ok((a, vec![id; rows])),
+                            // The primitives cannot be reached: the actor acts.
+                            None => break,
+                        }
                     }
                     start += s.steps;
                 }

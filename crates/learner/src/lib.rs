@@ -19,3 +19,4 @@ pub mod trainer;
 pub use config::{Config, ConfigError, Prioritization};
 pub use ddpg::{Ddpg, UpdateStats};
 pub use replay::{Batch, ReplayBuffer};
+pub use trainer::{Method, Received, Run, TrainError, TrainOptions};

@@ -119,6 +119,44 @@ pub enum Phase {
 pub struct Quiet;
 impl Observer for Quiet {}
 
+/// Statistics of the cycle in progress (not checkpointed: a resumed run
+/// restarts the cycle its last checkpoint ended).
+struct CycleAcc {
+    start: Instant,
+    episodes: usize,
+    trains: usize,
+    q_loss: f64,
+    pi_loss: f64,
+    mean_q: f64,
+    /// Executed actions per source name, in first-seen order.
+    shares: Vec<(String, u64)>,
+}
+
+impl CycleAcc {
+    fn new() -> CycleAcc {
+        CycleAcc {
+            start: Instant::now(),
+            episodes: 0,
+            trains: 0,
+            q_loss: 0.0,
+            pi_loss: 0.0,
+            mean_q: 0.0,
+            shares: Vec::new(),
+        }
+    }
+}
+
+/// What [`Run::receive`] did with an episode.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Received {
+    /// Stored as warm-up experience; no update.
+    Warmup,
+    /// Stored and trained on.
+    Trained,
+    /// Stored and trained on, and it completed a cycle (tested and checkpointed).
+    Cycle(ProgressRow),
+}
+
 /// A run in progress: learner, randomness, counters, logs.
 pub struct Run {
     /// The learner.
@@ -131,18 +169,29 @@ pub struct Run {
     pub state: TrainState,
     log: EpisodeLog,
     dir: PathBuf,
+    acc: CycleAcc,
 }
 
 impl Run {
     /// Starts a new run in `opts.out`, which must not hold a run already.
     pub fn start(opts: &TrainOptions) -> Result<Run, TrainError> {
-        let switch = load_switch(
-            opts.method,
-            &opts.config,
-            opts.task,
-            &opts.primitives_dir,
-            &opts.primitives,
-        )?;
+        Self::start_with(opts, true)
+    }
+
+    /// [`Run::start`]; without `acting` the run only receives episodes
+    /// (the distributed learner) and loads no primitives.
+    pub fn start_with(opts: &TrainOptions, acting: bool) -> Result<Run, TrainError> {
+        let switch = if acting {
+            load_switch(
+                opts.method,
+                &opts.config,
+                opts.task,
+                &opts.primitives_dir,
+                &opts.primitives,
+            )?
+        } else {
+            None
+        };
         let dir = &opts.out;
         if dir.join(crate::checkpoint::STATE_FILE).exists() {
             return Err(TrainError::Usage(format!(
@@ -186,11 +235,17 @@ impl Run {
             dir: dir.clone(),
             method: opts.method,
             switch,
+            acc: CycleAcc::new(),
         })
     }
 
     /// Reopens a run from its last checkpoint.
     pub fn resume(dir: &Path, expect_task: Option<Task>) -> Result<Run, TrainError> {
+        Self::resume_with(dir, expect_task, true)
+    }
+
+    /// [`Run::resume`]; `acting` as in [`Run::start_with`].
+    pub fn resume_with(dir: &Path, expect_task: Option<Task>, acting: bool) -> Result<Run, TrainError> {
         let state = TrainState::load(dir, expect_task)?;
         let method = Method::from_name(&state.method).ok_or_else(|| {
             TrainError::Usage(format!(
@@ -199,13 +254,17 @@ impl Run {
                 state.method
             ))
         })?;
-        let switch = load_switch(
-            method,
-            &state.config,
-            state.task,
-            Path::new(&state.primitives_dir),
-            &state.primitive_names,
-        )?;
+        let switch = if acting {
+            load_switch(
+                method,
+                &state.config,
+                state.task,
+                Path::new(&state.primitives_dir),
+                &state.primitive_names,
+            )?
+        } else {
+            None
+        };
         let mut learner = Learner::new(state.task.spec(), state.config.clone(), 0)?;
         state
             .agent
@@ -225,6 +284,7 @@ impl Run {
             dir: dir.to_path_buf(),
             method,
             switch,
+            acc: CycleAcc::new(),
         })
     }
 
@@ -241,21 +301,115 @@ impl Run {
         Ok(())
     }
 
+    /// Whether the run is still collecting random warm-up experience.
+    pub fn in_warmup(&self) -> bool {
+        self.state.env_steps < self.learner.config.warmup_steps as u64
+    }
+
+    /// The learner's side of the protocol, whoever collected `ep` (this
+    /// process or a remote actor): store it; past warm-up, run
+    /// `batches_per_episode` updates; every `episodes_per_cycle` trained
+    /// episodes, test, record a progress row and checkpoint.
+    /// `source_names` names the ids in `ep.sources`. Without `train` the
+    /// episode is stored and counted but no update runs (free-running actors:
+    /// the caller trains with [`Run::train_once`] at its own pace).
+    pub fn receive(
+        &mut self,
+        ep: &qmp_proto::Episode,
+        source_names: &[String],
+        train: bool,
+        obs: &mut dyn Observer,
+    ) -> Result<Received, TrainError> {
+        if self.in_warmup() {
+            self.store(ep)?;
+            let total = (self.learner.config.warmup_steps as u64).div_ceil(ep.len.max(1) as u64);
+            obs.episode(Phase::Warmup, self.state.episodes, total);
+            return Ok(Received::Warmup);
+        }
+        for name in source_names {
+            if !self.acc.shares.iter().any(|(n, _)| n == name) {
+                self.acc.shares.push((name.clone(), 0));
+            }
+        }
+        for &s in &ep.sources {
+            if let Some(slot) = source_names
+                .get(s as usize)
+                .and_then(|name| self.acc.shares.iter_mut().find(|(n, _)| n == name))
+            {
+                slot.1 += 1;
+            }
+        }
+        self.store(ep)?;
+        if train {
+            self.train_once()?;
+        }
+        self.acc.episodes += 1;
+        let per_cycle = self.learner.config.episodes_per_cycle;
+        let n = self.state.cycle + 1;
+        obs.episode(Phase::Cycle(n), self.acc.episodes as u64, per_cycle as u64);
+        if self.acc.episodes < per_cycle {
+            return Ok(Received::Trained);
+        }
+        let acc = std::mem::replace(&mut self.acc, CycleAcc::new());
+        let k = acc.trains.max(1) as f64;
+        let success_rate = self.test(n)?;
+        let counted: u64 = acc.shares.iter().map(|s| s.1).sum();
+        let row = ProgressRow {
+            cycle: n,
+            episodes: self.state.episodes,
+            env_steps: self.state.env_steps,
+            success_rate,
+            q_loss: acc.q_loss / k,
+            pi_loss: acc.pi_loss / k,
+            mean_q: acc.mean_q / k,
+            seconds: acc.start.elapsed().as_secs_f64(),
+            shares: acc
+                .shares
+                .iter()
+                .map(|(name, c)| (name.clone(), *c as f64 / counted.max(1) as f64))
+                .collect(),
+        };
+        self.state.cycle = n;
+        self.state.progress.push(row.clone());
+        self.checkpoint()?;
+        obs.cycle(&row, &self.state);
+        Ok(Received::Cycle(row))
+    }
+
+    /// `batches_per_episode` updates and a target update (past warm-up only).
+    pub fn train_once(&mut self) -> Result<bool, TrainError> {
+        if self.in_warmup() {
+            return Ok(false);
+        }
+        let s = self.learner.train()?;
+        self.acc.q_loss += s.q_loss as f64;
+        self.acc.pi_loss += s.pi_loss as f64;
+        self.acc.mean_q += s.mean_q as f64;
+        self.acc.trains += 1;
+        Ok(true)
+    }
+
+    /// Gradient updates so far (continues across resumes).
+    pub fn updates(&self) -> u64 {
+        self.learner.agent.critic_opt.t
+    }
+
+    /// Shares of executed actions per source in the cycle so far.
+    pub fn cycle_shares(&self) -> Vec<(String, f64)> {
+        let counted: u64 = self.acc.shares.iter().map(|s| s.1).sum();
+        self.acc
+            .shares
+            .iter()
+            .map(|(name, c)| (name.clone(), *c as f64 / counted.max(1) as f64))
+            .collect()
+    }
+
     /// Random-action episodes until `warmup_steps` environment steps (skipped when done).
     pub fn warmup(&mut self, obs: &mut dyn Observer) -> Result<(), TrainError> {
-        let cfg = &self.learner.config;
-        let len = self.state.task.spec().episode_len as u64;
-        let total = (cfg.warmup_steps as u64).div_ceil(len);
-        if self.state.env_steps >= cfg.warmup_steps as u64 {
-            return Ok(());
-        }
         let mut envs = VecEnv::new(self.state.task, 1);
-        let mut done = 0;
-        while self.state.env_steps < self.learner.config.warmup_steps as u64 {
-            let (episode, _) = self.collect(&mut envs, true)?;
-            self.store(&episode)?;
-            done += 1;
-            obs.episode(Phase::Warmup, done, total);
+        while self.in_warmup() {
+            let (episode, names) = self.collect(&mut envs, true)?;
+            self.receive(&episode, &names, true, obs)?;
         }
         Ok(())
     }
@@ -271,49 +425,17 @@ impl Run {
         Ok((out.remove(0).episode, behaviour.source_names()))
     }
 
-    /// One cycle of the protocol; returns its progress row (already checkpointed).
+    /// One cycle of the protocol, embedded: this process acts, then
+    /// [`Run::receive`]s each episode; returns the cycle's progress row.
     pub fn cycle(&mut self, obs: &mut dyn Observer) -> Result<ProgressRow, TrainError> {
-        let start = Instant::now();
-        let n = self.state.cycle + 1;
-        let cfg = self.learner.config.clone();
         let mut envs = VecEnv::new(self.state.task, 1);
-        let (mut q_loss, mut pi_loss, mut mean_q) = (0.0f64, 0.0f64, 0.0f64);
-        let mut names = Vec::new();
-        let mut counts: Vec<u64> = Vec::new();
-        for e in 0..cfg.episodes_per_cycle {
-            let (episode, source_names) = self.collect(&mut envs, false)?;
-            if names.is_empty() {
-                counts = vec![0; source_names.len()];
-                names = source_names;
+        loop {
+            let warmup = self.in_warmup();
+            let (episode, names) = self.collect(&mut envs, warmup)?;
+            if let Received::Cycle(row) = self.receive(&episode, &names, true, obs)? {
+                return Ok(row);
             }
-            for &s in &episode.sources {
-                counts[s as usize] += 1;
-            }
-            self.store(&episode)?;
-            let s = self.learner.train()?;
-            q_loss += s.q_loss as f64;
-            pi_loss += s.pi_loss as f64;
-            mean_q += s.mean_q as f64;
-            obs.episode(Phase::Cycle(n), e as u64 + 1, cfg.episodes_per_cycle as u64);
         }
-        let k = cfg.episodes_per_cycle as f64;
-        let success_rate = self.test(n)?;
-        let row = ProgressRow {
-            cycle: n,
-            episodes: self.state.episodes,
-            env_steps: self.state.env_steps,
-            success_rate,
-            q_loss: q_loss / k,
-            pi_loss: pi_loss / k,
-            mean_q: mean_q / k,
-            seconds: start.elapsed().as_secs_f64(),
-            shares: shares(&names, &counts),
-        };
-        self.state.cycle = n;
-        self.state.progress.push(row.clone());
-        self.checkpoint()?;
-        obs.cycle(&row, &self.state);
-        Ok(row)
     }
 
     /// Deterministic test success after cycle `n`, on seeds that depend only on the run seed and `n`.
@@ -344,7 +466,7 @@ impl Run {
 
 /// The behaviour of `method`; `policy` is the online actor and critic,
 /// `target` the target actor with the online critic.
-fn behaviour<'a>(
+pub fn behaviour<'a>(
     method: Method,
     switch: Option<&'a QmpSwitch>,
     cfg: &'a Config,
@@ -373,13 +495,49 @@ fn behaviour<'a>(
     }
 }
 
-/// Loads primitives for QMP and the curriculum; `None` for HER.
-fn load_switch(
+/// Loads primitives for QMP and the curriculum from `dir`; `None` for HER.
+pub fn load_switch(
     method: Method,
     config: &Config,
     task: Task,
     dir: &Path,
     only: &[String],
+) -> Result<Option<QmpSwitch>, TrainError> {
+    switch_with(method, config, task, only, |specs| {
+        Ok(QmpSwitch::load(
+            &config.qmp,
+            task,
+            dir,
+            &names(specs),
+            config.random_eps,
+        )?)
+    })
+}
+
+fn names(specs: &[qmp_actor::qmp::PrimitiveSpec]) -> Vec<String> {
+    specs.iter().map(|s| s.name.clone()).collect()
+}
+
+/// The switch of `method` (`None` for HER) whose primitives `runner` computes
+/// (a primitive-server's client, for distributed actors).
+pub fn remote_switch(
+    method: Method,
+    config: &Config,
+    task: Task,
+    only: &[String],
+    runner: std::sync::Arc<dyn qmp_actor::qmp::PrimitiveRunner>,
+) -> Result<Option<QmpSwitch>, TrainError> {
+    switch_with(method, config, task, only, |specs| {
+        Ok(QmpSwitch::build(&config.qmp, task, runner, specs, config.random_eps)?)
+    })
+}
+
+fn switch_with(
+    method: Method,
+    config: &Config,
+    task: Task,
+    only: &[String],
+    make: impl FnOnce(&[qmp_actor::qmp::PrimitiveSpec]) -> Result<QmpSwitch, TrainError>,
 ) -> Result<Option<QmpSwitch>, TrainError> {
     if method == Method::Her {
         return Ok(None);
@@ -397,7 +555,8 @@ fn load_switch(
             }
         }
     }
-    let switch = QmpSwitch::load(&config.qmp, task, dir, &only, config.random_eps)?;
+    let specs = QmpSwitch::specs(&config.qmp, task, &only)?;
+    let switch = make(&specs)?;
     for s in &config.qmp.curriculum {
         if method == Method::Curriculum && switch.source_of(&s.primitive, &s.objective).is_none() {
             return Err(TrainError::Usage(format!(
@@ -407,16 +566,6 @@ fn load_switch(
         }
     }
     Ok(Some(switch))
-}
-
-/// Share of each source among `counts`.
-fn shares(names: &[String], counts: &[u64]) -> Vec<(String, f64)> {
-    let total: u64 = counts.iter().sum();
-    names
-        .iter()
-        .zip(counts)
-        .map(|(n, &c)| (n.clone(), c as f64 / total.max(1) as f64))
-        .collect()
 }
 
 /// Writes the progress table as CSV (shares as extra `share_<name>` columns).
@@ -463,4 +612,23 @@ pub fn train(opts: &TrainOptions, resume: bool, obs: &mut dyn Observer) -> Resul
         run.cycle(obs)?;
     }
     Ok(run.state)
+}
+
+/// What the policy files of a `task` run with `config` mean.
+pub fn policy_meta(task: Task, config: &Config, has_critic: bool) -> qmp_nets::PolicyMeta {
+    let spec = task.spec();
+    qmp_nets::PolicyMeta {
+        format_version: qmp_nets::FORMAT_VERSION,
+        task: task.name().to_string(),
+        obs_fields: task
+            .observation_fields()
+            .iter()
+            .map(|(n, w)| (n.to_string(), *w))
+            .collect(),
+        obs_dim: spec.obs_dim,
+        goal_dim: spec.goal_dim,
+        action_dim: spec.action_dim,
+        hidden: config.hidden.clone(),
+        has_critic,
+    }
 }

@@ -160,9 +160,10 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
 }
 
 impl SavedPolicy {
-    /// Writes `dir/policy.safetensors` and `dir/policy.json`.
-    pub fn save(&self, dir: &Path) -> Result<()> {
-        std::fs::create_dir_all(dir).map_err(io(dir))?;
+    /// The policy as one safetensors file in memory (metadata in the header
+    /// under `qmp`): what `policy.safetensors` holds, and what weight
+    /// messages carry.
+    pub fn to_bytes(&self) -> Result<Vec<u8>> {
         let mut raws: Vec<(String, Raw)> = Vec::new();
         let mut nets = vec![("actor", &self.policy.actor)];
         if let Some(c) = &self.policy.critic {
@@ -183,9 +184,16 @@ impl SavedPolicy {
         }
         let meta = serde_json::to_string(&self.meta).expect("metadata serialises");
         let header = HashMap::from([("qmp".to_string(), meta)]);
-        let bytes = safetensors::serialize(raws.iter().map(|(n, r)| (n.as_str(), r)), Some(header))
-            .map_err(|e| bad(dir, format!("cannot serialise: {e}")))?;
-        write_atomic(&dir.join(WEIGHTS_FILE), &bytes)?;
+        safetensors::serialize(raws.iter().map(|(n, r)| (n.as_str(), r)), Some(header)).map_err(|e| NetError::BadFile {
+            path: "<memory>".into(),
+            reason: format!("cannot serialise: {e}"),
+        })
+    }
+
+    /// Writes `dir/policy.safetensors` and `dir/policy.json`.
+    pub fn save(&self, dir: &Path) -> Result<()> {
+        std::fs::create_dir_all(dir).map_err(io(dir))?;
+        write_atomic(&dir.join(WEIGHTS_FILE), &self.to_bytes()?)?;
         let json = serde_json::to_vec_pretty(&self.meta).expect("metadata serialises");
         write_atomic(&dir.join(META_FILE), &json)
     }
@@ -194,103 +202,126 @@ impl SavedPolicy {
     pub fn load(dir: &Path) -> Result<Self> {
         let meta_path = dir.join(META_FILE);
         let text = std::fs::read_to_string(&meta_path).map_err(io(&meta_path))?;
-        let version: serde_json::Value =
-            serde_json::from_str(&text).map_err(|e| bad(&meta_path, format!("not JSON: {e}")))?;
-        let found = version.get("format_version").and_then(|v| v.as_u64());
-        if found != Some(FORMAT_VERSION as u64) {
-            return Err(bad(
-                &meta_path,
-                format!(
-                    "policy format version {found:?}, this build reads {FORMAT_VERSION}: re-export the policy with this build"
-                ),
-            ));
-        }
-        let meta: PolicyMeta = serde_json::from_str(&text).map_err(|e| bad(&meta_path, e.to_string()))?;
+        let meta = parse_meta(&text, &meta_path)?;
         let path: PathBuf = dir.join(WEIGHTS_FILE);
         let bytes = std::fs::read(&path).map_err(io(&path))?;
-        let st = SafeTensors::deserialize(&bytes).map_err(|e| bad(&path, format!("not a safetensors file: {e}")))?;
-        let f32s = |name: &str| -> Result<(Vec<f32>, Vec<usize>)> {
-            let t = st
-                .tensor(name)
-                .map_err(|_| bad(&path, format!("missing tensor `{name}`")))?;
-            if t.dtype() != Dtype::F32 {
-                return Err(bad(&path, format!("tensor `{name}` is {:?}, expected F32", t.dtype())));
-            }
-            let v = t
-                .data()
-                .chunks_exact(4)
-                .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
-                .collect();
-            Ok((v, t.shape().to_vec()))
-        };
-        let f64s = |name: &str| -> Result<Vec<f64>> {
-            let t = st
-                .tensor(name)
-                .map_err(|_| bad(&path, format!("missing tensor `{name}`")))?;
-            if t.dtype() != Dtype::F64 {
-                return Err(bad(&path, format!("tensor `{name}` is {:?}, expected F64", t.dtype())));
-            }
-            Ok(t.data()
-                .chunks_exact(8)
-                .map(|c| f64::from_le_bytes(c.try_into().unwrap()))
-                .collect())
-        };
-        let input = meta.obs_dim + meta.goal_dim;
-        let load_net = |prefix: &str, sizes: Vec<usize>, out: Activation| -> Result<Mlp> {
-            let mut layers = Vec::new();
-            for (i, s) in sizes.windows(2).enumerate() {
-                let (w, ws) = f32s(&format!("{prefix}.{i}.w"))?;
-                let (b, bs) = f32s(&format!("{prefix}.{i}.b"))?;
-                if ws != [s[0], s[1]] || bs != [s[1]] {
-                    return Err(bad(
-                        &path,
-                        format!("{prefix} layer {i} has shape {ws:?}, metadata says {:?}", [s[0], s[1]]),
-                    ));
-                }
-                layers.push(Layer {
-                    w: from_vec(w, &ws)?,
-                    b: from_vec(b, &bs)?,
-                });
-            }
-            Ok(Mlp { layers, out })
-        };
-        let mut actor_sizes = vec![input];
-        actor_sizes.extend(&meta.hidden);
-        actor_sizes.push(meta.action_dim);
-        let actor = load_net("actor", actor_sizes, Activation::Tanh)?;
-        let critic = if meta.has_critic {
-            let mut sizes = vec![input + meta.action_dim];
-            sizes.extend(&meta.hidden);
-            sizes.push(1);
-            Some(load_net("critic", sizes, Activation::Linear)?)
-        } else {
-            None
-        };
-        let norm_part = |part: &str, dim: usize| -> Result<Normalizer> {
-            let n = Normalizer {
-                mean: f32s(&format!("norm.{part}.mean"))?.0,
-                std: f32s(&format!("norm.{part}.std"))?.0,
-                sum: f64s(&format!("norm.{part}.sum"))?,
-                sumsq: f64s(&format!("norm.{part}.sumsq"))?,
-                count: f64s(&format!("norm.{part}.count"))?.first().copied().unwrap_or(0.0),
-            };
-            if n.dim() != dim || n.mean.len() != dim || n.std.len() != dim {
+        decode(&bytes, meta, &path)
+    }
+
+    /// Reads what [`SavedPolicy::to_bytes`] wrote (`origin` names the source in errors).
+    pub fn from_bytes(bytes: &[u8], origin: &str) -> Result<Self> {
+        let path = Path::new(origin);
+        let (_, header) =
+            SafeTensors::read_metadata(bytes).map_err(|e| bad(path, format!("not a safetensors file: {e}")))?;
+        let text = header
+            .metadata()
+            .as_ref()
+            .and_then(|m| m.get("qmp"))
+            .ok_or_else(|| bad(path, "no `qmp` metadata in the safetensors header"))?;
+        let meta = parse_meta(text, path)?;
+        decode(bytes, meta, path)
+    }
+}
+
+/// Parses policy metadata, refusing other format versions.
+fn parse_meta(text: &str, path: &Path) -> Result<PolicyMeta> {
+    let version: serde_json::Value = serde_json::from_str(text).map_err(|e| bad(path, format!("not JSON: {e}")))?;
+    let found = version.get("format_version").and_then(|v| v.as_u64());
+    if found != Some(FORMAT_VERSION as u64) {
+        return Err(bad(
+            path,
+            format!(
+                "policy format version {found:?}, this build reads {FORMAT_VERSION}: re-export the policy with this build"
+            ),
+        ));
+    }
+    serde_json::from_str(text).map_err(|e| bad(path, e.to_string()))
+}
+
+/// The networks of a safetensors file, checked against `meta`.
+fn decode(bytes: &[u8], meta: PolicyMeta, path: &Path) -> Result<SavedPolicy> {
+    let st = SafeTensors::deserialize(bytes).map_err(|e| bad(path, format!("not a safetensors file: {e}")))?;
+    let f32s = |name: &str| -> Result<(Vec<f32>, Vec<usize>)> {
+        let t = st
+            .tensor(name)
+            .map_err(|_| bad(path, format!("missing tensor `{name}`")))?;
+        if t.dtype() != Dtype::F32 {
+            return Err(bad(path, format!("tensor `{name}` is {:?}, expected F32", t.dtype())));
+        }
+        let v = t
+            .data()
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
+            .collect();
+        Ok((v, t.shape().to_vec()))
+    };
+    let f64s = |name: &str| -> Result<Vec<f64>> {
+        let t = st
+            .tensor(name)
+            .map_err(|_| bad(path, format!("missing tensor `{name}`")))?;
+        if t.dtype() != Dtype::F64 {
+            return Err(bad(path, format!("tensor `{name}` is {:?}, expected F64", t.dtype())));
+        }
+        Ok(t.data()
+            .chunks_exact(8)
+            .map(|c| f64::from_le_bytes(c.try_into().unwrap()))
+            .collect())
+    };
+    let input = meta.obs_dim + meta.goal_dim;
+    let load_net = |prefix: &str, sizes: Vec<usize>, out: Activation| -> Result<Mlp> {
+        let mut layers = Vec::new();
+        for (i, s) in sizes.windows(2).enumerate() {
+            let (w, ws) = f32s(&format!("{prefix}.{i}.w"))?;
+            let (b, bs) = f32s(&format!("{prefix}.{i}.b"))?;
+            if ws != [s[0], s[1]] || bs != [s[1]] {
                 return Err(bad(
-                    &path,
-                    format!("normaliser `{part}` has width {}, metadata says {dim}", n.dim()),
+                    path,
+                    format!("{prefix} layer {i} has shape {ws:?}, metadata says {:?}", [s[0], s[1]]),
                 ));
             }
-            Ok(n)
+            layers.push(Layer {
+                w: from_vec(w, &ws)?,
+                b: from_vec(b, &bs)?,
+            });
+        }
+        Ok(Mlp { layers, out })
+    };
+    let mut actor_sizes = vec![input];
+    actor_sizes.extend(&meta.hidden);
+    actor_sizes.push(meta.action_dim);
+    let actor = load_net("actor", actor_sizes, Activation::Tanh)?;
+    let critic = if meta.has_critic {
+        let mut sizes = vec![input + meta.action_dim];
+        sizes.extend(&meta.hidden);
+        sizes.push(1);
+        Some(load_net("critic", sizes, Activation::Linear)?)
+    } else {
+        None
+    };
+    let norm_part = |part: &str, dim: usize| -> Result<Normalizer> {
+        let n = Normalizer {
+            mean: f32s(&format!("norm.{part}.mean"))?.0,
+            std: f32s(&format!("norm.{part}.std"))?.0,
+            sum: f64s(&format!("norm.{part}.sum"))?,
+            sumsq: f64s(&format!("norm.{part}.sumsq"))?,
+            count: f64s(&format!("norm.{part}.count"))?.first().copied().unwrap_or(0.0),
         };
-        let norm = InputNormalizer {
-            obs: norm_part("obs", meta.obs_dim)?,
-            goal: norm_part("goal", meta.goal_dim)?,
-        };
-        Ok(SavedPolicy {
-            meta,
-            policy: Policy { actor, critic, norm },
-        })
-    }
+        if n.dim() != dim || n.mean.len() != dim || n.std.len() != dim {
+            return Err(bad(
+                path,
+                format!("normaliser `{part}` has width {}, metadata says {dim}", n.dim()),
+            ));
+        }
+        Ok(n)
+    };
+    let norm = InputNormalizer {
+        obs: norm_part("obs", meta.obs_dim)?,
+        goal: norm_part("goal", meta.goal_dim)?,
+    };
+    Ok(SavedPolicy {
+        meta,
+        policy: Policy { actor, critic, norm },
+    })
 }
 
 #[cfg(test)]
@@ -338,6 +369,22 @@ mod tests {
         assert_eq!(p.policy.norm, q.policy.norm);
         assert_eq!(q.meta, p.meta);
         std::fs::remove_dir_all(dir).unwrap();
+    }
+
+    #[test]
+    fn bytes_round_trip_and_garbage_is_refused() {
+        let p = policy();
+        let q = SavedPolicy::from_bytes(&p.to_bytes().unwrap(), "msg").unwrap();
+        let (obs, goals) = ([0.3, -2.0, 7.0], [0.5, 0.2]);
+        assert_eq!(p.policy.act(&obs, &goals).unwrap(), q.policy.act(&obs, &goals).unwrap());
+        assert_eq!(q.meta, p.meta);
+        let err = SavedPolicy::from_bytes(b"garbage bytes", "msg")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("not a safetensors file"), "{err}");
+        let mut cut = p.to_bytes().unwrap();
+        cut.truncate(cut.len() / 2);
+        assert!(SavedPolicy::from_bytes(&cut, "msg").is_err());
     }
 
     #[test]

@@ -1,10 +1,19 @@
-//! The data that crosses role boundaries: finished episodes today; candidate
-//! queries, weights, metrics and control messages as the distributed roles
-//! arrive.
+//! The data that crosses role boundaries: finished episodes, candidate
+//! queries and replies, weights with a version, control and metrics; the
+//! key expressions they travel on ([`keys`]); and the envelope that frames
+//! every binary message ([`wire`]).
 //!
 //! What it is: plain serde types with no dependency on any other qmp crate,
 //! so every process (and any outside client) can share them.
-//! What it is not: a transport; encoding and Zenoh live at the edges.
+//! What it is not: a transport; Zenoh lives in `qmp-node`.
+
+pub mod keys;
+pub mod messages;
+pub mod wire;
+
+pub use keys::Keys;
+pub use messages::*;
+pub use wire::{DecodeError, Message, PROTOCOL_VERSION, decode, encode};
 
 use serde::{Deserialize, Serialize};
 

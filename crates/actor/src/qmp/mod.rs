@@ -10,15 +10,19 @@
 
 use std::collections::BTreeMap;
 use std::path::Path;
+use std::sync::Arc;
 
-use qmp_nets::{Policy, SavedPolicy};
-use qmp_proto::SourceId;
+use qmp_nets::Policy;
+use qmp_proto::{CandidateRequest, PrimitiveQuery, SourceId};
 use qmp_sim::Task;
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::Result;
 use crate::behaviour::random_action;
+
+mod primitives;
+pub use primitives::{Primitive, PrimitiveLibrary, PrimitiveRunner};
 
 /// One coordinate of an objective: a number, or `"<source>.<axis>"` such as
 /// `"block_pos.x"` or `"goal.z"`.
@@ -204,78 +208,6 @@ impl Objective {
     }
 }
 
-/// A frozen primitive with its input adapter.
-pub struct Primitive {
-    /// Its name (directory).
-    pub name: String,
-    /// The policy (only its actor is used).
-    pub policy: Policy,
-    /// For each of the primitive's observation fields: (offset in this task's observation, width).
-    adapter: Vec<(usize, usize)>,
-    obs_dim: usize,
-}
-
-impl Primitive {
-    /// Loads `dir` and fits its input to `task`, refusing primitives whose
-    /// fields the task does not have.
-    pub fn load(name: &str, dir: &Path, task: Task) -> std::result::Result<Primitive, QmpError> {
-        let saved = SavedPolicy::load(dir).map_err(|source| QmpError::Load {
-            name: name.into(),
-            cause: source,
-        })?;
-        Self::fit(name, saved, task)
-    }
-
-    /// Fits an already loaded policy to `task`.
-    pub fn fit(name: &str, saved: SavedPolicy, task: Task) -> std::result::Result<Primitive, QmpError> {
-        let fields = task.observation_fields();
-        let bad = |reason: String| QmpError::Primitive {
-            name: name.into(),
-            reason,
-        };
-        if saved.meta.goal_dim != 3 || saved.meta.action_dim != 4 {
-            return Err(bad(format!(
-                "takes a {}-d goal and gives {}-d actions; objectives are 3-d points and tasks take 4-d actions",
-                saved.meta.goal_dim, saved.meta.action_dim
-            )));
-        }
-        let mut adapter = Vec::new();
-        for (fname, width) in &saved.meta.obs_fields {
-            let mut off = 0;
-            let mut found = None;
-            for (n, w) in fields {
-                if n == fname {
-                    found = Some((off, *w));
-                }
-                off += w;
-            }
-            match found {
-                Some((o, w)) if w == *width => adapter.push((o, w)),
-                Some((_, w)) => return Err(bad(format!("reads `{fname}` as {width} numbers; task {task} has {w}"))),
-                None => {
-                    return Err(bad(format!(
-                        "was trained on {} and reads `{fname}`, which task {task} does not observe; use a primitive whose inputs the task provides",
-                        saved.meta.task
-                    )));
-                }
-            }
-        }
-        Ok(Primitive {
-            name: name.into(),
-            obs_dim: saved.meta.obs_dim,
-            policy: saved.policy,
-            adapter,
-        })
-    }
-
-    /// Appends this primitive's observation, cut out of a task observation.
-    fn adapt(&self, obs: &[f32], out: &mut Vec<f32>) {
-        for &(o, w) in &self.adapter {
-            out.extend_from_slice(&obs[o..o + w]);
-        }
-    }
-}
-
 /// Where an executed action came from: names of the candidate sources.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Sources {
@@ -297,10 +229,12 @@ impl Sources {
 
 /// The candidate set of a task: primitives, objectives, and their pairs.
 pub struct QmpSwitch {
-    primitives: Vec<Primitive>,
+    task: Task,
+    /// Computes the primitives' actions (in process or on a primitive-server).
+    runner: Arc<dyn PrimitiveRunner>,
     objectives: Vec<Objective>,
-    /// (primitive index, objective indices) in candidate order.
-    pairs: Vec<(usize, Vec<usize>)>,
+    /// (primitive name, objective indices) in candidate order.
+    pairs: Vec<(String, Vec<usize>)>,
     /// Candidate source names.
     pub sources: Sources,
     /// Keep the actor's candidate during warm-up.
@@ -310,6 +244,7 @@ pub struct QmpSwitch {
 }
 
 /// Candidate actions of the primitives for a batch of environments.
+#[derive(Debug)]
 pub struct Candidates {
     /// Per environment, `pairs` rows of 4 numbers.
     pub actions: Vec<f32>,
@@ -318,15 +253,9 @@ pub struct Candidates {
 }
 
 impl QmpSwitch {
-    /// Builds the switch for `task` from `config`, loading primitives from
-    /// `dir/<name>`; `only` restricts (or extends) the primitives by name.
-    pub fn load(
-        config: &QmpConfig,
-        task: Task,
-        dir: &Path,
-        only: &[String],
-        random_eps: f32,
-    ) -> std::result::Result<QmpSwitch, QmpError> {
+    /// The primitives to use and their objectives: `config`'s list, or the
+    /// `only` names (a name the config does not list gets every objective).
+    pub fn specs(config: &QmpConfig, task: Task, only: &[String]) -> std::result::Result<Vec<PrimitiveSpec>, QmpError> {
         let specs: Vec<PrimitiveSpec> = if only.is_empty() {
             config.primitives.clone()
         } else {
@@ -349,36 +278,41 @@ impl QmpSwitch {
                 "no primitives for {task}: list them under [[qmp.primitives]] in the task's config or pass --primitive NAME"
             )));
         }
-        let mut prims = Vec::new();
-        for s in &specs {
-            let path = dir.join(&s.name);
-            if !path.join(qmp_nets::policy::META_FILE).exists() {
-                return Err(QmpError::Primitive {
-                    name: s.name.clone(),
-                    reason: format!(
-                        "no policy at {}: train one and export it there (`qmp export-primitive RUN --out {}`), or point --primitives-dir elsewhere",
-                        path.display(),
-                        path.display()
-                    ),
-                });
-            }
-            prims.push(Primitive::load(&s.name, &path, task)?);
-        }
-        Self::build(config, task, prims, &specs, random_eps)
+        Ok(specs)
     }
 
-    /// Builds the switch from loaded primitives (in `specs` order).
+    /// Builds the switch for `task` from `config`, loading primitives from
+    /// `dir/<name>`; `only` restricts (or extends) the primitives by name.
+    pub fn load(
+        config: &QmpConfig,
+        task: Task,
+        dir: &Path,
+        only: &[String],
+        random_eps: f32,
+    ) -> std::result::Result<QmpSwitch, QmpError> {
+        let specs = Self::specs(config, task, only)?;
+        let names: Vec<String> = specs.iter().map(|s| s.name.clone()).collect();
+        let library = PrimitiveLibrary::load(dir, &names)?;
+        // Refuse primitives the task cannot feed now, not at the first step.
+        for n in &names {
+            library.fitted(n, task)?;
+        }
+        Self::build(config, task, Arc::new(library), &specs, random_eps)
+    }
+
+    /// The primitives and objectives of `config` for `task` (`specs`: which
+    /// primitives, in candidate order), their actions computed by `runner`.
     pub fn build(
         config: &QmpConfig,
         task: Task,
-        primitives: Vec<Primitive>,
+        runner: Arc<dyn PrimitiveRunner>,
         specs: &[PrimitiveSpec],
         random_eps: f32,
     ) -> std::result::Result<QmpSwitch, QmpError> {
         let mut objectives: Vec<Objective> = Vec::new();
         let mut pairs = Vec::new();
         let mut names = Vec::new();
-        for (k, s) in specs.iter().enumerate() {
+        for s in specs {
             let mut idx = Vec::new();
             for o in &s.objectives {
                 let spec = config.objectives.get(o).ok_or_else(|| {
@@ -397,12 +331,13 @@ impl QmpSwitch {
                 idx.push(i);
                 names.push(format!("{}/{o}", s.name));
             }
-            pairs.push((k, idx));
+            pairs.push((s.name.clone(), idx));
         }
         names.push("actor".into());
         names.push("random".into());
         Ok(QmpSwitch {
-            primitives,
+            task,
+            runner,
             objectives,
             pairs,
             sources: Sources { names },
@@ -411,26 +346,56 @@ impl QmpSwitch {
         })
     }
 
-    /// Every primitive candidate for every environment, one batched forward pass per primitive.
-    pub fn candidates(&self, obs: &[f32], goals: &[f32], obs_dim: usize) -> Result<Candidates> {
+    /// The batched request for every (primitive, objective) pair of every environment.
+    pub fn request(&self, obs: &[f32], goals: &[f32], obs_dim: usize) -> CandidateRequest {
+        let n = goals.len() / 3;
+        let queries = self
+            .pairs
+            .iter()
+            .map(|(name, objs)| {
+                let mut g = Vec::with_capacity(n * objs.len() * 3);
+                for e in 0..n {
+                    let (o, eg) = (&obs[e * obs_dim..(e + 1) * obs_dim], &goals[e * 3..(e + 1) * 3]);
+                    for &j in objs {
+                        g.extend(self.objectives[j].goal(o, eg));
+                    }
+                }
+                PrimitiveQuery {
+                    primitive: name.clone(),
+                    obs: obs.to_vec(),
+                    goals: g,
+                    per_obs: objs.len() as u32,
+                }
+            })
+            .collect();
+        CandidateRequest {
+            task: self.task.name().to_string(),
+            obs_dim: obs_dim as u32,
+            queries,
+        }
+    }
+
+    /// Every primitive candidate for every environment (one batched forward
+    /// pass per primitive); `None` when the runner cannot reach the primitives.
+    pub fn candidates(&self, obs: &[f32], goals: &[f32], obs_dim: usize) -> Result<Option<Candidates>> {
         let n = goals.len() / 3;
         let per_env: usize = self.pairs.iter().map(|(_, o)| o.len()).sum();
+        let Some(answers) = self.runner.run(&self.request(obs, goals, obs_dim))? else {
+            return Ok(None);
+        };
         let mut actions = vec![0.0; n * per_env * 4];
         let mut col = 0;
-        for (k, objs) in &self.pairs {
-            let p = &self.primitives[*k];
-            let mut x_obs = Vec::with_capacity(n * objs.len() * p.obs_dim);
-            let mut x_goal = Vec::with_capacity(n * objs.len() * 3);
-            for e in 0..n {
-                let (o, g) = (&obs[e * obs_dim..(e + 1) * obs_dim], &goals[e * 3..(e + 1) * 3]);
-                for &j in objs {
-                    p.adapt(o, &mut x_obs);
-                    x_goal.extend(self.objectives[j].goal(o, g));
-                }
+        for ((_, objs), a) in self.pairs.iter().zip(&answers) {
+            if a.len() != n * objs.len() * 4 {
+                return Err(QmpError::Config(format!(
+                    "primitive answer of {} numbers, expected {}",
+                    a.len(),
+                    n * objs.len() * 4
+                ))
+                .into());
             }
-            let a = p.policy.act(&x_obs, &x_goal)?;
             for e in 0..n {
-                for (m, _) in objs.iter().enumerate() {
+                for m in 0..objs.len() {
                     let src = (e * objs.len() + m) * 4;
                     let dst = (e * per_env + col + m) * 4;
                     actions[dst..dst + 4].copy_from_slice(&a[src..src + 4]);
@@ -438,7 +403,7 @@ impl QmpSwitch {
             }
             col += objs.len();
         }
-        Ok(Candidates { actions, per_env })
+        Ok(Some(Candidates { actions, per_env }))
     }
 
     /// One action per environment and its source: with probability
@@ -448,7 +413,8 @@ impl QmpSwitch {
     ///
     /// Ties go to the earliest candidate (primitives in configuration order,
     /// then the actor). Non-finite Q values never win; if no candidate has a
-    /// finite Q, the action is uniform random and counted as `random`.
+    /// finite Q, the action is uniform random and counted as `random`. When
+    /// the primitives cannot be reached, the actor is the only candidate.
     pub fn choose<R: Rng>(
         &self,
         learner: &Policy,
@@ -459,8 +425,17 @@ impl QmpSwitch {
     ) -> Result<(Vec<f32>, Vec<SourceId>)> {
         let od = learner.obs_dim();
         let n = goals.len() / 3;
-        let mut cands = self.candidates(obs, goals, od)?;
-        let with_actor = !warmup || self.actor_in_warmup;
+        let (mut cands, reached) = match self.candidates(obs, goals, od)? {
+            Some(c) => (c, true),
+            None => (
+                Candidates {
+                    actions: Vec::new(),
+                    per_env: 0,
+                },
+                false,
+            ),
+        };
+        let with_actor = !warmup || self.actor_in_warmup || !reached;
         let mut k = cands.per_env;
         if with_actor {
             let own = learner.act(obs, goals)?;
@@ -511,7 +486,9 @@ impl QmpSwitch {
         Ok((actions, sources))
     }
 
-    /// The action of primitive `name` for objective `objective` (curriculum stages).
+    /// The action of primitive `name` for objective `objective` (curriculum
+    /// stages); `None` if the pair is not configured, `Ok(None)` if the
+    /// primitives cannot be reached.
     pub fn act_with(
         &self,
         name: &str,
@@ -519,18 +496,25 @@ impl QmpSwitch {
         obs: &[f32],
         goals: &[f32],
         obs_dim: usize,
-    ) -> Option<Result<Vec<f32>>> {
-        let (k, objs) = self.pairs.iter().find(|(k, _)| self.primitives[*k].name == name)?;
+    ) -> Option<Result<Option<Vec<f32>>>> {
+        let (_, objs) = self.pairs.iter().find(|(k, _)| k == name)?;
         let j = *objs.iter().find(|&&j| self.objectives[j].name == objective)?;
-        let p = &self.primitives[*k];
         let n = goals.len() / 3;
-        let (mut xo, mut xg) = (Vec::new(), Vec::new());
+        let mut xg = Vec::with_capacity(n * 3);
         for e in 0..n {
-            let (o, g) = (&obs[e * obs_dim..(e + 1) * obs_dim], &goals[e * 3..(e + 1) * 3]);
-            p.adapt(o, &mut xo);
-            xg.extend(self.objectives[j].goal(o, g));
+            xg.extend(self.objectives[j].goal(&obs[e * obs_dim..(e + 1) * obs_dim], &goals[e * 3..(e + 1) * 3]));
         }
-        Some(p.policy.act(&xo, &xg).map_err(Into::into))
+        let req = CandidateRequest {
+            task: self.task.name().to_string(),
+            obs_dim: obs_dim as u32,
+            queries: vec![PrimitiveQuery {
+                primitive: name.to_string(),
+                obs: obs.to_vec(),
+                goals: xg,
+                per_obs: 1,
+            }],
+        };
+        Some(self.runner.run(&req).map(|a| a.map(|mut a| a.remove(0))))
     }
 
     /// Source id of a (primitive, objective) pair.

@@ -1,6 +1,7 @@
 //! Tests of the Q-switch, objectives, adapters and the curriculum schedule.
 use super::*;
 use candle_core::{Device, Tensor};
+use qmp_nets::SavedPolicy;
 use qmp_nets::mlp::Layer;
 use qmp_nets::{Activation, FORMAT_VERSION, InputNormalizer, Mlp, PolicyMeta};
 use rand::SeedableRng;
@@ -50,8 +51,8 @@ fn constant_policy(task_name: &str, fields: &[(&str, usize)], action: [f32; 4]) 
     }
 }
 
-fn constant_primitive(name: &str, fields: &[(&str, usize)], action: [f32; 4], task: Task) -> Primitive {
-    Primitive::fit(name, constant_policy("reach", fields, action), task).unwrap()
+fn constant_primitive(name: &str, fields: &[(&str, usize)], action: [f32; 4]) -> (String, SavedPolicy) {
+    (name.to_string(), constant_policy("reach", fields, action))
 }
 
 /// The learner: its actor outputs `own`; its critic scores Q = w . action.
@@ -100,11 +101,11 @@ fn config() -> QmpConfig {
 fn switch(actions: [[f32; 4]; 2], random_eps: f32) -> QmpSwitch {
     let task = Task::PickObstacle;
     let c = config();
-    let prims = vec![
-        constant_primitive("a", &REACH_FIELDS, actions[0], task),
-        constant_primitive("b", &REACH_FIELDS, actions[1], task),
-    ];
-    QmpSwitch::build(&c, task, prims, &c.primitives, random_eps).unwrap()
+    let prims = PrimitiveLibrary::new([
+        constant_primitive("a", &REACH_FIELDS, actions[0]),
+        constant_primitive("b", &REACH_FIELDS, actions[1]),
+    ]);
+    QmpSwitch::build(&c, task, Arc::new(prims), &c.primitives, random_eps).unwrap()
 }
 
 fn obs_batch(n: usize) -> (Vec<f32>, Vec<f32>) {
@@ -173,7 +174,7 @@ fn executed_actions_are_candidates_or_random() {
     let (o, g) = obs_batch(8);
     let me = learner(Task::PickObstacle, [0.1, 0.1, 0.1, 0.1], [0.0, 1.0, 0.0, 0.0]);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
-    let cands = sw.candidates(&o, &g, 25).unwrap();
+    let cands = sw.candidates(&o, &g, 25).unwrap().unwrap();
     let mut randoms = 0;
     for _ in 0..50 {
         let (a, src) = sw.choose(&me, &o, &g, false, &mut rng).unwrap();
@@ -262,4 +263,61 @@ fn curriculum_follows_its_stages_then_hands_over_to_the_actor() {
         assert_eq!(sw.sources.names[src[0] as usize], source, "step {t}");
         assert!((a[0] - a0).abs() < 1e-5, "step {t}: {}", a[0]);
     }
+}
+
+/// A runner whose primitive-server is down.
+struct Unreachable;
+impl PrimitiveRunner for Unreachable {
+    fn run(&self, _: &CandidateRequest) -> Result<Option<Vec<Vec<f32>>>> {
+        Ok(None)
+    }
+}
+
+#[test]
+fn without_primitives_the_actor_and_random_actions_go_on() {
+    let c = config();
+    let sw = QmpSwitch::build(&c, Task::PickObstacle, Arc::new(Unreachable), &c.primitives, 0.3).unwrap();
+    let (o, g) = obs_batch(4);
+    let me = learner(Task::PickObstacle, [0.25, 0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0]);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+    let mut seen = std::collections::BTreeSet::new();
+    // Even in warm-up (where the actor is normally left out) the actor acts.
+    for warmup in [false, true] {
+        for _ in 0..20 {
+            let (a, src) = sw.choose(&me, &o, &g, warmup, &mut rng).unwrap();
+            for (&s, act) in src.iter().zip(a.chunks(4)) {
+                assert!(s == sw.sources.actor() || s == sw.sources.random(), "{s}");
+                if s == sw.sources.actor() {
+                    assert!((act[0] - 0.25).abs() < 1e-5);
+                }
+                seen.insert(s);
+            }
+        }
+    }
+    assert_eq!(seen.len(), 2);
+}
+
+#[test]
+fn the_library_answers_batched_requests_like_the_switch_asks() {
+    let lib = PrimitiveLibrary::new([constant_primitive("a", &REACH_FIELDS, [0.1, 0.2, 0.3, 0.4])]);
+    let (o, _) = obs_batch(3);
+    let req = CandidateRequest {
+        task: "pick-obstacle".into(),
+        obs_dim: 25,
+        queries: vec![PrimitiveQuery {
+            primitive: "a".into(),
+            obs: o.clone(),
+            goals: vec![0.0; 3 * 2 * 3],
+            per_obs: 2,
+        }],
+    };
+    let a = lib.answer(&req).unwrap();
+    assert_eq!(a[0].len(), 3 * 2 * 4);
+    assert!((a[0][5] - 0.2).abs() < 1e-5);
+    let mut bad = req.clone();
+    bad.queries[0].primitive = "zzz".into();
+    assert!(lib.answer(&bad).unwrap_err().to_string().contains("zzz"));
+    bad = req.clone();
+    bad.task = "juggle".into();
+    assert!(lib.answer(&bad).unwrap_err().to_string().contains("juggle"));
 }

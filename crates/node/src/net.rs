@@ -1,0 +1,157 @@
+//! Zenoh sessions and the edge where bytes become messages.
+//!
+//! Defaults (no `--connect`, `--listen` or `--zenoh-config`): peer mode,
+//! multicast scouting off, loopback only. The learner listens on
+//! `tcp/127.0.0.1:7447`, the primitive-server on `tcp/127.0.0.1:7448` and
+//! connects to the learner; actors and taps connect to both and listen on a
+//! free loopback port, so that gossip through the learner lets every peer
+//! reach every other directly (peers do not forward for each other: the tap
+//! sees an actor's metrics over its own link to it). Connections are
+//! retried every second at most, so roles can start in any order and find a
+//! restarted peer again. Many machines: give `--listen tcp/0.0.0.0:PORT` and
+//! `--connect tcp/HOST:PORT`, or a Zenoh config file with a router.
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
+
+use qmp_proto::{DecodeError, Keys, Message};
+use zenoh::{Session, Wait};
+
+use crate::{NodeError, Result};
+
+/// Default endpoint the learner listens on.
+pub const LEARNER_ENDPOINT: &str = "tcp/127.0.0.1:7447";
+/// Default listen endpoint of actors and taps: any free loopback port.
+pub const EPHEMERAL_ENDPOINT: &str = "tcp/127.0.0.1:0";
+/// Default endpoint the primitive-server listens on.
+pub const SERVER_ENDPOINT: &str = "tcp/127.0.0.1:7448";
+
+/// How a role reaches the others.
+#[derive(Clone, Debug, Default)]
+pub struct NetArgs {
+    /// Run id: every key lives under `qmp/<run>/`.
+    pub run: String,
+    /// Endpoints to listen on (`None`: the role's default).
+    pub listen: Option<Vec<String>>,
+    /// Endpoints to connect to (`None`: the role's default).
+    pub connect: Option<Vec<String>>,
+    /// A Zenoh configuration file (JSON5) used instead of the defaults;
+    /// `--listen` / `--connect` still override its endpoints.
+    pub zenoh_config: Option<PathBuf>,
+}
+
+impl NetArgs {
+    /// The run's key expressions.
+    pub fn keys(&self) -> Result<Keys> {
+        Keys::new(&self.run).map_err(NodeError::Usage)
+    }
+
+    /// Opens a session with the role's default endpoints unless given.
+    pub fn open(&self, listen: &[&str], connect: &[&str]) -> Result<Session> {
+        let mut config = match &self.zenoh_config {
+            Some(path) => zenoh::Config::from_file(path)
+                .map_err(|e| NodeError::Usage(format!("zenoh config {}: {e}", path.display())))?,
+            None => {
+                let mut c = zenoh::Config::default();
+                set(&mut c, "mode", r#""peer""#)?;
+                set(&mut c, "scouting/multicast/enabled", "false")?;
+                set(
+                    &mut c,
+                    "connect/retry",
+                    "{period_init_ms: 200, period_max_ms: 1000, period_increase_factor: 2}",
+                )?;
+                c
+            }
+        };
+        let own = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+        let listen = self.listen.clone().or(self.zenoh_config.is_none().then(|| own(listen)));
+        let connect = self
+            .connect
+            .clone()
+            .or(self.zenoh_config.is_none().then(|| own(connect)));
+        if let Some(l) = listen {
+            set(&mut config, "listen/endpoints", &json_list(&l))?;
+        }
+        if let Some(c) = connect {
+            set(&mut config, "connect/endpoints", &json_list(&c))?;
+        }
+        zenoh::open(config).wait().map_err(|e| {
+            NodeError::Zenoh(format!(
+                "{e} (is another process listening on the same endpoint? pick another with --listen)"
+            ))
+        })
+    }
+}
+
+fn json_list(items: &[String]) -> String {
+    serde_json::to_string(items).expect("strings serialise")
+}
+
+fn set(c: &mut zenoh::Config, key: &str, value: &str) -> Result<()> {
+    c.insert_json5(key, value)
+        .map_err(|e| NodeError::Usage(format!("zenoh config `{key}` = {value}: {e}")))
+}
+
+/// Counts of refused messages by `topic/reason`, shared by a role's callbacks.
+#[derive(Clone, Default)]
+pub struct BadMessages(Arc<Mutex<BTreeMap<String, u64>>>);
+
+impl BadMessages {
+    /// Counts and logs one refused message.
+    pub fn count(&self, topic: &str, err: &DecodeError) {
+        let key = format!("{topic}/{}", err.reason());
+        *self.0.lock().expect("not poisoned").entry(key).or_default() += 1;
+        tracing::warn!(topic, reason = err.reason(), "refused a message: {err}");
+    }
+
+    /// The counts so far.
+    pub fn snapshot(&self) -> BTreeMap<String, u64> {
+        self.0.lock().expect("not poisoned").clone()
+    }
+}
+
+/// Decodes `bytes` as `M`, counting a failure under `topic`.
+pub fn decode_counted<M: Message>(bytes: &[u8], topic: &str, bad: &BadMessages) -> Option<M> {
+    match qmp_proto::decode::<M>(bytes) {
+        Ok(m) => Some(m),
+        Err(e) => {
+            bad.count(topic, &e);
+            None
+        }
+    }
+}
+
+/// Puts JSON metrics (dropped under congestion: the next second brings fresh ones).
+pub fn put_metrics<T: serde::Serialize>(session: &Session, key: &str, role: &str, id: &str, m: &T) {
+    let mut v = serde_json::to_value(m).expect("metrics serialise");
+    if let Some(o) = v.as_object_mut() {
+        o.insert("role".into(), role.into());
+        o.insert("id".into(), id.into());
+        o.insert(
+            "time".into(),
+            std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(0.0, |d| d.as_secs_f64())
+                .into(),
+        );
+    }
+    let r = session
+        .put(key, serde_json::to_vec(&v).expect("JSON"))
+        .congestion_control(zenoh::qos::CongestionControl::Drop)
+        .priority(zenoh::qos::Priority::DataLow)
+        .wait();
+    if let Err(e) = r {
+        tracing::debug!("metrics not sent: {e}");
+    }
+}
+
+/// Latency percentiles (milliseconds) of `samples` (seconds); zeros when empty.
+pub fn percentiles(samples: &mut [f64]) -> (f64, f64) {
+    if samples.is_empty() {
+        return (0.0, 0.0);
+    }
+    samples.sort_by(|a, b| a.total_cmp(b));
+    let at = |p: f64| samples[((samples.len() as f64 - 1.0) * p).round() as usize] * 1e3;
+    (at(0.5), at(0.99))
+}

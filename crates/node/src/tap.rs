@@ -1,0 +1,139 @@
+//! The tap: live metrics of a run, from its JSON metric topics.
+//!
+//! Any Zenoh client can do the same: subscribe to `qmp/<run>/metrics/**`;
+//! the fields are the metric types of [`qmp_proto::messages`] plus `role`,
+//! `id` and `time` (Unix seconds).
+
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+use zenoh::Wait;
+
+use crate::Result;
+use crate::net::{EPHEMERAL_ENDPOINT, LEARNER_ENDPOINT, NetArgs, SERVER_ENDPOINT};
+
+/// What the tap shows.
+#[derive(Clone, Debug)]
+pub struct TapArgs {
+    /// Network.
+    pub net: NetArgs,
+    /// Print each metrics message as one JSON line instead of a summary.
+    pub json: bool,
+    /// Stop after this many summaries (or JSON lines); 0: until interrupted.
+    pub count: u64,
+    /// Seconds between summaries.
+    pub every: f64,
+}
+
+/// Shows metrics until `count` is reached or `stop` is set.
+pub fn run(args: &TapArgs, out: &mut dyn Write, stop: Arc<AtomicBool>) -> Result<()> {
+    let keys = args.net.keys()?;
+    let session = args
+        .net
+        .open(&[EPHEMERAL_ENDPOINT], &[LEARNER_ENDPOINT, SERVER_ENDPOINT])?;
+    let latest: Arc<Mutex<BTreeMap<String, Value>>> = Arc::default();
+    let lines: Arc<Mutex<Vec<String>>> = Arc::default();
+    let (l, j) = (latest.clone(), lines.clone());
+    let _sub = session
+        .declare_subscriber(keys.all_metrics())
+        .callback(move |s| {
+            let bytes = s.payload().to_bytes();
+            if let Ok(v) = serde_json::from_slice::<Value>(&bytes) {
+                j.lock().expect("not poisoned").push(v.to_string());
+                l.lock()
+                    .expect("not poisoned")
+                    .insert(s.key_expr().as_str().to_string(), v);
+            }
+        })
+        .wait()?;
+    let mut shown = 0u64;
+    let mut next = Instant::now() + Duration::from_secs_f64(args.every);
+    while !stop.load(Ordering::Relaxed) && (args.count == 0 || shown < args.count) {
+        std::thread::sleep(Duration::from_millis(20));
+        if args.json {
+            for line in std::mem::take(&mut *lines.lock().expect("not poisoned")) {
+                let _ = writeln!(out, "{line}");
+                shown += 1;
+            }
+            continue;
+        }
+        if Instant::now() < next {
+            continue;
+        }
+        next += Duration::from_secs_f64(args.every);
+        let snapshot = latest.lock().expect("not poisoned").clone();
+        let _ = writeln!(out, "{}", summary(keys.run(), &snapshot));
+        shown += 1;
+    }
+    Ok(())
+}
+
+fn num(v: &Value, k: &str) -> f64 {
+    v.get(k).and_then(Value::as_f64).unwrap_or(0.0)
+}
+
+/// A few lines for humans: the learner, the actors in total, the server.
+pub fn summary(run: &str, metrics: &BTreeMap<String, Value>) -> String {
+    let role = |r: &'static str| {
+        metrics
+            .values()
+            .filter(move |v| v.get("role").and_then(Value::as_str) == Some(r))
+    };
+    let mut s = format!("run {run}\n");
+    match role("learner").next() {
+        Some(l) => {
+            let shares: Vec<String> = l
+                .get("shares")
+                .and_then(Value::as_object)
+                .map(|m| {
+                    m.iter()
+                        .filter(|(_, v)| v.as_f64().unwrap_or(0.0) >= 0.005)
+                        .map(|(k, v)| format!("{k} {:.0}%", v.as_f64().unwrap_or(0.0) * 100.0))
+                        .collect()
+                })
+                .unwrap_or_default();
+            s += &format!(
+                "  learner  cycle {:>4}  success {:.2}  env steps/s {:>7.0}  updates/s {:>6.0}  lag {:>5.1} versions  actors {}  backlog {}{}\n",
+                num(l, "cycle"),
+                num(l, "success_rate"),
+                num(l, "env_steps_per_s"),
+                num(l, "updates_per_s"),
+                num(l, "policy_lag"),
+                num(l, "actors_alive"),
+                num(l, "backlog"),
+                if l.get("warmup").and_then(Value::as_bool) == Some(true) {
+                    "  (warm-up)"
+                } else {
+                    ""
+                },
+            );
+            if !shares.is_empty() {
+                s += &format!("  shares   {}\n", shares.join(", "));
+            }
+        }
+        None => s += "  learner  (no metrics yet)\n",
+    }
+    let actors: Vec<&Value> = role("actor").collect();
+    let total: f64 = actors.iter().map(|a| num(a, "env_steps_per_s")).sum();
+    let p99 = actors.iter().map(|a| num(a, "candidate_p99_ms")).fold(0.0, f64::max);
+    s += &format!(
+        "  actors   {}  env steps/s {:>7.0}  published {}  candidate p99 {:.2} ms\n",
+        actors.len(),
+        total,
+        actors.iter().map(|a| num(a, "published")).sum::<f64>(),
+        p99
+    );
+    for v in role("primitive-server") {
+        s += &format!(
+            "  server   {}  requests/s {:>6.0}  busy {:>3.0}%\n",
+            v.get("id").and_then(Value::as_str).unwrap_or("?"),
+            num(v, "requests_per_s"),
+            num(v, "busy") * 100.0
+        );
+    }
+    s
+}

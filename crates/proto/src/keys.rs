@@ -1,0 +1,98 @@
+//! Key expressions, all under `qmp/<run>/`, so runs sharing a network never
+//! see each other's traffic.
+//!
+//! | key | who puts | what |
+//! |---|---|---|
+//! | `qmp/<run>/episodes` | actors | [`crate::EpisodeMsg`] (bincode) |
+//! | `qmp/<run>/weights` | learner (put and queryable) | [`crate::Weights`] (bincode) |
+//! | `qmp/<run>/candidates` | primitive-server (queryable) | [`crate::CandidateRequest`] → [`crate::CandidateReply`] |
+//! | `qmp/<run>/control` | learner | [`crate::Control`] (bincode) |
+//! | `qmp/<run>/metrics/<role>/<id>` | every role | JSON ([`crate::messages`] metric types) |
+//! | `qmp/<run>/alive/<role>/<id>` | every role | liveliness tokens |
+
+/// The key expressions of one run.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Keys {
+    run: String,
+}
+
+impl Keys {
+    /// Keys for run `run`; refused unless it is 1-64 characters of `[A-Za-z0-9_-]`
+    /// (no `/`, `*`, `$`, `?` or `#`, which mean something in key expressions).
+    pub fn new(run: &str) -> Result<Keys, String> {
+        let ok = !run.is_empty()
+            && run.len() <= 64
+            && run.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_');
+        if !ok {
+            return Err(format!(
+                "run id `{run}`: use 1-64 letters, digits, `-` or `_` (it becomes part of Zenoh key expressions)"
+            ));
+        }
+        Ok(Keys { run: run.to_string() })
+    }
+
+    /// The run id.
+    pub fn run(&self) -> &str {
+        &self.run
+    }
+
+    fn key(&self, rest: &str) -> String {
+        format!("qmp/{}/{rest}", self.run)
+    }
+
+    /// Finished episodes, actors to learner.
+    pub fn episodes(&self) -> String {
+        self.key("episodes")
+    }
+
+    /// Weights, learner to actors.
+    pub fn weights(&self) -> String {
+        self.key("weights")
+    }
+
+    /// Candidate queries, answered by the primitive-server.
+    pub fn candidates(&self) -> String {
+        self.key("candidates")
+    }
+
+    /// Learner status and stop requests.
+    pub fn control(&self) -> String {
+        self.key("control")
+    }
+
+    /// Metrics of one role instance.
+    pub fn metrics(&self, role: &str, id: &str) -> String {
+        self.key(&format!("metrics/{role}/{id}"))
+    }
+
+    /// Every metric of the run.
+    pub fn all_metrics(&self) -> String {
+        self.key("metrics/**")
+    }
+
+    /// Liveliness token of one role instance.
+    pub fn alive(&self, role: &str, id: &str) -> String {
+        self.key(&format!("alive/{role}/{id}"))
+    }
+
+    /// Every liveliness token of a role.
+    pub fn all_alive(&self, role: &str) -> String {
+        self.key(&format!("alive/{role}/*"))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn keys_are_namespaced_and_bad_run_ids_refused() {
+        let k = Keys::new("exp-1").unwrap();
+        assert_eq!(k.episodes(), "qmp/exp-1/episodes");
+        assert_eq!(k.metrics("actor", "a0"), "qmp/exp-1/metrics/actor/a0");
+        assert_eq!(k.all_alive("actor"), "qmp/exp-1/alive/actor/*");
+        for bad in ["", "a/b", "x*", "$y", "a b", &"z".repeat(65)] {
+            assert!(Keys::new(bad).is_err(), "{bad}");
+        }
+    }
+}

@@ -1,0 +1,193 @@
+//! The messages of the distributed roles (SPEC section 5).
+//!
+//! Binary messages go through [`crate::wire`]; metrics are plain JSON so any
+//! Zenoh client can read them (their fields are documented in docs/distributed.md).
+
+use std::collections::BTreeMap;
+
+use serde::{Deserialize, Serialize};
+
+use crate::Episode;
+
+/// A finished episode from an actor.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeMsg {
+    /// The actor's id.
+    pub actor: String,
+    /// Sequence number of this episode among the actor's (from 0).
+    pub seq: u64,
+    /// Version of the weights that chose its actions.
+    pub policy_version: u64,
+    /// Names of the `episode.sources` ids.
+    pub source_names: Vec<String>,
+    /// The episode.
+    pub episode: Episode,
+}
+
+/// What an actor needs to know to act for a run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RunInfo {
+    /// Task name (`push`, ...).
+    pub task: String,
+    /// Method name (`her`, `qmp`, `curriculum`).
+    pub method: String,
+    /// The learner's configuration as TOML (exploration, primitives, objectives).
+    pub config_toml: String,
+    /// `--primitive` choices (empty: the configuration's list).
+    pub primitives: Vec<String>,
+}
+
+/// The learner's networks, published every few updates.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Weights {
+    /// Random id of the learner process; a new one (a restarted learner)
+    /// replaces weights whatever their version.
+    pub learner: u64,
+    /// Gradient updates behind these weights (continues across `--resume`).
+    pub version: u64,
+    /// Whether the learner is still in its random warm-up.
+    pub warmup: bool,
+    /// The run.
+    pub run: RunInfo,
+    /// Online actor, critic and normaliser: a safetensors file (as `policy.safetensors`).
+    pub policy: Vec<u8>,
+    /// Target actor and normaliser: a safetensors file.
+    pub target_actor: Vec<u8>,
+}
+
+/// One primitive asked about a batch: `obs` has one task observation per
+/// environment, `goals` has `per_obs` goals (3 numbers each) per observation.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PrimitiveQuery {
+    /// Primitive name (directory under `primitives/`).
+    pub primitive: String,
+    /// Task observations, row-major.
+    pub obs: Vec<f32>,
+    /// Objective goals, `per_obs` rows of 3 per observation.
+    pub goals: Vec<f32>,
+    /// Goals per observation.
+    pub per_obs: u32,
+}
+
+/// A batched candidate query: every primitive of one actor step.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CandidateRequest {
+    /// Task whose observation layout `obs` follows.
+    pub task: String,
+    /// Observation width.
+    pub obs_dim: u32,
+    /// One query per primitive.
+    pub queries: Vec<PrimitiveQuery>,
+}
+
+/// The primitive-server's answer: per query, `obs rows x per_obs` actions of
+/// 4 numbers, or why the request cannot be served.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CandidateReply {
+    /// Actions per query, or the reason (names the input and the fix).
+    pub actions: Result<Vec<Vec<f32>>, String>,
+}
+
+/// Where the learner stands; actors pace themselves by it.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct LearnerStatus {
+    /// Latest published weights version.
+    pub version: u64,
+    /// Completed cycles.
+    pub cycle: u64,
+    /// Episodes received (this learner process).
+    pub received: u64,
+    /// Episodes waiting to be trained on.
+    pub backlog: u64,
+    /// Actors should not wait for the learner.
+    pub free_run: bool,
+}
+
+/// Learner to actors.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub enum Control {
+    /// Pace and progress.
+    Status(LearnerStatus),
+    /// The run is over: actors exit.
+    Stop {
+        /// Why.
+        reason: String,
+    },
+}
+
+/// Learner metrics (JSON at `qmp/<run>/metrics/learner/<id>`).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct LearnerMetrics {
+    /// Completed cycles.
+    pub cycle: u64,
+    /// Test success after the last cycle.
+    pub success_rate: f64,
+    /// Episodes stored over the run.
+    pub episodes: u64,
+    /// Environment steps stored over the run.
+    pub env_steps: u64,
+    /// Episodes received by this process.
+    pub received: u64,
+    /// Episodes waiting to be trained on.
+    pub backlog: u64,
+    /// Received environment steps per second (last interval).
+    pub env_steps_per_s: f64,
+    /// Gradient updates per second (last interval).
+    pub updates_per_s: f64,
+    /// Latest weights version.
+    pub version: u64,
+    /// Mean publications between the weights that acted and the current ones (last interval).
+    pub policy_lag: f64,
+    /// The same lag in gradient updates.
+    pub policy_lag_updates: f64,
+    /// Actors with a live token.
+    pub actors_alive: usize,
+    /// Share of executed actions per source over the current cycle.
+    pub shares: BTreeMap<String, f64>,
+    /// Messages that did not decode, by topic and reason.
+    pub bad_messages: BTreeMap<String, u64>,
+    /// Still in warm-up.
+    pub warmup: bool,
+}
+
+/// Actor metrics (JSON at `qmp/<run>/metrics/actor/<id>`).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ActorMetrics {
+    /// Environments stepped in lock-step.
+    pub envs: usize,
+    /// Episodes published.
+    pub published: u64,
+    /// Environment steps taken.
+    pub env_steps: u64,
+    /// Environment steps per second (last interval).
+    pub env_steps_per_s: f64,
+    /// Weights version in use.
+    pub version: u64,
+    /// Candidate query latency, median, milliseconds (last interval).
+    pub candidate_p50_ms: f64,
+    /// Candidate query latency, 99th percentile, milliseconds (last interval).
+    pub candidate_p99_ms: f64,
+    /// Steps acted without primitives because the server did not answer.
+    pub steps_without_primitives: u64,
+    /// Seconds spent waiting for the learner (rate limiter).
+    pub waited_s: f64,
+    /// Messages that did not decode, by topic and reason.
+    pub bad_messages: BTreeMap<String, u64>,
+}
+
+/// Primitive-server metrics (JSON at `qmp/<run>/metrics/primitive-server/<id>`).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ServerMetrics {
+    /// Primitives loaded.
+    pub primitives: Vec<String>,
+    /// Requests answered.
+    pub requests: u64,
+    /// Requests per second (last interval).
+    pub requests_per_s: f64,
+    /// Candidate rows computed per second (last interval).
+    pub rows_per_s: f64,
+    /// Fraction of the last interval spent computing.
+    pub busy: f64,
+    /// Messages that did not decode, by topic and reason.
+    pub bad_messages: BTreeMap<String, u64>,
+}

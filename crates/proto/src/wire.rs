@@ -1,0 +1,232 @@
+//! The envelope around every binary message: magic, protocol version, kind,
+//! then the bincode 2 payload. Decoding checks size first and never panics:
+//! a bad message becomes a [`DecodeError`] whose [`DecodeError::reason`] is
+//! the counter name roles report in their metrics.
+
+use serde::Serialize;
+use serde::de::DeserializeOwned;
+
+use crate::{CandidateReply, CandidateRequest, Control, EpisodeMsg, Weights};
+
+/// Version of this protocol; bumped on any incompatible message change.
+pub const PROTOCOL_VERSION: u16 = 1;
+const MAGIC: [u8; 2] = *b"QM";
+const HEADER: usize = 5;
+
+/// A message type with its envelope kind and size limit.
+pub trait Message: Serialize + DeserializeOwned {
+    /// Kind byte in the envelope.
+    const KIND: u8;
+    /// Largest accepted encoded size, bytes.
+    const MAX_BYTES: usize;
+    /// Checks beyond decoding (array lengths agree, ...).
+    fn validate(&self) -> Result<(), String> {
+        Ok(())
+    }
+}
+
+impl Message for EpisodeMsg {
+    const KIND: u8 = 1;
+    // Pick-obstacle episodes are about 12 KB; leave room for longer tasks.
+    const MAX_BYTES: usize = 1 << 20;
+    fn validate(&self) -> Result<(), String> {
+        let e = &self.episode;
+        if !e.is_consistent() || e.len == 0 {
+            return Err("episode arrays do not match its widths".into());
+        }
+        if e.sources.iter().any(|&s| s as usize >= self.source_names.len()) {
+            return Err("source id without a name".into());
+        }
+        Ok(())
+    }
+}
+
+impl Message for Weights {
+    const KIND: u8 = 2;
+    // Paper networks are about 2 MB per publication; 3 x 1024 hidden would be ~30 MB.
+    const MAX_BYTES: usize = 64 << 20;
+}
+
+impl Message for CandidateRequest {
+    const KIND: u8 = 3;
+    const MAX_BYTES: usize = 4 << 20;
+    fn validate(&self) -> Result<(), String> {
+        let od = self.obs_dim as usize;
+        for q in &self.queries {
+            let rows = q.obs.len().checked_div(od).unwrap_or(0);
+            if od == 0 || q.obs.len() % od != 0 || q.goals.len() != rows * q.per_obs as usize * 3 {
+                return Err(format!("query for `{}`: array lengths do not agree", q.primitive));
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Message for CandidateReply {
+    const KIND: u8 = 4;
+    const MAX_BYTES: usize = 4 << 20;
+}
+
+impl Message for Control {
+    const KIND: u8 = 5;
+    const MAX_BYTES: usize = 64 << 10;
+}
+
+/// Why bytes were refused.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum DecodeError {
+    /// Larger than the kind's limit.
+    #[error("message of {0} bytes is over the limit")]
+    Oversized(usize),
+    /// Shorter than the envelope or the payload.
+    #[error("message is truncated")]
+    Truncated,
+    /// Not a qmp envelope.
+    #[error("not a qmp message")]
+    Garbage,
+    /// Another protocol version.
+    #[error("protocol version {0}, this build speaks {PROTOCOL_VERSION}")]
+    WrongVersion(u16),
+    /// Another message kind than the topic carries.
+    #[error("message kind {0} on the wrong topic")]
+    WrongKind(u8),
+    /// The payload does not decode, or fails validation.
+    #[error("malformed message: {0}")]
+    Malformed(String),
+}
+
+impl DecodeError {
+    /// Short counter name for metrics.
+    pub fn reason(&self) -> &'static str {
+        match self {
+            DecodeError::Oversized(_) => "oversized",
+            DecodeError::Truncated => "truncated",
+            DecodeError::Garbage => "garbage",
+            DecodeError::WrongVersion(_) => "wrong_version",
+            DecodeError::WrongKind(_) => "wrong_kind",
+            DecodeError::Malformed(_) => "malformed",
+        }
+    }
+}
+
+const CONFIG: bincode::config::Configuration = bincode::config::standard();
+
+/// Frames `msg` in the envelope.
+pub fn encode<M: Message>(msg: &M) -> Vec<u8> {
+    let mut out = Vec::with_capacity(1024);
+    out.extend_from_slice(&MAGIC);
+    out.extend_from_slice(&PROTOCOL_VERSION.to_le_bytes());
+    out.push(M::KIND);
+    bincode::serde::encode_into_std_write(msg, &mut out, CONFIG).expect("writing to a Vec cannot fail");
+    out
+}
+
+/// Unframes and decodes a message of kind `M`, checking size, envelope and contents.
+pub fn decode<M: Message>(bytes: &[u8]) -> Result<M, DecodeError> {
+    if bytes.len() > M::MAX_BYTES {
+        return Err(DecodeError::Oversized(bytes.len()));
+    }
+    if bytes.len() < HEADER {
+        return Err(if MAGIC.starts_with(bytes) {
+            DecodeError::Truncated
+        } else {
+            DecodeError::Garbage
+        });
+    }
+    if bytes[..2] != MAGIC {
+        return Err(DecodeError::Garbage);
+    }
+    let version = u16::from_le_bytes([bytes[2], bytes[3]]);
+    if version != PROTOCOL_VERSION {
+        return Err(DecodeError::WrongVersion(version));
+    }
+    if bytes[4] != M::KIND {
+        return Err(DecodeError::WrongKind(bytes[4]));
+    }
+    // The size check above bounds every allocation the decoder can make.
+    let config = CONFIG.with_limit::<{ 64 << 20 }>();
+    let (msg, used): (M, usize) = bincode::serde::decode_from_slice(&bytes[HEADER..], config).map_err(|e| match e {
+        bincode::error::DecodeError::UnexpectedEnd { .. } => DecodeError::Truncated,
+        other => DecodeError::Malformed(other.to_string()),
+    })?;
+    if used != bytes.len() - HEADER {
+        return Err(DecodeError::Malformed(format!(
+            "{} trailing bytes",
+            bytes.len() - HEADER - used
+        )));
+    }
+    msg.validate().map_err(DecodeError::Malformed)?;
+    Ok(msg)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{Episode, LearnerStatus};
+
+    fn episode_msg() -> EpisodeMsg {
+        let mut e = Episode::with_capacity(2, 3, 4, 1);
+        e.obs = vec![0.0; 4];
+        e.achieved = vec![0.0; 6];
+        e.goal = vec![0.1; 3];
+        e.actions = vec![0.5; 4];
+        e.sources = vec![1];
+        e.len = 1;
+        EpisodeMsg {
+            actor: "a0".into(),
+            seq: 3,
+            policy_version: 7,
+            source_names: vec!["actor".into(), "random".into()],
+            episode: e,
+        }
+    }
+
+    #[test]
+    fn messages_round_trip() {
+        let m = episode_msg();
+        assert_eq!(decode::<EpisodeMsg>(&encode(&m)).unwrap(), m);
+        let c = Control::Status(LearnerStatus {
+            version: 3,
+            backlog: 2,
+            ..Default::default()
+        });
+        assert_eq!(decode::<Control>(&encode(&c)).unwrap(), c);
+    }
+
+    #[test]
+    fn bad_bytes_are_refused_by_reason() {
+        let good = encode(&episode_msg());
+        assert_eq!(decode::<EpisodeMsg>(b"hello world").unwrap_err().reason(), "garbage");
+        assert_eq!(decode::<EpisodeMsg>(b"QM").unwrap_err().reason(), "truncated");
+        for cut in [6, good.len() / 2, good.len() - 1] {
+            let r = decode::<EpisodeMsg>(&good[..cut]).unwrap_err();
+            assert!(
+                matches!(r, DecodeError::Truncated | DecodeError::Malformed(_)),
+                "{cut}: {r}"
+            );
+        }
+        let mut v = good.clone();
+        v[2] = 9;
+        assert_eq!(decode::<EpisodeMsg>(&v).unwrap_err().reason(), "wrong_version");
+        assert_eq!(decode::<Control>(&good).unwrap_err().reason(), "wrong_kind");
+        let big = vec![0u8; EpisodeMsg::MAX_BYTES + 1];
+        assert_eq!(decode::<EpisodeMsg>(&big).unwrap_err().reason(), "oversized");
+        let mut extra = good.clone();
+        extra.push(0);
+        assert_eq!(decode::<EpisodeMsg>(&extra).unwrap_err().reason(), "malformed");
+        // An inconsistent episode decodes but fails validation.
+        let mut m = episode_msg();
+        m.episode.actions.pop();
+        assert_eq!(decode::<EpisodeMsg>(&encode(&m)).unwrap_err().reason(), "malformed");
+        // Random bytes after a valid header never panic.
+        let mut rng = 12345u64;
+        for n in 0..500 {
+            let mut b = good[..HEADER].to_vec();
+            for _ in 0..(n % 97) {
+                rng = rng.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                b.push((rng >> 33) as u8);
+            }
+            assert!(decode::<EpisodeMsg>(&b).is_err());
+        }
+    }
+}
