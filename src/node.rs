@@ -1,5 +1,6 @@
 //! `qmp learner`, `qmp actor`, `qmp primitive-server`, `qmp tap`: CLI glue over `qmp-node`.
 
+use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;

@@ -207,6 +207,7 @@ pub fn run(args: &ActorArgs, stop: Arc<AtomicBool>) -> Result<ActorMetrics> {
         return Err(usage("--envs must be at least 1"));
     }
     let keys = args.net.keys()?;
+    let joined = Instant::now();
     let session = args
         .net
         .open(&[EPHEMERAL_ENDPOINT], &[LEARNER_ENDPOINT, SERVER_ENDPOINT])?;
@@ -283,6 +284,9 @@ pub fn run(args: &ActorArgs, stop: Arc<AtomicBool>) -> Result<ActorMetrics> {
                 .is_none_or(|a| a.learner != w.learner || w.version > a.version || w.warmup != a.warmup);
             if newer {
                 let fresh = acting.as_ref().is_none_or(|a| a.learner != w.learner);
+                if acting.is_none() {
+                    metrics.first_weights_s = joined.elapsed().as_secs_f64();
+                }
                 let a = adopt(w, acting.take(), &runner)?;
                 if fresh {
                     tracing::info!(version = a.version, task = %a.task, method = a.method.name(), "acting with the learner's weights");

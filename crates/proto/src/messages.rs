@@ -171,6 +171,8 @@ pub struct ActorMetrics {
     pub steps_without_primitives: u64,
     /// Seconds spent waiting for the learner (rate limiter).
     pub waited_s: f64,
+    /// Seconds from joining the network to acting with the learner's weights.
+    pub first_weights_s: f64,
     /// Messages that did not decode, by topic and reason.
     pub bad_messages: BTreeMap<String, u64>,
 }

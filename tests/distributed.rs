@@ -1,0 +1,306 @@
+//! The distributed roles as separate processes on loopback: learning,
+//! failures of each role, and bad bytes on every topic.
+
+mod common;
+
+use std::time::{Duration, Instant};
+
+use common::*;
+
+fn sum(roles: &[&Role], key: &str) -> u64 {
+    roles.iter().map(|r| r.last_json()[key].as_u64().unwrap()).sum()
+}
+
+#[test]
+fn learner_server_and_two_actors_train_reach() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = scratch("dist-reach");
+    let net = Net::new("t-reach");
+    let run = dir.join("run");
+    let cfg = reach_qmp_config(&dir);
+    let (run_s, cfg_s) = (run.display().to_string(), cfg.display().to_string());
+    let mut learner = Role::spawn(
+        &dir,
+        "learner",
+        &net.learner_args(&[
+            "reach", "--method", "qmp", "--config", &cfg_s, "--cycles", "2", "--out", &run_s,
+        ]),
+    );
+    let server = Role::spawn(&dir, "server", &net.server_args());
+    assert!(wait_until(Duration::from_secs(20), || server
+        .stderr()
+        .contains("primitive-server ready")));
+    let mut a0 = Role::spawn(&dir, "a0", &net.actor_args("a0", 4));
+    let mut a1 = Role::spawn(&dir, "a1", &net.actor_args("a1", 4));
+    learner.join(Duration::from_secs(240));
+    a0.join(Duration::from_secs(10));
+    a1.join(Duration::from_secs(10));
+    let rows = progress(&run);
+    assert_eq!(rows.len(), 2);
+    let last = rows.last().unwrap();
+    assert!(last["success_rate"] >= 0.9, "success {}", last["success_rate"]);
+    // The primitive-server's candidates were executed, not just asked for.
+    assert!(rows.iter().any(|r| r["share_reach/goal"] > 0.0), "{rows:?}");
+    // In a clean run every published episode arrives.
+    let received = learner.last_json()["received"].as_u64().unwrap();
+    assert_eq!(sum(&[&a0, &a1], "published"), received);
+    assert_eq!(sum(&[&a0, &a1], "steps_without_primitives"), 0);
+}
+
+#[test]
+fn actors_and_the_learner_survive_each_others_restarts() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = scratch("dist-restart");
+    let net = Net::new("t-restart");
+    let run = dir.join("run");
+    let run_s = run.display().to_string();
+    let fast = ["--set", "warmup_steps=1000", "--set", "test_episodes=20"];
+    let mut args = vec!["reach", "--method", "her", "--cycles", "5", "--out", &run_s];
+    args.extend(fast);
+    let mut learner = Role::spawn(&dir, "learner", &net.learner_args(&args));
+    let mut a0 = Role::spawn(&dir, "a0", &net.actor_args("a0", 2));
+    let mut a1 = Role::spawn(&dir, "a1-first", &net.actor_args("a1", 2));
+    assert!(
+        wait_until(Duration::from_secs(120), || cycles(&run) >= 1),
+        "{}",
+        learner.stderr()
+    );
+
+    // Kill one actor: training goes on with the other.
+    a1.kill();
+    let c = cycles(&run);
+    assert!(
+        wait_until(Duration::from_secs(120), || cycles(&run) > c),
+        "{}",
+        learner.stderr()
+    );
+    // A restarted actor acts with the current weights within a second of joining.
+    let mut a1 = Role::spawn(&dir, "a1", &net.actor_args("a1", 2));
+    assert!(wait_until(Duration::from_secs(20), || a1
+        .stderr()
+        .contains("acting with the learner's weights")));
+
+    // Kill the learner; resume it: cycle numbers continue, actors carry on.
+    let c = cycles(&run);
+    learner.kill();
+    std::thread::sleep(Duration::from_millis(500));
+    assert!(a0.alive() && a1.alive());
+    let resume = ["--resume", &run_s, "--cycles", "5"];
+    let mut learner = Role::spawn(&dir, "learner-resumed", &net.learner_args(&resume));
+    learner.join(Duration::from_secs(300));
+    a0.join(Duration::from_secs(10));
+    a1.join(Duration::from_secs(10));
+    let numbers: Vec<u64> = progress(&run).iter().map(|r| r["cycle"] as u64).collect();
+    assert_eq!(numbers, vec![1, 2, 3, 4, 5], "resumed from cycle {c}");
+    assert!(learner.last_json()["received"].as_u64().unwrap() > 0);
+    let first = a1.last_json()["first_weights_s"].as_f64().unwrap();
+    assert!(first <= 1.0, "restarted actor waited {first} s for weights");
+}
+
+#[test]
+fn actors_act_without_primitives_while_the_server_is_down() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = scratch("dist-server");
+    let net = Net::new("t-server");
+    let run = dir.join("run");
+    let cfg = reach_qmp_config(&dir);
+    let (run_s, cfg_s) = (run.display().to_string(), cfg.display().to_string());
+    let args = [
+        "reach",
+        "--method",
+        "qmp",
+        "--config",
+        &cfg_s,
+        "--cycles",
+        "3",
+        "--out",
+        &run_s,
+        "--set",
+        "warmup_steps=1000",
+        "--set",
+        "test_episodes=20",
+    ];
+    let mut learner = Role::spawn(&dir, "learner", &net.learner_args(&args));
+    let mut server = Role::spawn(&dir, "server", &net.server_args());
+    let mut a0 = Role::spawn(&dir, "a0", &net.actor_args("a0", 2));
+    assert!(
+        wait_until(Duration::from_secs(120), || cycles(&run) >= 1),
+        "{}",
+        learner.stderr()
+    );
+    server.kill();
+    assert!(
+        wait_until(Duration::from_secs(20), || a0
+            .stderr()
+            .contains("acting with the actor and random candidates")),
+        "{}",
+        a0.stderr()
+    );
+    let c = cycles(&run);
+    assert!(
+        wait_until(Duration::from_secs(120), || cycles(&run) > c),
+        "{}",
+        learner.stderr()
+    );
+    let _server = Role::spawn(&dir, "server-again", &net.server_args());
+    assert!(
+        wait_until(Duration::from_secs(20), || a0.stderr().contains("primitives are back")),
+        "{}",
+        a0.stderr()
+    );
+    learner.join(Duration::from_secs(240));
+    a0.join(Duration::from_secs(10));
+    assert!(a0.last_json()["steps_without_primitives"].as_u64().unwrap() > 0);
+    let rows = progress(&run);
+    assert_eq!(rows.len(), 3);
+    assert!(rows.last().unwrap()["share_reach/goal"] > 0.0, "{rows:?}");
+}
+
+/// Puts `bytes` on `key` from an outside Zenoh client.
+fn put(session: &zenoh::Session, key: &str, bytes: Vec<u8>) {
+    use zenoh::Wait;
+    // Block, not the default Drop: the oversized payloads must be delivered.
+    session
+        .put(key, bytes)
+        .congestion_control(zenoh::qos::CongestionControl::Block)
+        .wait()
+        .unwrap();
+}
+
+#[test]
+fn bad_bytes_on_every_topic_are_counted_and_nothing_else_is_lost() {
+    use qmp_proto::{Control, LearnerStatus, Message};
+    use zenoh::Wait;
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = scratch("dist-bad");
+    let net = Net::new("t-bad");
+    let run = dir.join("run");
+    let cfg = reach_qmp_config(&dir);
+    let (run_s, cfg_s) = (run.display().to_string(), cfg.display().to_string());
+    let args = [
+        "reach",
+        "--method",
+        "qmp",
+        "--config",
+        &cfg_s,
+        "--cycles",
+        "2",
+        "--out",
+        &run_s,
+        "--set",
+        "warmup_steps=1000",
+        "--set",
+        "test_episodes=20",
+    ];
+    let mut learner = Role::spawn(&dir, "learner", &net.learner_args(&args));
+    let mut server = Role::spawn(&dir, "server", &net.server_args());
+    let mut a0 = Role::spawn(&dir, "a0", &net.actor_args("a0", 2));
+    assert!(wait_until(Duration::from_secs(30), || a0
+        .stderr()
+        .contains("acting with the learner's weights")));
+
+    let mut config = zenoh::Config::default();
+    config.insert_json5("mode", r#""peer""#).unwrap();
+    config.insert_json5("scouting/multicast/enabled", "false").unwrap();
+    config
+        .insert_json5(
+            "connect/endpoints",
+            &format!(r#"["{}", "{}"]"#, net.learner, net.server),
+        )
+        .unwrap();
+    config
+        .insert_json5("listen/endpoints", r#"["tcp/127.0.0.1:0"]"#)
+        .unwrap();
+    let session = zenoh::open(config).wait().unwrap();
+    std::thread::sleep(Duration::from_millis(1500));
+    let keys = qmp_proto::Keys::new(&net.run).unwrap();
+    // Per topic: garbage, a valid message cut short, one of another
+    // protocol version, one over the size limit.
+    let bads = |valid: Vec<u8>, max: usize| -> Vec<Vec<u8>> {
+        let mut versioned = valid.clone();
+        versioned[2] = 0xee;
+        vec![
+            b"\x00\x01garbage".to_vec(),
+            valid[..valid.len() - 1].to_vec(),
+            versioned,
+            vec![b'Q'; max + 1],
+        ]
+    };
+    let mut ep = qmp_proto::Episode::with_capacity(1, 3, 4, 1);
+    (ep.obs, ep.achieved, ep.goal, ep.actions, ep.len) = (vec![0.0; 2], vec![0.0; 6], vec![0.0; 3], vec![0.0; 4], 1);
+    let episode = qmp_proto::encode(&qmp_proto::EpisodeMsg {
+        actor: "x".into(),
+        seq: 0,
+        policy_version: 0,
+        source_names: vec![],
+        episode: ep,
+    });
+    let weights = qmp_proto::encode(&qmp_proto::Weights {
+        learner: 1,
+        version: 0,
+        warmup: false,
+        run: qmp_proto::RunInfo {
+            task: "reach".into(),
+            method: "her".into(),
+            config_toml: String::new(),
+            primitives: vec![],
+        },
+        policy: vec![],
+        target_actor: vec![],
+    });
+    let control = qmp_proto::encode(&Control::Status(LearnerStatus::default()));
+    let request = qmp_proto::encode(&qmp_proto::CandidateRequest {
+        task: "reach".into(),
+        obs_dim: 10,
+        queries: vec![],
+    });
+    for b in bads(episode, qmp_proto::EpisodeMsg::MAX_BYTES) {
+        put(&session, &keys.episodes(), b);
+    }
+    put(&session, &keys.episodes(), control.clone()); // wrong kind
+    for b in bads(weights, qmp_proto::Weights::MAX_BYTES) {
+        put(&session, &keys.weights(), b);
+    }
+    for b in bads(control, Control::MAX_BYTES) {
+        put(&session, &keys.control(), b);
+    }
+    let started = Instant::now();
+    for b in bads(request, qmp_proto::CandidateRequest::MAX_BYTES) {
+        let replies = session
+            .get(keys.candidates())
+            .payload(b)
+            .timeout(Duration::from_secs(5))
+            .wait()
+            .unwrap();
+        let reply = replies.recv().expect("the server answers a bad request");
+        let bytes = reply.result().unwrap().payload().to_bytes().into_owned();
+        let answer = qmp_proto::decode::<qmp_proto::CandidateReply>(&bytes).unwrap();
+        assert!(answer.actions.is_err());
+    }
+    assert!(started.elapsed() < Duration::from_secs(5));
+    put(&session, &keys.metrics("learner", "fake"), b"{not json".to_vec());
+
+    learner.join(Duration::from_secs(240));
+    a0.join(Duration::from_secs(10));
+    let lj = learner.last_json();
+    let lbad = &lj["bad_messages"];
+    for r in ["garbage", "truncated", "wrong_version", "oversized", "wrong_kind"] {
+        assert_eq!(lbad[format!("episodes/{r}")], 1, "learner {lbad}");
+    }
+    let abad = &a0.last_json()["bad_messages"];
+    for t in ["weights", "control"] {
+        for r in ["garbage", "truncated", "wrong_version", "oversized"] {
+            assert_eq!(abad[format!("{t}/{r}")], 1, "actor {abad}");
+        }
+    }
+    assert!(server.alive(), "the server survived bad requests");
+    server.kill();
+    assert!(
+        server.stderr().matches("refused a message").count() >= 4,
+        "{}",
+        server.stderr()
+    );
+    // Nothing else was lost: the run finished and every episode arrived.
+    assert_eq!(progress(&run).len(), 2);
+    assert_eq!(a0.last_json()["published"], lj["received"]);
+}
