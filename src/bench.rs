@@ -63,6 +63,33 @@ pub enum Bench {
         #[arg(long, default_value = "primitives")]
         primitives_dir: std::path::PathBuf,
     },
+    /// The distributed roles as processes on loopback: env steps/s with
+    /// 1, 2 and 4 actors, candidate query latency, learner updates/s and
+    /// policy lag while the actors run.
+    ///
+    /// Starts a learner (free-running actors), a primitive-server and the
+    /// actors for each count, measures --seconds after warm-up through the
+    /// metrics topics, and prints {"bench":"distributed",..} per count.
+    Distributed {
+        /// Task (QMP with its shipped primitives when its config lists them).
+        #[arg(long, default_value = "push")]
+        task: Task,
+        /// Actor counts to measure.
+        #[arg(long, value_delimiter = ',', default_values_t = [1, 2, 4])]
+        actors: Vec<usize>,
+        /// Environments per actor.
+        #[arg(long, default_value_t = 4)]
+        envs: usize,
+        /// Seconds measured per count.
+        #[arg(long, default_value_t = 15.0)]
+        seconds: f64,
+        /// Skip gradient updates (measures the actors alone).
+        #[arg(long)]
+        no_train: bool,
+        /// Where primitives live.
+        #[arg(long, default_value = "primitives")]
+        primitives_dir: std::path::PathBuf,
+    },
     /// Learner resident memory with a full replay buffer.
     ///
     /// Fills the buffer with copies of real random-action episodes, runs a
@@ -93,6 +120,27 @@ pub fn run(what: Bench) -> Result<()> {
             Ok(())
         }
         Bench::Memory { task, episodes } => memory(task, episodes),
+        Bench::Distributed {
+            task,
+            actors,
+            envs,
+            seconds,
+            no_train,
+            primitives_dir,
+        } => {
+            anyhow::ensure!(seconds > 0.0 && envs > 0, "--seconds and --envs must be positive");
+            let setup = crate::bench_distributed::Setup {
+                task,
+                envs,
+                seconds,
+                train: !no_train,
+                primitives_dir: &primitives_dir,
+            };
+            for n in actors {
+                println!("{}", crate::bench_distributed::measure(n, &setup)?);
+            }
+            Ok(())
+        }
         Bench::Qmp {
             task,
             envs,

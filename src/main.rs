@@ -3,6 +3,7 @@
 //! experts and (later) learning live in the crates it calls.
 
 mod bench;
+mod bench_distributed;
 mod node;
 mod plot;
 mod render;

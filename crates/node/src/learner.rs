@@ -186,7 +186,9 @@ pub fn run(
                 }
             }
             None if args.free_run => {
-                run.train_once()?;
+                if run.learner.config.batches_per_episode == 0 || !run.train_once()? {
+                    std::thread::sleep(Duration::from_millis(1));
+                }
             }
             None => {}
         }

@@ -7,7 +7,7 @@
 
 use std::path::PathBuf;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 use qmp_actor::qmp::PrimitiveLibrary;
@@ -16,6 +16,14 @@ use zenoh::Wait;
 
 use crate::net::{BadMessages, LEARNER_ENDPOINT, NetArgs, SERVER_ENDPOINT, decode_counted, put_metrics};
 use crate::{NodeError, Result};
+
+/// Work done, shared with the query callback.
+#[derive(Default)]
+struct Load {
+    requests: AtomicU64,
+    rows: AtomicU64,
+    busy_ns: AtomicU64,
+}
 
 /// What the server serves.
 #[derive(Clone, Debug)]
@@ -44,47 +52,61 @@ pub fn serve(args: &ServerArgs, stop: Arc<AtomicBool>) -> Result<()> {
         .liveliness()
         .declare_token(keys.alive("primitive-server", &args.id))
         .wait()?;
-    let queryable = session.declare_queryable(keys.candidates()).wait()?;
-    tracing::info!(primitives = ?library.names(), "primitive-server ready");
     let bad = BadMessages::default();
-    let metrics_key = keys.metrics("primitive-server", &args.id);
-    let (mut requests, mut window_requests, mut window_rows) = (0u64, 0u64, 0u64);
-    let mut busy = Duration::ZERO;
-    let mut window = Instant::now();
-    while !stop.load(Ordering::Relaxed) {
-        if let Ok(Some(query)) = queryable.recv_timeout(Duration::from_millis(100)) {
+    let load = Arc::new(Load::default());
+    let library = Arc::new(library);
+    let (lib, b, ld, key) = (library.clone(), bad.clone(), load.clone(), keys.candidates());
+    // Answered on Zenoh's receiving thread: no hand-over to another thread
+    // between the query arriving and the reply leaving (that hop alone costs
+    // tens of microseconds of wake-up on a busy machine).
+    let _queryable = session
+        .declare_queryable(keys.candidates())
+        .callback(move |query| {
             let started = Instant::now();
             let bytes = query.payload().map(|p| p.to_bytes().into_owned()).unwrap_or_default();
-            let reply = match decode_counted::<CandidateRequest>(&bytes, "candidates", &bad) {
+            let reply = match decode_counted::<CandidateRequest>(&bytes, "candidates", &b) {
                 Some(req) => {
-                    window_rows += req.queries.iter().map(|q| q.goals.len() as u64 / 3).sum::<u64>();
+                    let rows: u64 = req.queries.iter().map(|q| q.goals.len() as u64 / 3).sum();
+                    ld.rows.fetch_add(rows, Ordering::Relaxed);
                     CandidateReply {
-                        actions: library.answer(&req).map_err(|e| e.to_string()),
+                        actions: lib.answer(&req).map_err(|e| e.to_string()),
                     }
                 }
                 None => CandidateReply {
                     actions: Err("the request did not decode (see the server's bad_messages)".into()),
                 },
             };
-            if let Err(e) = query.reply(keys.candidates(), qmp_proto::encode(&reply)).wait() {
+            if let Err(e) = query.reply(key.clone(), qmp_proto::encode(&reply)).wait() {
                 tracing::warn!("reply not sent: {e}");
             }
-            requests += 1;
-            window_requests += 1;
-            busy += started.elapsed();
-        }
-        let dt = window.elapsed();
+            ld.requests.fetch_add(1, Ordering::Relaxed);
+            ld.busy_ns
+                .fetch_add(started.elapsed().as_nanos() as u64, Ordering::Relaxed);
+        })
+        .wait()?;
+    tracing::info!(primitives = ?library.names(), "primitive-server ready");
+    let metrics_key = keys.metrics("primitive-server", &args.id);
+    let mut last = (0u64, 0u64, 0u64, Instant::now());
+    while !stop.load(Ordering::Relaxed) {
+        std::thread::sleep(Duration::from_millis(100));
+        let dt = last.3.elapsed();
         if dt >= Duration::from_secs(1) {
+            let now = (
+                load.requests.load(Ordering::Relaxed),
+                load.rows.load(Ordering::Relaxed),
+                load.busy_ns.load(Ordering::Relaxed),
+            );
+            let secs = dt.as_secs_f64();
             let m = ServerMetrics {
                 primitives: library.names(),
-                requests,
-                requests_per_s: window_requests as f64 / dt.as_secs_f64(),
-                rows_per_s: window_rows as f64 / dt.as_secs_f64(),
-                busy: busy.as_secs_f64() / dt.as_secs_f64(),
+                requests: now.0,
+                requests_per_s: (now.0 - last.0) as f64 / secs,
+                rows_per_s: (now.1 - last.1) as f64 / secs,
+                busy: (now.2 - last.2) as f64 * 1e-9 / secs,
                 bad_messages: bad.snapshot(),
             };
             put_metrics(&session, &metrics_key, "primitive-server", &args.id, &m);
-            (window_requests, window_rows, busy, window) = (0, 0, Duration::ZERO, Instant::now());
+            last = (now.0, now.1, now.2, Instant::now());
         }
     }
     Ok(())
