@@ -110,6 +110,10 @@ pub struct TapCli {
     /// Seconds between summaries.
     #[arg(long, default_value_t = 1.0)]
     every: f64,
+    /// Ask the actors to run N deterministic test episodes with their current
+    /// weights; prints --count results (default 1) as JSON lines and exits.
+    #[arg(long, value_name = "N")]
+    test: Option<u32>,
 }
 
 fn init_logging() {
@@ -205,6 +209,7 @@ pub fn tap(args: TapCli) -> Result<()> {
         json: args.json,
         count: args.count,
         every: args.every,
+        test: args.test,
     };
     qmp_node::tap::run(&targs, &mut std::io::stdout(), never())?;
     Ok(())

@@ -32,6 +32,20 @@ fn learner_server_and_two_actors_train_reach() {
         .contains("primitive-server ready")));
     let mut a0 = Role::spawn(&dir, "a0", &net.actor_args("a0", 4));
     let mut a1 = Role::spawn(&dir, "a1", &net.actor_args("a1", 4));
+    // Actors run test episodes when asked (here by a tap), with their current weights.
+    assert!(
+        wait_until(Duration::from_secs(120), || cycles(&run) >= 1),
+        "{}",
+        learner.stderr()
+    );
+    let mut tap = Role::spawn(&dir, "tap", &net.tap_args(&["--test", "20", "--count", "2"]));
+    tap.join(Duration::from_secs(60));
+    let answers: Vec<serde_json::Value> = tap.stdout().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert_eq!(answers.len(), 2, "{}", tap.stdout());
+    for a in &answers {
+        assert_eq!(a["episodes"], 20);
+        assert!(a["success_rate"].as_f64().unwrap() >= 0.8, "{a}");
+    }
     learner.join(Duration::from_secs(240));
     a0.join(Duration::from_secs(10));
     a1.join(Duration::from_secs(10));

@@ -150,6 +150,18 @@ impl Net {
         v
     }
 
+    pub fn tap_args(&self, rest: &[&str]) -> Vec<String> {
+        let mut v: Vec<String> = vec!["tap".into()];
+        v.extend(rest.iter().map(|s| s.to_string()));
+        v.extend(self.with(vec![
+            "--connect".into(),
+            self.learner.clone(),
+            "--connect".into(),
+            self.server.clone(),
+        ]));
+        v
+    }
+
     pub fn actor_args(&self, id: &str, envs: usize) -> Vec<String> {
         let mut v: Vec<String> = vec![
             "actor".into(),

@@ -12,11 +12,13 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use qmp_actor::qmp::PrimitiveRunner;
-use qmp_actor::{QmpSwitch, run_episodes};
+use qmp_actor::{Behaviour, QmpSwitch, evaluate, run_episodes};
 use qmp_learner::Config;
 use qmp_learner::trainer::{Method, behaviour, remote_switch};
 use qmp_nets::{Policy, SavedPolicy};
-use qmp_proto::{ActorMetrics, CandidateReply, CandidateRequest, Control, EpisodeMsg, LearnerStatus, RunInfo, Weights};
+use qmp_proto::{
+    ActorMetrics, CandidateReply, CandidateRequest, Control, EpisodeMsg, LearnerStatus, RunInfo, TestResult, Weights,
+};
 use qmp_sim::{Task, VecEnv};
 use rand::{RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -127,6 +129,8 @@ struct Mailbox {
     /// The latest status, when it came, and how many statuses came so far.
     status: Mutex<Option<(LearnerStatus, Instant, u64)>>,
     stop: Mutex<Option<String>>,
+    /// Test requests not yet run: (request, episodes, seed).
+    tests: Mutex<Vec<(u64, u32, u64)>>,
 }
 
 /// The policies and switch built from one set of weights.
@@ -201,6 +205,22 @@ fn adopt(w: Weights, old: Option<Acting>, runner: &Arc<RemotePrimitives>) -> Res
     })
 }
 
+/// Deterministic episodes of the current online actor, as the learner's own
+/// tests run them ([`evaluate`]).
+fn test(a: &Acting, args: &ActorArgs, request: u64, episodes: u32, seed: u64) -> Result<TestResult> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let seeds: Vec<u64> = (0..episodes).map(|_| rng.next_u64()).collect();
+    let mut envs = VecEnv::new(a.task, args.envs.min(seeds.len()).max(1));
+    let success_rate = evaluate(&mut envs, &seeds, &Behaviour::Deterministic(&a.policy), &mut rng)?;
+    Ok(TestResult {
+        request,
+        actor: args.id.clone(),
+        version: a.version,
+        episodes,
+        success_rate,
+    })
+}
+
 /// Acts until the learner says stop (or `stop` is set); returns the final metrics.
 pub fn run(args: &ActorArgs, stop: Arc<AtomicBool>) -> Result<ActorMetrics> {
     if args.envs == 0 {
@@ -237,6 +257,11 @@ pub fn run(args: &ActorArgs, stop: Arc<AtomicBool>) -> Result<ActorMetrics> {
                     *slot = Some((st, Instant::now(), n));
                 }
                 Some(Control::Stop { reason }) => *m.stop.lock().expect("not poisoned") = Some(reason),
+                Some(Control::Test {
+                    request,
+                    episodes,
+                    seed,
+                }) => m.tests.lock().expect("not poisoned").push((request, episodes, seed)),
                 None => {}
             },
         )
@@ -314,6 +339,16 @@ pub fn run(args: &ActorArgs, stop: Arc<AtomicBool>) -> Result<ActorMetrics> {
             std::thread::sleep(Duration::from_millis(5));
             continue;
         };
+        for (request, episodes, seed) in std::mem::take(&mut *mail.tests.lock().expect("not poisoned")) {
+            let r = test(a, args, request, episodes.min(10_000), seed)?;
+            tracing::info!(
+                request,
+                success = r.success_rate,
+                episodes = r.episodes,
+                "test episodes done"
+            );
+            put_metrics(&session, &keys.test_result(&args.id), "actor", &args.id, &r);
+        }
         // Rate limiter: wait while the learner is behind, or gone. Between
         // two statuses, count this actor's own episodes as waiting too.
         let status = mail.status.lock().expect("not poisoned").clone();

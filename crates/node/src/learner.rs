@@ -186,7 +186,8 @@ pub fn run(
                 }
             }
             None if args.free_run => {
-                if run.learner.config.batches_per_episode == 0 || !run.train_once()? {
+                let trained = run.learner.config.batches_per_episode > 0 && run.train_once()?;
+                if !trained {
                     std::thread::sleep(Duration::from_millis(1));
                 }
             }

@@ -27,6 +27,9 @@ pub struct TapArgs {
     pub count: u64,
     /// Seconds between summaries.
     pub every: f64,
+    /// Instead of watching: ask the actors to run this many deterministic
+    /// test episodes each, print their results (JSON lines) and return.
+    pub test: Option<u32>,
 }
 
 /// Shows metrics until `count` is reached or `stop` is set.
@@ -50,6 +53,9 @@ pub fn run(args: &TapArgs, out: &mut dyn Write, stop: Arc<AtomicBool>) -> Result
             }
         })
         .wait()?;
+    if let Some(episodes) = args.test {
+        return ask_for_tests(&session, &keys, episodes, args.count.max(1), out);
+    }
     let mut shown = 0u64;
     let mut next = Instant::now() + Duration::from_secs_f64(args.every);
     while !stop.load(Ordering::Relaxed) && (args.count == 0 || shown < args.count) {
@@ -127,6 +133,9 @@ pub fn summary(run: &str, metrics: &BTreeMap<String, Value>) -> String {
         actors.iter().map(|a| num(a, "published")).sum::<f64>(),
         p99
     );
+    if let Some(b) = role("bad").next() {
+        s += &format!("  refused  {} metrics messages that are not JSON\n", num(b, "count"));
+    }
     for v in role("primitive-server") {
         s += &format!(
             "  server   {}  requests/s {:>6.0}  busy {:>3.0}%\n",
@@ -136,4 +145,56 @@ pub fn summary(run: &str, metrics: &BTreeMap<String, Value>) -> String {
         );
     }
     s
+}
+
+/// Publishes a [`qmp_proto::Control::Test`] (again every second until answered)
+/// and prints `want` results as JSON lines; gives up after a minute.
+fn ask_for_tests(
+    session: &zenoh::Session,
+    keys: &qmp_proto::Keys,
+    episodes: u32,
+    want: u64,
+    out: &mut dyn Write,
+) -> Result<()> {
+    use rand::RngCore;
+    let request = rand::rng().next_u64();
+    let results: Arc<Mutex<Vec<Value>>> = Arc::default();
+    let r = results.clone();
+    let _sub = session
+        .declare_subscriber(keys.all_test_results())
+        .callback(move |s| {
+            if let Ok(v) = serde_json::from_slice::<Value>(&s.payload().to_bytes())
+                && v["request"].as_u64() == Some(request)
+            {
+                r.lock().expect("not poisoned").push(v);
+            }
+        })
+        .wait()?;
+    let ask = qmp_proto::encode(&qmp_proto::Control::Test {
+        request,
+        episodes,
+        seed: request,
+    });
+    let start = Instant::now();
+    let mut asked: Option<Instant> = None;
+    let mut printed = 0u64;
+    while printed < want {
+        if start.elapsed() > Duration::from_secs(60) {
+            return Err(crate::NodeError::Usage(format!(
+                "{printed} of {want} test results within a minute: are actors running for run `{}`?",
+                keys.run()
+            )));
+        }
+        let answered = !results.lock().expect("not poisoned").is_empty();
+        if !answered && asked.is_none_or(|t| t.elapsed() > Duration::from_secs(1)) {
+            session.put(keys.control(), ask.clone()).wait()?;
+            asked = Some(Instant::now());
+        }
+        for v in std::mem::take(&mut *results.lock().expect("not poisoned")) {
+            let _ = writeln!(out, "{v}");
+            printed += 1;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    Ok(())
 }

@@ -8,6 +8,7 @@
 //! | `qmp/<run>/candidates` | primitive-server (queryable) | [`crate::CandidateRequest`] → [`crate::CandidateReply`] |
 //! | `qmp/<run>/control` | learner | [`crate::Control`] (bincode) |
 //! | `qmp/<run>/metrics/<role>/<id>` | every role | JSON ([`crate::messages`] metric types) |
+//! | `qmp/<run>/tests/<actor>` | actors, when asked | JSON ([`crate::TestResult`]) |
 //! | `qmp/<run>/alive/<role>/<id>` | every role | liveliness tokens |
 
 /// The key expressions of one run.
@@ -68,6 +69,16 @@ impl Keys {
     /// Every metric of the run.
     pub fn all_metrics(&self) -> String {
         self.key("metrics/**")
+    }
+
+    /// Test results of one actor.
+    pub fn test_result(&self, actor: &str) -> String {
+        self.key(&format!("tests/{actor}"))
+    }
+
+    /// Every test result of the run.
+    pub fn all_test_results(&self) -> String {
+        self.key("tests/*")
     }
 
     /// Liveliness token of one role instance.

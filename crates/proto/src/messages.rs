@@ -113,6 +113,32 @@ pub enum Control {
         /// Why.
         reason: String,
     },
+    /// Anyone asks the actors to measure their current policy: each runs
+    /// `episodes` deterministic episodes on seeds drawn from `seed` and puts
+    /// a [`TestResult`] (JSON) at `qmp/<run>/tests/<actor>`.
+    Test {
+        /// Echoed in the results.
+        request: u64,
+        /// Episodes per actor.
+        episodes: u32,
+        /// Seed of the episode seeds (the same for every actor).
+        seed: u64,
+    },
+}
+
+/// An actor's answer to [`Control::Test`] (JSON at `qmp/<run>/tests/<actor>`).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct TestResult {
+    /// The request it answers.
+    pub request: u64,
+    /// The actor.
+    pub actor: String,
+    /// Weights version tested.
+    pub version: u64,
+    /// Episodes run.
+    pub episodes: u32,
+    /// Fraction that succeeded.
+    pub success_rate: f64,
 }
 
 /// Learner metrics (JSON at `qmp/<run>/metrics/learner/<id>`).
