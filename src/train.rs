@@ -300,12 +300,29 @@ pub fn eval(dir: &Path, episodes: u64, seed: u64) -> Result<()> {
     let (task, policy, what) = load_policy(dir)?;
     eprintln!("evaluating {what} on {task}, {episodes} episodes");
     let seeds: Vec<u64> = (0..episodes).map(|i| seed + i).collect();
-    let mut envs = VecEnv::new(task, episodes.min(100) as usize);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    let rate = evaluate(&mut envs, &seeds, &Behaviour::Deterministic(&policy), &mut rng)?;
+    // Split by goal height: a goal more than the success threshold above the
+    // resting block cannot be reached by pushing (pick-and-place lifts half
+    // its goals), so this tells pushing from lifting.
+    let (mut ok, mut raised, mut raised_ok) = (0u64, 0u64, 0u64);
+    for chunk in seeds.chunks(100) {
+        let mut envs = VecEnv::new(task, chunk.len());
+        for r in qmp_actor::run_episodes(&mut envs, chunk, &Behaviour::Deterministic(&policy), &mut rng)? {
+            let high = r.episode.goal[2] > qmp_sim::task::BLOCK_REST_Z + task.spec().threshold;
+            ok += r.success as u64;
+            raised += high as u64;
+            raised_ok += (high && r.success) as u64;
+        }
+    }
+    let rate = ok as f64 / episodes as f64;
+    let ratio = |a: u64, b: u64| if b == 0 { serde_json::Value::Null } else { (a as f64 / b as f64).into() };
     println!(
         "{}",
-        serde_json::json!({"task": task.name(), "episodes": episodes, "success_rate": rate})
+        serde_json::json!({
+            "task": task.name(), "episodes": episodes, "success_rate": rate,
+            "raised_goals": raised, "success_raised_goals": ratio(raised_ok, raised),
+            "success_other_goals": ratio(ok - raised_ok, episodes - raised),
+        })
     );
     Ok(())
 }

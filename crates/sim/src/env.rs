@@ -18,8 +18,11 @@ const SERVO_MAX_SPEED: f32 = 2.0;
 /// Largest acceleration of the palm servo, m/s²: an arm is not infinitely
 /// stiff, and a held block would slip out of force-limited fingers.
 const SERVO_MAX_ACCEL: f32 = 40.0;
-/// Finger drive speed at |a\[3\]| = 1, m/s per finger.
-const FINGER_SPEED: f32 = 0.4;
+/// Fastest finger drive, m/s per finger. As with the reference's position
+/// actuators, `a[3]` moves the fingers' target `a[3]` metres from where they
+/// are, so a small action already closes them (the actor's action penalty
+/// keeps its actions small); the drive reaches that target at most this fast.
+const FINGER_MAX_SPEED: f32 = 0.4;
 /// Steps run with a zero action after reset so that the scene is at rest.
 const SETTLE_STEPS: usize = 2;
 
@@ -194,7 +197,7 @@ impl FetchEnv {
         let finger_vel = if task.fingers_locked() {
             0.0
         } else {
-            a[3] * FINGER_SPEED
+            (a[3] / STEP_DT).clamp(-FINGER_MAX_SPEED, FINGER_MAX_SPEED)
         };
         for &h in &ep.bodies.finger_joints {
             if let Some(j) = ep.world.impulse_joints.get_mut(h, true) {

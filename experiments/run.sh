@@ -1,0 +1,41 @@
+#!/usr/bin/env bash
+# Reproduces the runs of issue 6 (the paper's four experiments) from scratch,
+# or continues them: each run lives in runs/NAME (not committed) and resumes
+# from its last checkpoint when one exists, so the script can be stopped and
+# restarted at any point. After each run, its progress.csv, config.toml and
+# commands.txt are copied to docs/runs/NAME/ (committed).
+#
+#   experiments/run.sh NAME...      runs from experiments/plan.txt
+#   experiments/run.sh all          every run in the plan, in order
+#   experiments/run.sh list         prints the plan with each run's progress
+set -euo pipefail
+cd "$(dirname "$0")/.."
+plan=experiments/plan.txt
+qmp=${QMP:-target/release/qmp}
+[ -x "$qmp" ] || cargo build --release
+
+lines() { grep -v '^\s*#' "$plan" | grep -v '^\s*$'; }
+
+if [ "${1:-}" = "list" ]; then
+  lines | while read -r name task method seed cycles; do
+    done_=$(tail -n +2 "runs/$name/progress.csv" 2>/dev/null | wc -l || true)
+    printf '%-30s %-15s %-11s seed %s  %3s/%s cycles\n' "$name" "$task" "$method" "$seed" "$done_" "$cycles"
+  done
+  exit 0
+fi
+[ $# -gt 0 ] || { sed -n '2,12p' "$0"; exit 2; }
+names=("$@")
+[ "$1" = "all" ] && mapfile -t names < <(lines | awk '{print $1}')
+
+for want in "${names[@]}"; do
+  line=$(lines | awk -v n="$want" '$1 == n') || true
+  [ -n "$line" ] || { echo "no run named $want in $plan" >&2; exit 2; }
+  read -r name task method seed cycles <<<"$line"
+  if [ -f "runs/$name/checkpoint.bin" ]; then
+    "$qmp" train --resume "runs/$name" --cycles "$cycles"
+  else
+    "$qmp" train "$task" --method "$method" --seed "$seed" --cycles "$cycles" --out "runs/$name"
+  fi
+  mkdir -p "docs/runs/$name"
+  cp "runs/$name/progress.csv" "runs/$name/config.toml" "runs/$name/commands.txt" "docs/runs/$name/"
+done
