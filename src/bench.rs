@@ -42,6 +42,9 @@ pub enum Bench {
         /// Threads for the timed cycle.
         #[arg(long, default_value_t = 2)]
         cycle_threads: usize,
+        /// Method of the timed cycle (qmp and curriculum use the task's shipped config and primitives).
+        #[arg(long, value_enum, default_value = "her")]
+        cycle_method: crate::train::Method,
     },
     /// Cost of QMP's candidate generation and scoring next to the environment step.
     ///
@@ -158,6 +161,7 @@ pub fn run(what: Bench) -> Result<()> {
             updates,
             cycle_task,
             cycle_threads,
+            cycle_method,
         } => {
             for &b in &batch {
                 for &t in &threads {
@@ -170,7 +174,7 @@ pub fn run(what: Bench) -> Result<()> {
             }
             if cycle_task != "none" {
                 let task: Task = cycle_task.parse()?;
-                cycle_seconds(task, cycle_threads)?;
+                cycle_seconds(task, cycle_threads, cycle_method.into())?;
             }
             Ok(())
         }
@@ -214,20 +218,19 @@ fn update_ms(batch: usize, threads: usize, updates: usize) -> Result<f64> {
 }
 
 /// Times one full training cycle after an untimed warm-up.
-fn cycle_seconds(task: Task, threads: usize) -> Result<()> {
+fn cycle_seconds(task: Task, threads: usize, method: qmp_learner::trainer::Method) -> Result<()> {
     let dir = std::env::temp_dir().join(format!("qmp-bench-cycle-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let config = qmp_learner::Config {
-        threads,
-        ..Default::default()
-    };
+    let base = format!("configs/{task}.toml (built in)");
+    let mut config = qmp_learner::Config::load_over(crate::train::task_config(task), &base, None, &[])?;
+    config.threads = threads;
     let opts = qmp_learner::trainer::TrainOptions {
         task,
         config,
         cycles: 1,
         seed: 0,
         out: dir.clone(),
-        method: qmp_learner::trainer::Method::Her,
+        method,
         primitives_dir: "primitives".into(),
         primitives: Vec::new(),
     };
@@ -244,7 +247,7 @@ fn cycle_seconds(task: Task, threads: usize) -> Result<()> {
     println!(
         "{}",
         serde_json::json!({
-            "bench": "cycle", "task": task.name(), "threads": threads,
+            "bench": "cycle", "task": task.name(), "method": method.name(), "threads": threads,
             "episodes": run.learner.config.episodes_per_cycle,
             "updates": run.learner.config.episodes_per_cycle * run.learner.config.batches_per_episode,
             "batch": run.learner.config.batch_size,

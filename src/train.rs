@@ -315,7 +315,13 @@ pub fn eval(dir: &Path, episodes: u64, seed: u64) -> Result<()> {
         }
     }
     let rate = ok as f64 / episodes as f64;
-    let ratio = |a: u64, b: u64| if b == 0 { serde_json::Value::Null } else { (a as f64 / b as f64).into() };
+    let ratio = |a: u64, b: u64| {
+        if b == 0 {
+            serde_json::Value::Null
+        } else {
+            (a as f64 / b as f64).into()
+        }
+    };
     println!(
         "{}",
         serde_json::json!({

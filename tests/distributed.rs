@@ -7,6 +7,31 @@ use std::time::{Duration, Instant};
 
 use common::*;
 
+/// `qmp learner` arguments: QMP on reach with the shipped reach primitive,
+/// short warm-up and tests, `cycles` cycles into `run`.
+fn quick_qmp_reach(dir: &std::path::Path, run: &std::path::Path, cycles: u32) -> Vec<String> {
+    let cfg = reach_qmp_config(dir).display().to_string();
+    let (run, cycles) = (run.display().to_string(), cycles.to_string());
+    [
+        "reach",
+        "--method",
+        "qmp",
+        "--config",
+        &cfg,
+        "--cycles",
+        &cycles,
+        "--out",
+        &run,
+        "--set",
+        "warmup_steps=1000",
+        "--set",
+        "test_episodes=20",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect()
+}
+
 fn sum(roles: &[&Role], key: &str) -> u64 {
     roles.iter().map(|r| r.last_json()[key].as_u64().unwrap()).sum()
 }
@@ -117,24 +142,7 @@ fn actors_act_without_primitives_while_the_server_is_down() {
     let dir = scratch("dist-server");
     let net = Net::new("t-server");
     let run = dir.join("run");
-    let cfg = reach_qmp_config(&dir);
-    let (run_s, cfg_s) = (run.display().to_string(), cfg.display().to_string());
-    let args = [
-        "reach",
-        "--method",
-        "qmp",
-        "--config",
-        &cfg_s,
-        "--cycles",
-        "3",
-        "--out",
-        &run_s,
-        "--set",
-        "warmup_steps=1000",
-        "--set",
-        "test_episodes=20",
-    ];
-    let mut learner = Role::spawn(&dir, "learner", &net.learner_args(&args));
+    let mut learner = Role::spawn(&dir, "learner", &net.learner_args(&quick_qmp_reach(&dir, &run, 3)));
     let mut server = Role::spawn(&dir, "server", &net.server_args());
     let mut a0 = Role::spawn(&dir, "a0", &net.actor_args("a0", 2));
     assert!(
@@ -189,24 +197,7 @@ fn bad_bytes_on_every_topic_are_counted_and_nothing_else_is_lost() {
     let dir = scratch("dist-bad");
     let net = Net::new("t-bad");
     let run = dir.join("run");
-    let cfg = reach_qmp_config(&dir);
-    let (run_s, cfg_s) = (run.display().to_string(), cfg.display().to_string());
-    let args = [
-        "reach",
-        "--method",
-        "qmp",
-        "--config",
-        &cfg_s,
-        "--cycles",
-        "2",
-        "--out",
-        &run_s,
-        "--set",
-        "warmup_steps=1000",
-        "--set",
-        "test_episodes=20",
-    ];
-    let mut learner = Role::spawn(&dir, "learner", &net.learner_args(&args));
+    let mut learner = Role::spawn(&dir, "learner", &net.learner_args(&quick_qmp_reach(&dir, &run, 2)));
     let mut server = Role::spawn(&dir, "server", &net.server_args());
     let mut a0 = Role::spawn(&dir, "a0", &net.actor_args("a0", 2));
     assert!(wait_until(Duration::from_secs(30), || a0

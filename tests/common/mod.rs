@@ -132,9 +132,9 @@ impl Net {
         v
     }
 
-    pub fn learner_args(&self, rest: &[&str]) -> Vec<String> {
+    pub fn learner_args<S: AsRef<str>>(&self, rest: &[S]) -> Vec<String> {
         let mut v: Vec<String> = vec!["learner".into()];
-        v.extend(rest.iter().map(|s| s.to_string()));
+        v.extend(rest.iter().map(|s| s.as_ref().to_string()));
         v.extend(self.with(vec!["--listen".into(), self.learner.clone()]));
         v
     }

@@ -167,6 +167,20 @@ pub fn run(
     let (mut status_at, mut metrics_at) = (Instant::now(), Instant::now());
     let (mut window_steps, mut window_lag, mut window_eps, mut window_updates) = (0u64, 0u64, 0u64, run.updates());
     let mut last_success = run.state.progress.last().map_or(0.0, |r| r.success_rate);
+    // The totals every metrics message carries; rates are filled in per interval.
+    let totals = |run: &Run, last_success: f64, processed: u64, version: u64| LearnerMetrics {
+        cycle: run.state.cycle,
+        success_rate: last_success,
+        episodes: run.state.episodes,
+        env_steps: run.state.env_steps,
+        received: inbox.arrived.load(Ordering::SeqCst),
+        backlog: inbox.arrived.load(Ordering::SeqCst).saturating_sub(processed),
+        version,
+        actors_alive: inbox.actors.lock().expect("not poisoned").len(),
+        bad_messages: bad.snapshot(),
+        warmup: run.in_warmup(),
+        ..Default::default()
+    };
     tracing::info!(run = keys.run(), cycle = run.state.cycle, "learner ready");
     while run.state.cycle < cycles && !stop.load(Ordering::Relaxed) {
         let msg = if args.free_run && !run.in_warmup() {
@@ -217,21 +231,12 @@ pub fn run(
         if dt >= Duration::from_secs(1) {
             let secs = dt.as_secs_f64();
             let m = LearnerMetrics {
-                cycle: run.state.cycle,
-                success_rate: last_success,
-                episodes: run.state.episodes,
-                env_steps: run.state.env_steps,
-                received: inbox.arrived.load(Ordering::SeqCst),
-                backlog: inbox.arrived.load(Ordering::SeqCst).saturating_sub(processed),
                 env_steps_per_s: window_steps as f64 / secs,
                 updates_per_s: (run.updates() - window_updates) as f64 / secs,
-                version,
                 policy_lag: window_lag as f64 / window_eps.max(1) as f64 / args.publish_every as f64,
                 policy_lag_updates: window_lag as f64 / window_eps.max(1) as f64,
-                actors_alive: inbox.actors.lock().expect("not poisoned").len(),
                 shares: run.cycle_shares().into_iter().collect(),
-                bad_messages: bad.snapshot(),
-                warmup,
+                ..totals(&run, last_success, processed, version)
             };
             put_metrics(&session, &keys.metrics("learner", &args.id), "learner", &args.id, &m);
             (window_steps, window_lag, window_eps, window_updates) = (0, 0, 0, run.updates());
@@ -245,18 +250,7 @@ pub fn run(
         std::thread::sleep(Duration::from_millis(1000));
     }
     // Final metrics, so a tap (or a test) sees the totals.
-    let m = LearnerMetrics {
-        cycle: run.state.cycle,
-        success_rate: last_success,
-        episodes: run.state.episodes,
-        env_steps: run.state.env_steps,
-        received: inbox.arrived.load(Ordering::SeqCst),
-        backlog: inbox.arrived.load(Ordering::SeqCst).saturating_sub(processed),
-        version,
-        actors_alive: inbox.actors.lock().expect("not poisoned").len(),
-        bad_messages: bad.snapshot(),
-        ..Default::default()
-    };
+    let m = totals(&run, last_success, processed, version);
     put_metrics(&session, &keys.metrics("learner", &args.id), "learner", &args.id, &m);
     Ok((run.state, m))
 }

@@ -1,0 +1,21 @@
+#!/usr/bin/env bash
+# Redraws the results figures from the committed progress tables and prints
+# the per-run tables that docs/results.md quotes:
+#   docs/img/results-<task>.png   all methods of a task, mean over seeds with min-max band
+# Usage: experiments/report.sh [task...]   (default: the four tasks of issue 6)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+qmp=${QMP:-target/release/qmp}
+[ -x "$qmp" ] || cargo build --release
+tasks=("$@")
+[ ${#tasks[@]} -gt 0 ] || tasks=(push pick-and-place pick-obstacle pick-and-throw)
+for task in "${tasks[@]}"; do
+  runs=()
+  for d in docs/runs/"$task"-{her,qmp,curriculum}-s*; do
+    [ -f "$d/progress.csv" ] && runs+=("$d")
+  done
+  [ ${#runs[@]} -gt 0 ] || { echo "## $task: no runs yet"; continue; }
+  echo "## $task"
+  "$qmp" plot "${runs[@]}" --out "docs/img/results-$task.png" --title "$task: test success (mean over seeds, band = min-max)"
+  echo
+done
