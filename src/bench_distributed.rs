@@ -173,14 +173,18 @@ pub fn measure(actors: usize, s: &Setup) -> Result<Value> {
         steps += mean(&field(&mine, "env_steps_per_s"));
     }
     let learner = of("learner");
-    let p99 = field(&acts, "candidate_p99_ms").into_iter().fold(0.0, f64::max);
+    // Actors report percentiles per second: the p99 is their mean over the
+    // window, the worst second is reported beside it.
+    let p99s = field(&acts, "candidate_p99_ms");
+    let worst = p99s.iter().copied().fold(0.0, f64::max);
     let _ = std::fs::remove_dir_all(&dir);
     Ok(serde_json::json!({
         "bench": "distributed", "task": s.task.name(), "actors": actors, "envs_per_actor": s.envs,
         "train": s.train, "seconds": s.seconds,
         "env_steps_per_s": steps.round(),
         "candidate_p50_ms": (mean(&field(&acts, "candidate_p50_ms")) * 1000.0).round() / 1000.0,
-        "candidate_p99_ms": (p99 * 1000.0).round() / 1000.0,
+        "candidate_p99_ms": (mean(&p99s) * 1000.0).round() / 1000.0,
+        "candidate_p99_ms_worst_second": (worst * 1000.0).round() / 1000.0,
         "learner_updates_per_s": mean(&field(&learner, "updates_per_s")).round(),
         "policy_lag_versions": (mean(&field(&learner, "policy_lag")) * 100.0).round() / 100.0,
     }))

@@ -71,6 +71,8 @@ impl RemotePrimitives {
             .timeout(self.timeout)
             .congestion_control(CongestionControl::Block)
             .priority(Priority::InteractiveHigh)
+            // Sent at once, not held back to batch with other traffic: a step waits for it.
+            .express(true)
             .wait()
             .ok()?;
         let reply = replies.recv().ok()?;

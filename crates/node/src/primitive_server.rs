@@ -76,7 +76,8 @@ pub fn serve(args: &ServerArgs, stop: Arc<AtomicBool>) -> Result<()> {
                     actions: Err("the request did not decode (see the server's bad_messages)".into()),
                 },
             };
-            if let Err(e) = query.reply(key.clone(), qmp_proto::encode(&reply)).wait() {
+            // Express: the asking actor's step waits for this reply.
+            if let Err(e) = query.reply(key.clone(), qmp_proto::encode(&reply)).express(true).wait() {
                 tracing::warn!("reply not sent: {e}");
             }
             ld.requests.fetch_add(1, Ordering::Relaxed);
