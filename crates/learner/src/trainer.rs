@@ -326,6 +326,10 @@ impl Run {
             obs.episode(Phase::Warmup, self.state.episodes, total);
             return Ok(Received::Warmup);
         }
+        if self.acc.episodes == 0 && self.acc.trains == 0 {
+            // A cycle's clock starts with its first episode, not at warm-up or start-up.
+            self.acc.start = Instant::now();
+        }
         for name in source_names {
             if !self.acc.shares.iter().any(|(n, _)| n == name) {
                 self.acc.shares.push((name.clone(), 0));
