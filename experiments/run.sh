@@ -17,7 +17,7 @@ qmp=${QMP:-target/release/qmp}
 lines() { grep -v '^\s*#' "$plan" | grep -v '^\s*$'; }
 
 if [ "${1:-}" = "list" ]; then
-  lines | while read -r name task method seed cycles; do
+  lines | while read -r name task method seed cycles _; do
     done_=$(tail -n +2 "runs/$name/progress.csv" 2>/dev/null | wc -l || true)
     printf '%-30s %-15s %-11s seed %s  %3s/%s cycles\n' "$name" "$task" "$method" "$seed" "$done_" "$cycles"
   done
@@ -30,11 +30,12 @@ names=("$@")
 for want in "${names[@]}"; do
   line=$(lines | awk -v n="$want" '$1 == n') || true
   [ -n "$line" ] || { echo "no run named $want in $plan" >&2; exit 2; }
-  read -r name task method seed cycles <<<"$line"
+  read -r name task method seed cycles extra <<<"$line"
   if [ -f "runs/$name/checkpoint.bin" ]; then
     "$qmp" train --resume "runs/$name" --cycles "$cycles"
   else
-    "$qmp" train "$task" --method "$method" --seed "$seed" --cycles "$cycles" --out "runs/$name"
+    # shellcheck disable=SC2086 # extra holds further `--set key=value` arguments
+    "$qmp" train "$task" --method "$method" --seed "$seed" --cycles "$cycles" --out "runs/$name" $extra
   fi
   mkdir -p "docs/runs/$name"
   cp "runs/$name/progress.csv" "runs/$name/config.toml" "runs/$name/commands.txt" "docs/runs/$name/"

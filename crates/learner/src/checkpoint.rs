@@ -20,8 +20,10 @@ use serde::{Deserialize, Serialize};
 use crate::config::Config;
 use crate::ddpg::Ddpg;
 
-/// Version of the checkpoint layout.
-pub const CHECKPOINT_VERSION: u32 = 2;
+/// Version of the checkpoint layout. 3 keeps the configuration as TOML, so
+/// that new hyperparameters (with defaults) no longer change the layout;
+/// version 2 checkpoints are still read.
+pub const CHECKPOINT_VERSION: u32 = 3;
 /// Checkpoint file name.
 pub const STATE_FILE: &str = "checkpoint.bin";
 /// Episode log file name.
@@ -75,7 +77,8 @@ pub struct TrainState {
     pub primitives_dir: String,
     /// Primitives chosen with `--primitive` (empty: the configuration's).
     pub primitive_names: Vec<String>,
-    /// Resolved hyperparameters.
+    /// Resolved hyperparameters (stored as TOML).
+    #[serde(with = "config_as_toml")]
     pub config: Config,
     /// Run seed.
     pub seed: u64,
@@ -199,6 +202,11 @@ impl TrainState {
         // change is reported as such rather than as garbage.
         let (version, _): (u32, usize) = bincode::serde::decode_from_slice(&bytes, BINCODE)
             .map_err(|e| bad(&path, format!("not a qmp checkpoint ({e})")))?;
+        if version == 2 {
+            let (old, _): (v2::TrainState, usize) = bincode::serde::decode_from_slice(&bytes, BINCODE)
+                .map_err(|e| bad(&path, format!("damaged checkpoint ({e})")))?;
+            return check_task(old.into(), expect_task, &path);
+        }
         if version != CHECKPOINT_VERSION {
             return Err(bad(
                 &path,
@@ -209,18 +217,137 @@ impl TrainState {
         }
         let (state, _): (TrainState, usize) = bincode::serde::decode_from_slice(&bytes, BINCODE)
             .map_err(|e| bad(&path, format!("damaged checkpoint ({e})")))?;
-        if let Some(task) = expect_task
-            && task != state.task
-        {
-            return Err(bad(
-                &path,
-                format!(
-                    "this run trains {}, not {task}: resume it without naming a task, or pick another directory",
-                    state.task
-                ),
-            ));
+        check_task(state, expect_task, &path)
+    }
+}
+
+fn check_task(state: TrainState, expect_task: Option<Task>, path: &Path) -> Result<TrainState, CheckpointError> {
+    if let Some(task) = expect_task
+        && task != state.task
+    {
+        return Err(bad(
+            path,
+            format!(
+                "this run trains {}, not {task}: resume it without naming a task, or pick another directory",
+                state.task
+            ),
+        ));
+    }
+    Ok(state)
+}
+
+/// The configuration inside a checkpoint, as TOML text.
+mod config_as_toml {
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    use crate::config::Config;
+
+    pub fn serialize<S: Serializer>(c: &Config, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(&toml::to_string(c).map_err(serde::ser::Error::custom)?)
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Config, D::Error> {
+        let text = String::deserialize(d)?;
+        toml::from_str(&text).map_err(serde::de::Error::custom)
+    }
+}
+
+/// Version 2 checkpoints: the configuration inline, before `grasped_starts`.
+mod v2 {
+    use rand_chacha::ChaCha8Rng;
+    use serde::Deserialize;
+
+    use super::{AgentState, ProgressRow, Task};
+    use crate::config::{Config, Prioritization};
+
+    #[derive(Deserialize)]
+    pub struct ConfigV2 {
+        hidden: Vec<usize>,
+        actor_lr: f32,
+        critic_lr: f32,
+        gamma: f32,
+        polyak: f32,
+        action_l2: f32,
+        clip_target: bool,
+        batch_size: usize,
+        buffer_episodes: usize,
+        relabel_prob: f32,
+        prioritization: Prioritization,
+        energy_clip: f32,
+        episodes_per_cycle: usize,
+        batches_per_episode: usize,
+        warmup_steps: usize,
+        test_episodes: usize,
+        random_eps: f32,
+        noise_eps: f32,
+        threads: usize,
+        qmp: qmp_actor::QmpConfig,
+    }
+
+    #[derive(Deserialize)]
+    pub struct TrainState {
+        version: u32,
+        task: Task,
+        method: String,
+        primitives_dir: String,
+        primitive_names: Vec<String>,
+        config: ConfigV2,
+        seed: u64,
+        cycle: u64,
+        episodes: u64,
+        env_steps: u64,
+        episodes_logged: u64,
+        rng: ChaCha8Rng,
+        learner_rng: ChaCha8Rng,
+        agent: AgentState,
+        progress: Vec<ProgressRow>,
+    }
+
+    impl From<TrainState> for super::TrainState {
+        fn from(o: TrainState) -> Self {
+            let c = o.config;
+            let config = Config {
+                hidden: c.hidden,
+                actor_lr: c.actor_lr,
+                critic_lr: c.critic_lr,
+                gamma: c.gamma,
+                polyak: c.polyak,
+                action_l2: c.action_l2,
+                clip_target: c.clip_target,
+                batch_size: c.batch_size,
+                buffer_episodes: c.buffer_episodes,
+                relabel_prob: c.relabel_prob,
+                prioritization: c.prioritization,
+                energy_clip: c.energy_clip,
+                episodes_per_cycle: c.episodes_per_cycle,
+                batches_per_episode: c.batches_per_episode,
+                warmup_steps: c.warmup_steps,
+                test_episodes: c.test_episodes,
+                random_eps: c.random_eps,
+                noise_eps: c.noise_eps,
+                threads: c.threads,
+                grasped_starts: 0.0,
+                qmp: c.qmp,
+            };
+            let _ = o.version;
+            super::TrainState {
+                version: super::CHECKPOINT_VERSION,
+                task: o.task,
+                method: o.method,
+                primitives_dir: o.primitives_dir,
+                primitive_names: o.primitive_names,
+                config,
+                seed: o.seed,
+                cycle: o.cycle,
+                episodes: o.episodes,
+                env_steps: o.env_steps,
+                episodes_logged: o.episodes_logged,
+                rng: o.rng,
+                learner_rng: o.learner_rng,
+                agent: o.agent,
+                progress: o.progress,
+            }
         }
-        Ok(state)
     }
 }
 

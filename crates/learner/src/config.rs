@@ -61,6 +61,11 @@ pub struct Config {
     /// (right when nothing else runs during updates, as in the embedded trainer);
     /// 1 keeps the learner on one core next to actors.
     pub threads: usize,
+    /// Probability that a training episode starts with the block already
+    /// grasped and lifted (the HER paper's exploration aid for
+    /// pick-and-place; test episodes never do). 0: every episode starts as
+    /// the task defines.
+    pub grasped_starts: f32,
     /// QMP's primitives and objectives, the curriculum baseline's schedule.
     pub qmp: qmp_actor::QmpConfig,
 }
@@ -87,6 +92,7 @@ impl Default for Config {
             random_eps: 0.3,
             noise_eps: 0.2,
             threads: 2,
+            grasped_starts: 0.0,
             qmp: qmp_actor::QmpConfig::default(),
         }
     }
@@ -256,6 +262,12 @@ impl Config {
         )?;
         check(self.noise_eps >= 0.0, "noise_eps", self.noise_eps, "must be >= 0")?;
         check(self.threads > 0, "threads", self.threads, "must be > 0")?;
+        check(
+            (0.0..=1.0).contains(&self.grasped_starts),
+            "grasped_starts",
+            self.grasped_starts,
+            "must be in [0, 1]",
+        )?;
         Ok(())
     }
 }

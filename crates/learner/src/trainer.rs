@@ -410,7 +410,7 @@ impl Run {
 
     /// Random-action episodes until `warmup_steps` environment steps (skipped when done).
     pub fn warmup(&mut self, obs: &mut dyn Observer) -> Result<(), TrainError> {
-        let mut envs = VecEnv::new(self.state.task, 1);
+        let mut envs = VecEnv::new(self.state.task, 1).with_grasped_starts(self.learner.config.grasped_starts);
         while self.in_warmup() {
             let (episode, names) = self.collect(&mut envs, true)?;
             self.receive(&episode, &names, true, obs)?;
@@ -432,7 +432,7 @@ impl Run {
     /// One cycle of the protocol, embedded: this process acts, then
     /// [`Run::receive`]s each episode; returns the cycle's progress row.
     pub fn cycle(&mut self, obs: &mut dyn Observer) -> Result<ProgressRow, TrainError> {
-        let mut envs = VecEnv::new(self.state.task, 1);
+        let mut envs = VecEnv::new(self.state.task, 1).with_grasped_starts(self.learner.config.grasped_starts);
         loop {
             let warmup = self.in_warmup();
             let (episode, names) = self.collect(&mut envs, warmup)?;

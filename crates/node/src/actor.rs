@@ -319,7 +319,7 @@ pub fn run(args: &ActorArgs, stop: Arc<AtomicBool>) -> Result<ActorMetrics> {
                     tracing::info!(version = a.version, task = %a.task, method = a.method.name(), "acting with the learner's weights");
                 }
                 if envs.as_ref().is_none_or(|e| e.spec().map(|s| s.task) != Some(a.task)) {
-                    envs = Some(VecEnv::new(a.task, args.envs));
+                    envs = Some(VecEnv::new(a.task, args.envs).with_grasped_starts(a.config.grasped_starts));
                 }
                 acting = Some(a);
             }

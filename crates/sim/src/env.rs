@@ -5,7 +5,7 @@
 //! success flag, and [`compute_reward`] is a pure function that HER calls on
 //! relabelled goals.
 
-use rand::SeedableRng;
+use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rapier3d::prelude::*;
 
@@ -128,14 +128,37 @@ impl FetchEnv {
 
     /// Starts a new episode; the same seed gives the same episode bit for bit.
     pub fn reset(&mut self, seed: u64) -> GoalObs {
+        self.reset_with(seed, 0.0)
+    }
+
+    /// [`FetchEnv::reset`], except that with probability `grasped` (decided
+    /// by the seed, for tasks with free fingers and a block) the episode
+    /// starts with the block held between the fingers, lifted 0-20 cm above
+    /// its start: the HER paper's aid for exploring pick-and-place, for
+    /// training episodes only. `grasped = 0` is exactly [`FetchEnv::reset`].
+    pub fn reset_with(&mut self, seed: u64, grasped: f32) -> GoalObs {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let start = self.task.gripper_start();
-        let block = self
+        let mut start = self.task.gripper_start();
+        let mut block = self
             .task
             .has_block()
             .then(|| sampling::block_start(self.task, &mut rng));
         let goal = sampling::goal(self.task, &mut rng);
-        let finger_q = if self.task.fingers_locked() { 0.0 } else { FINGER_TRAVEL };
+        let mut finger_q = if self.task.fingers_locked() { 0.0 } else { FINGER_TRAVEL };
+        let mut settle = [0.0; 4];
+        if grasped > 0.0
+            && !self.task.fingers_locked()
+            && let Some(b) = block.as_mut()
+        {
+            // A stream of its own, so that the seed's block and goal stay what `reset` gives.
+            let mut side = ChaCha8Rng::seed_from_u64(seed ^ 0x6772_6173_7065_6421);
+            if side.random::<f32>() < grasped {
+                b[2] += side.random_range(0.0..0.2);
+                start = *b;
+                finger_q = BLOCK_HALF_SIZE;
+                settle = [0.0, 0.0, 0.0, -1.0];
+            }
+        }
         let (world, bodies) = scene::build(self.task, start, finger_q, block);
         self.episode = Some(Episode {
             world,
@@ -147,7 +170,7 @@ impl FetchEnv {
             prev_fingers: [finger_q; 2],
         });
         for _ in 0..SETTLE_STEPS {
-            self.physics_step(&[0.0; 4]);
+            self.physics_step(&settle);
         }
         let ep = self.episode.as_mut().expect("just set");
         ep.t = 0;
@@ -316,6 +339,39 @@ pub struct Snapshot {
 
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn grasped_starts_hold_the_block_and_leave_other_resets_alone() {
+        let mut env = FetchEnv::new(Task::PickAndPlace);
+        let mut plain = FetchEnv::new(Task::PickAndPlace);
+        let mut held = 0;
+        for seed in 0..40 {
+            let o = env.reset_with(seed, 0.5);
+            let p = plain.reset(seed);
+            assert_eq!(o.desired_goal, p.desired_goal, "the goal does not depend on the start");
+            if o.observation == p.observation {
+                continue;
+            }
+            held += 1;
+            // Keep the fingers closed: the block stays in the air with the gripper.
+            let mut s = None;
+            for _ in 0..20 {
+                s = Some(env.step(&[0.0, 0.0, 0.5, -1.0]).unwrap());
+            }
+            let obs = s.unwrap().obs.observation;
+            let (grip, block) = (&obs[0..3], &obs[3..6]);
+            assert!(block[2] > BLOCK_REST_Z + 0.05, "seed {seed}: block at {block:?}");
+            assert!(
+                (grip[2] - block[2]).abs() < 0.01,
+                "seed {seed}: grip {grip:?} block {block:?}"
+            );
+        }
+        assert!((10..=30).contains(&held), "{held} of 40 starts grasped");
+        // Tasks with locked fingers never start grasped.
+        let mut push = FetchEnv::new(Task::Push);
+        assert_eq!(push.reset_with(3, 1.0), FetchEnv::new(Task::Push).reset(3));
+    }
+
     use super::*;
     use rand::Rng;
 

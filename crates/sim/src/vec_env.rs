@@ -6,6 +6,7 @@ use crate::task::{Task, TaskSpec};
 /// `n` environments of one task, stepped in lock-step.
 pub struct VecEnv {
     envs: Vec<FetchEnv>,
+    grasped: f32,
 }
 
 impl VecEnv {
@@ -13,7 +14,14 @@ impl VecEnv {
     pub fn new(task: Task, n: usize) -> Self {
         VecEnv {
             envs: (0..n).map(|_| FetchEnv::new(task)).collect(),
+            grasped: 0.0,
         }
+    }
+
+    /// Probability that a reset starts with the block grasped ([`FetchEnv::reset_with`]); 0 by default.
+    pub fn with_grasped_starts(mut self, probability: f32) -> Self {
+        self.grasped = probability;
+        self
     }
 
     /// Number of environments.
@@ -33,13 +41,18 @@ impl VecEnv {
 
     /// Resets environment `i` with `seed`.
     pub fn reset(&mut self, i: usize, seed: u64) -> GoalObs {
-        self.envs[i].reset(seed)
+        self.envs[i].reset_with(seed, self.grasped)
     }
 
     /// Resets every environment, the i-th with `seeds[i]`.
     pub fn reset_all(&mut self, seeds: &[u64]) -> Vec<GoalObs> {
         assert_eq!(seeds.len(), self.envs.len(), "one seed per environment");
-        self.envs.iter_mut().zip(seeds).map(|(e, &s)| e.reset(s)).collect()
+        let g = self.grasped;
+        self.envs
+            .iter_mut()
+            .zip(seeds)
+            .map(|(e, &s)| e.reset_with(s, g))
+            .collect()
     }
 
     /// Steps every environment with its action. All actions are checked
