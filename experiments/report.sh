@@ -11,7 +11,7 @@ tasks=("$@")
 [ ${#tasks[@]} -gt 0 ] || tasks=(push pick-and-place pick-obstacle pick-and-throw)
 for task in "${tasks[@]}"; do
   runs=()
-  for d in docs/runs/"$task"-{her,qmp,curriculum}-s*; do
+  for d in docs/runs/"$task"-*; do
     [ -f "$d/progress.csv" ] && runs+=("$d")
   done
   [ ${#runs[@]} -gt 0 ] || { echo "## $task: no runs yet"; continue; }

@@ -411,13 +411,23 @@ pub fn plot_runs(runs: &[PathBuf], out: &Path, title: &str) -> Result<()> {
             .map_or("run".into(), |n| n.to_string_lossy().to_string());
         let method = match TrainState::load(dir, None) {
             Ok(s) => s.method,
-            Err(_) => name.rsplit('-').nth(1).unwrap_or(&name).to_string(),
+            Err(_) => name
+                .split('-')
+                .find(|p| ["her", "qmp", "curriculum"].contains(p))
+                .unwrap_or(&name)
+                .to_string(),
         };
         let label = match method.as_str() {
             "qmp" => "QMP-HER".to_string(),
             "her" => "HER".to_string(),
             "curriculum" => "PickPlace&HER".to_string(),
-            _ => name,
+            _ => name.clone(),
+        };
+        // Runs with the HER paper's exploration aid are their own series.
+        let label = if name.contains("grasped") {
+            format!("{label}, grasped starts")
+        } else {
+            label
         };
         let curve = read_success(dir)?;
         let first = |t: f64| {
