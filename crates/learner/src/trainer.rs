@@ -354,10 +354,10 @@ impl Run {
         if self.acc.episodes < per_cycle {
             return Ok(Received::Trained);
         }
+        let shares = self.cycle_shares();
         let acc = std::mem::replace(&mut self.acc, CycleAcc::new());
         let k = acc.trains.max(1) as f64;
         let success_rate = self.test(n)?;
-        let counted: u64 = acc.shares.iter().map(|s| s.1).sum();
         let row = ProgressRow {
             cycle: n,
             episodes: self.state.episodes,
@@ -367,11 +367,7 @@ impl Run {
             pi_loss: acc.pi_loss / k,
             mean_q: acc.mean_q / k,
             seconds: acc.start.elapsed().as_secs_f64(),
-            shares: acc
-                .shares
-                .iter()
-                .map(|(name, c)| (name.clone(), *c as f64 / counted.max(1) as f64))
-                .collect(),
+            shares,
         };
         self.state.cycle = n;
         self.state.progress.push(row.clone());
