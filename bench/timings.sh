@@ -1,0 +1,25 @@
+#!/usr/bin/env bash
+# Every timing the docs quote, in one run, on an otherwise idle machine:
+#   bench/timings.sh [OUT]        (default OUT: bench/timings-<host>-<date>.log)
+# The simulator (docs/sim.md), DDPG updates and a push cycle (docs/learner.md),
+# the Q-switch (docs/qmp.md), seconds per cycle embedded and distributed for
+# pick-obstacle and pick-and-throw (docs/results.md), and the distributed
+# bench (docs/distributed.md). Takes about 15 minutes on 2 cores; the CPU
+# model heads the log because every figure depends on it.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+qmp=${QMP:-target/release/qmp}
+[ -x "$qmp" ] || cargo build --release
+out=${1:-bench/timings-$(hostname -s)-$(date +%F).log}
+{
+  echo "# $(date -u +%FT%TZ) $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2-) x $(nproc), commit $(git rev-parse --short HEAD)"
+  "$qmp" bench sim --steps 50000
+  "$qmp" bench learner
+  "$qmp" bench qmp --task push
+  for tm in "pick-obstacle qmp" "pick-obstacle her" "pick-obstacle curriculum" \
+            "pick-and-throw qmp" "pick-and-throw her" "pick-and-throw curriculum"; do
+    # shellcheck disable=SC2086 # two words: task and method
+    QMP=$qmp experiments/seconds-per-cycle.sh $tm
+  done
+  "$qmp" bench distributed
+} 2>&1 | tee "$out"
