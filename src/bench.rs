@@ -65,6 +65,11 @@ pub enum Bench {
         /// Where primitives live.
         #[arg(long, default_value = "primitives")]
         primitives_dir: std::path::PathBuf,
+        /// Share of uniform random steps, which skip the switch; default: the
+        /// task config's `random_eps` (0.3), as in training. 0 times a switch
+        /// at every step.
+        #[arg(long)]
+        random_eps: Option<f32>,
     },
     /// The distributed roles as processes on loopback: env steps/s with
     /// 1, 2 and 4 actors, candidate query latency, learner updates/s and
@@ -149,9 +154,10 @@ pub fn run(what: Bench) -> Result<()> {
             envs,
             steps,
             primitives_dir,
+            random_eps,
         } => {
             for n in envs {
-                qmp_cost(task, n, steps, &primitives_dir)?;
+                qmp_cost(task, n, steps, &primitives_dir, random_eps)?;
             }
             Ok(())
         }
@@ -334,10 +340,12 @@ fn memory(task: Task, episodes: usize) -> Result<()> {
     Ok(())
 }
 
-fn qmp_cost(task: Task, n: usize, steps: usize, dir: &std::path::Path) -> Result<()> {
+fn qmp_cost(task: Task, n: usize, steps: usize, dir: &std::path::Path, random_eps: Option<f32>) -> Result<()> {
     anyhow::ensure!(n > 0 && steps > 0, "--envs and --steps must be > 0");
     let config = qmp_learner::Config::load_over(crate::train::task_config(task), "task config", None, &[])?;
-    let switch = qmp_actor::QmpSwitch::load(&config.qmp, task, dir, &[], 0.0)?;
+    let eps = random_eps.unwrap_or(config.random_eps);
+    anyhow::ensure!((0.0..=1.0).contains(&eps), "--random-eps must be in [0, 1], got {eps}");
+    let switch = qmp_actor::QmpSwitch::load(&config.qmp, task, dir, &[], eps)?;
     let spec = task.spec();
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let agent = qmp_learner::Ddpg::new(spec.obs_dim, spec.goal_dim, spec.action_dim, &config, &mut rng)?;
@@ -366,7 +374,7 @@ fn qmp_cost(task: Task, n: usize, steps: usize, dir: &std::path::Path) -> Result
     println!(
         "{}",
         serde_json::json!({
-            "bench": "qmp", "task": task.name(), "envs": n,
+            "bench": "qmp", "task": task.name(), "envs": n, "random_eps": (eps as f64 * 1000.0).round() / 1000.0,
             "candidates_per_env": switch.sources.names.len() - 1,
             "sim_us_per_env_step": (sim_us * 10.0).round() / 10.0,
             "switch_us_per_env_step": (qmp_us * 10.0).round() / 10.0,

@@ -425,6 +425,55 @@ impl QmpSwitch {
     ) -> Result<(Vec<f32>, Vec<SourceId>)> {
         let od = learner.obs_dim();
         let n = goals.len() / 3;
+        // The random steps are drawn first so that only the others pay for
+        // candidates and scoring (about 30% of the switch's work saved).
+        let random: Vec<bool> = (0..n).map(|_| rng.random::<f32>() < self.random_eps).collect();
+        let switched: Vec<usize> = (0..n).filter(|&e| !random[e]).collect();
+        let picks = if switched.is_empty() {
+            Vec::new()
+        } else if switched.len() == n {
+            self.switch(learner, obs, goals, warmup)?
+        } else {
+            let sub_obs: Vec<f32> = switched
+                .iter()
+                .flat_map(|&e| obs[e * od..(e + 1) * od].to_vec())
+                .collect();
+            let sub_goals: Vec<f32> = switched
+                .iter()
+                .flat_map(|&e| goals[e * 3..(e + 1) * 3].to_vec())
+                .collect();
+            self.switch(learner, &sub_obs, &sub_goals, warmup)?
+        };
+        let mut picks = picks.into_iter();
+        let mut actions = Vec::with_capacity(n * 4);
+        let mut sources = Vec::with_capacity(n);
+        for &r in &random {
+            let pick = if r { None } else { picks.next().flatten() };
+            match pick {
+                Some((action, id)) => {
+                    actions.extend_from_slice(&action);
+                    sources.push(id);
+                }
+                None => {
+                    actions.extend(random_action(rng, 4));
+                    sources.push(self.sources.random());
+                }
+            }
+        }
+        Ok((actions, sources))
+    }
+
+    /// The argmax candidate and its source for every environment, `None`
+    /// where no candidate has a finite Q.
+    fn switch(
+        &self,
+        learner: &Policy,
+        obs: &[f32],
+        goals: &[f32],
+        warmup: bool,
+    ) -> Result<Vec<Option<([f32; 4], SourceId)>>> {
+        let od = learner.obs_dim();
+        let n = goals.len() / 3;
         let (mut cands, reached) = match self.candidates(obs, goals, od)? {
             Some(c) => (c, true),
             None => (
@@ -447,6 +496,9 @@ impl QmpSwitch {
             cands.actions = merged;
             k += 1;
         }
+        if k == 0 {
+            return Ok(vec![None; n]);
+        }
         // Score all candidates of all environments in one critic pass.
         let mut rep_obs = Vec::with_capacity(n * k * od);
         let mut rep_goal = Vec::with_capacity(n * k * 3);
@@ -459,31 +511,20 @@ impl QmpSwitch {
         let q = learner
             .q_values(&rep_obs, &rep_goal, &cands.actions)?
             .expect("the learner's policy has a critic");
-        let mut actions = Vec::with_capacity(n * 4);
-        let mut sources = Vec::with_capacity(n);
-        for e in 0..n {
-            if rng.random::<f32>() < self.random_eps {
-                actions.extend(random_action(rng, 4));
-                sources.push(self.sources.random());
-                continue;
-            }
-            match argmax(&q[e * k..(e + 1) * k]) {
-                Some(best) => {
-                    actions.extend_from_slice(&cands.actions[(e * k + best) * 4..(e * k + best + 1) * 4]);
+        Ok((0..n)
+            .map(|e| {
+                argmax(&q[e * k..(e + 1) * k]).map(|best| {
+                    let at = (e * k + best) * 4;
                     let id = if with_actor && best == k - 1 {
                         self.sources.actor()
                     } else {
                         best as SourceId
                     };
-                    sources.push(id);
-                }
-                None => {
-                    actions.extend(random_action(rng, 4));
-                    sources.push(self.sources.random());
-                }
-            }
-        }
-        Ok((actions, sources))
+                    let a = &cands.actions[at..at + 4];
+                    ([a[0], a[1], a[2], a[3]], id)
+                })
+            })
+            .collect())
     }
 
     /// The action of primitive `name` for objective `objective` (curriculum

@@ -273,6 +273,59 @@ impl PrimitiveRunner for Unreachable {
     }
 }
 
+/// A runner whose candidates are the objective goals themselves (scaled), so
+/// each environment's candidates differ; it records the rows it was asked for.
+#[derive(Default)]
+struct EchoGoals(std::sync::Mutex<Vec<usize>>);
+impl PrimitiveRunner for EchoGoals {
+    fn run(&self, req: &CandidateRequest) -> Result<Option<Vec<Vec<f32>>>> {
+        self.0
+            .lock()
+            .unwrap()
+            .push(req.queries[0].goals.len() / 3 / req.queries[0].per_obs as usize);
+        Ok(Some(
+            req.queries
+                .iter()
+                .map(|q| {
+                    q.goals
+                        .chunks(3)
+                        .flat_map(|g| [g[0] / 2.0, g[1] / 2.0, g[2] / 2.0, 0.0])
+                        .collect()
+                })
+                .collect(),
+        ))
+    }
+}
+
+#[test]
+fn random_steps_skip_the_switch_and_picks_stay_with_their_environment() {
+    let c = config();
+    let runner = Arc::new(EchoGoals::default());
+    let sw = QmpSwitch::build(&c, Task::PickObstacle, runner.clone(), &c.primitives, 0.5).unwrap();
+    let (o, g) = obs_batch(8);
+    // Q grows with the candidate's first component: per environment the
+    // winner is the candidate with the largest x of its objective goal.
+    let me = learner(Task::PickObstacle, [-0.9, 0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0]);
+    let all = sw.candidates(&o, &g, 25).unwrap().unwrap();
+    runner.0.lock().unwrap().clear();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+    for _ in 0..30 {
+        let (a, src) = sw.choose(&me, &o, &g, false, &mut rng).unwrap();
+        let switched = src.iter().filter(|&&s| s != sw.sources.random()).count();
+        let asked = runner.0.lock().unwrap().pop().unwrap_or(0);
+        assert_eq!(asked, switched, "only switched environments are queried");
+        for (e, (&s, act)) in src.iter().zip(a.chunks(4)).enumerate() {
+            if s == sw.sources.random() {
+                continue;
+            }
+            let mine = &all.actions[e * all.per_env * 4..(e + 1) * all.per_env * 4];
+            let best = mine.chunks(4).map(|c| c[0]).fold(f32::MIN, f32::max);
+            assert_eq!(act[0], best, "environment {e} executes its own best candidate");
+            assert_eq!(act, &mine[s as usize * 4..s as usize * 4 + 4]);
+        }
+    }
+}
+
 #[test]
 fn without_primitives_the_actor_and_random_actions_go_on() {
     let c = config();
