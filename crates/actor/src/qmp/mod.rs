@@ -465,13 +465,7 @@ impl QmpSwitch {
 
     /// The argmax candidate and its source for every environment, `None`
     /// where no candidate has a finite Q.
-    fn switch(
-        &self,
-        learner: &Policy,
-        obs: &[f32],
-        goals: &[f32],
-        warmup: bool,
-    ) -> Result<Vec<Option<([f32; 4], SourceId)>>> {
+    fn switch(&self, learner: &Policy, obs: &[f32], goals: &[f32], warmup: bool) -> Result<Vec<Option<Pick>>> {
         let od = learner.obs_dim();
         let n = goals.len() / 3;
         let (mut cands, reached) = match self.candidates(obs, goals, od)? {
@@ -565,7 +559,10 @@ impl QmpSwitch {
     }
 }
 
-/// Index of the first maximum among finite values.
+/// A switched step's executed action and the source it came from.
+type Pick = ([f32; 4], SourceId);
+
+/// Index of the largest finite value, the first on ties; `None` if none is finite.
 pub fn argmax(q: &[f32]) -> Option<usize> {
     let mut best: Option<(usize, f32)> = None;
     for (i, &v) in q.iter().enumerate() {
