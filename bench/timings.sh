@@ -12,7 +12,7 @@ qmp=${QMP:-target/release/qmp}
 [ -x "$qmp" ] || cargo build --release
 out=${1:-bench/timings-$(hostname -s)-$(date +%F).log}
 {
-  echo "# $(date -u +%FT%TZ) $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2-) x $(nproc), commit $(git rev-parse --short HEAD)"
+  echo "# $(date -u +%FT%TZ) $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2-) x $(nproc), commit $(git describe --always --dirty)"
   "$qmp" bench sim --steps 50000
   "$qmp" bench learner
   "$qmp" bench qmp --task push

@@ -436,11 +436,13 @@ impl QmpSwitch {
         } else {
             let sub_obs: Vec<f32> = switched
                 .iter()
-                .flat_map(|&e| obs[e * od..(e + 1) * od].to_vec())
+                .flat_map(|&e| &obs[e * od..(e + 1) * od])
+                .copied()
                 .collect();
             let sub_goals: Vec<f32> = switched
                 .iter()
-                .flat_map(|&e| goals[e * 3..(e + 1) * 3].to_vec())
+                .flat_map(|&e| &goals[e * 3..(e + 1) * 3])
+                .copied()
                 .collect();
             self.switch(learner, &sub_obs, &sub_goals, warmup)?
         };
