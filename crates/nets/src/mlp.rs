@@ -244,7 +244,10 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(0);
         for out in [Activation::Linear, Activation::Tanh] {
             let net = Mlp::new(&[5, 7, 6, 3], out, &mut rng).unwrap();
-            let x = Tensor::randn(0f32, 1.0, (4, 5), &Device::Cpu).unwrap();
+            // From the seeded generator: candle's `randn` is unseeded, and an
+            // input that puts a ReLU within `eps` of its kink fails the check.
+            let x: Vec<f32> = (0..20).map(|_| rng.random_range(-1.5f32..1.5)).collect();
+            let x = from_vec(x, &[4, 5]).unwrap();
             let trace = net.forward_trace(&x).unwrap();
             let c = (Tensor::arange(0f32, 12.0, &Device::Cpu)
                 .unwrap()
