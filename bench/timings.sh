@@ -16,6 +16,8 @@ out=${1:-bench/timings-$(hostname -s)-$(date +%F).log}
   "$qmp" bench sim --steps 50000
   "$qmp" bench learner
   "$qmp" bench qmp --task push
+  "$qmp" bench qmp --task push --envs 32 --random-eps 0
+  QMP_AMX=0 "$qmp" bench qmp --task push
   for tm in "pick-obstacle qmp" "pick-obstacle her" "pick-obstacle curriculum" \
             "pick-and-throw qmp" "pick-and-throw her" "pick-and-throw curriculum"; do
     # shellcheck disable=SC2086 # two words: task and method

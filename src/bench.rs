@@ -51,7 +51,8 @@ pub enum Bench {
     /// Steps --envs environments in lock-step; per step, times the simulator
     /// and, separately, the Q-switch (all primitive candidates plus the actor's,
     /// scored in one critic pass). Prints {"bench":"qmp",..} with microseconds
-    /// per environment step for each.
+    /// per environment step for each, and the kernel the switch ran on
+    /// (`amx-bf16` where the CPU has AMX, else `f32`; `QMP_AMX=0` forces f32).
     Qmp {
         /// Task (its shipped config names the primitives).
         #[arg(long, default_value = "push")]
@@ -376,6 +377,7 @@ fn qmp_cost(task: Task, n: usize, steps: usize, dir: &std::path::Path, random_ep
         serde_json::json!({
             "bench": "qmp", "task": task.name(), "envs": n, "random_eps": (eps as f64 * 1000.0).round() / 1000.0,
             "candidates_per_env": switch.sources.names.len() - 1,
+            "kernel": if qmp_nets::amx::available() { "amx-bf16" } else { "f32" },
             "sim_us_per_env_step": (sim_us * 10.0).round() / 10.0,
             "switch_us_per_env_step": (qmp_us * 10.0).round() / 10.0,
             "switch_over_sim": (qmp_us / sim_us * 1000.0).round() / 1000.0,

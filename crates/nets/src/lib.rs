@@ -5,11 +5,28 @@
 //! ([`Mlp`]), Adam and Polyak averaging on their parameters ([`Adam`]), the
 //! running input normaliser ([`Normalizer`], [`InputNormalizer`]) and the
 //! policy file format ([`policy`]): safetensors weights plus a JSON metadata
-//! file, readable from Python's `safetensors` too.
+//! file, readable from Python's `safetensors` too. On CPUs with AMX, the
+//! behaviour policy's forward passes (primitive candidates, their critic
+//! scores) run in bf16 on the tile units ([`amx`], [`Policy::act_fast`]);
+//! training and test episodes always run in f32.
 //! What it is not: the DDPG update or replay (crate `qmp-learner`), nor any
 //! transport.
 
 pub mod adam;
+#[cfg(all(target_arch = "x86_64", target_os = "linux"))]
+pub mod amx;
+/// bf16 inference on AMX: absent on this platform (x86-64 Linux only).
+#[cfg(not(all(target_arch = "x86_64", target_os = "linux")))]
+pub mod amx {
+    /// Never here.
+    pub fn available() -> bool {
+        false
+    }
+    /// Always `None`: callers keep their f32 path.
+    pub fn forward(_: &crate::Mlp, _: &[f32], _: usize) -> crate::Result<Option<Vec<f32>>> {
+        Ok(None)
+    }
+}
 pub mod mlp;
 pub mod normalizer;
 pub mod policy;

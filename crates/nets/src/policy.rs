@@ -98,6 +98,42 @@ impl Policy {
         let q = critic.forward(&candle_core::Tensor::cat(&[&x, &a], 1)?)?;
         Ok(Some(q.flatten_all()?.to_vec1()?))
     }
+
+    /// [`Policy::act`] for the behaviour policy: in bf16 on AMX where the
+    /// CPU has it ([`crate::amx`]), else exactly `act`. Not for test
+    /// episodes or training.
+    pub fn act_fast(&self, obs: &[f32], goals: &[f32]) -> Result<Vec<f32>> {
+        let x = self.norm.normalize_batch(obs, goals);
+        let rows = x.len() / self.norm.input_dim();
+        match crate::amx::forward(&self.actor, &x, rows)? {
+            Some(y) => Ok(y),
+            None => Ok(self
+                .actor
+                .forward(&from_vec(x, &[rows, self.norm.input_dim()])?)?
+                .flatten_all()?
+                .to_vec1()?),
+        }
+    }
+
+    /// [`Policy::q_values`] for scoring candidates: in bf16 on AMX where the
+    /// CPU has it, else exactly `q_values`.
+    pub fn q_values_fast(&self, obs: &[f32], goals: &[f32], actions: &[f32]) -> Result<Option<Vec<f32>>> {
+        let Some(critic) = &self.critic else { return Ok(None) };
+        let (od, gd) = (self.obs_dim(), self.goal_dim());
+        let rows = obs.len() / od;
+        let ad = critic.input_dim() - od - gd;
+        if !crate::amx::available() || rows == 0 || actions.len() != rows * ad || goals.len() != rows * gd {
+            // The exact path, which also reports shapes that do not fit.
+            return self.q_values(obs, goals, actions);
+        }
+        let mut x = Vec::with_capacity(rows * critic.input_dim());
+        for (r, a) in actions.chunks_exact(ad).enumerate() {
+            self.norm
+                .push_row(&obs[r * od..(r + 1) * od], &goals[r * gd..(r + 1) * gd], &mut x);
+            x.extend_from_slice(a);
+        }
+        crate::amx::forward(critic, &x, rows)
+    }
 }
 
 struct Raw {

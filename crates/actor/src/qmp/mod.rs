@@ -483,7 +483,7 @@ impl QmpSwitch {
         let with_actor = !warmup || self.actor_in_warmup || !reached;
         let mut k = cands.per_env;
         if with_actor {
-            let own = learner.act(obs, goals)?;
+            let own = learner.act_fast(obs, goals)?;
             let mut merged = Vec::with_capacity(n * (k + 1) * 4);
             for e in 0..n {
                 merged.extend_from_slice(&cands.actions[e * k * 4..(e + 1) * k * 4]);
@@ -505,7 +505,7 @@ impl QmpSwitch {
             }
         }
         let q = learner
-            .q_values(&rep_obs, &rep_goal, &cands.actions)?
+            .q_values_fast(&rep_obs, &rep_goal, &cands.actions)?
             .expect("the learner's policy has a critic");
         Ok((0..n)
             .map(|e| {

@@ -204,7 +204,7 @@ impl PrimitiveLibrary {
                     p.adapt(o, &mut x_obs);
                 }
             }
-            out.push(p.policy.act(&x_obs, &q.goals)?);
+            out.push(p.policy.act_fast(&x_obs, &q.goals)?);
         }
         Ok(out)
     }
