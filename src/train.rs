@@ -423,9 +423,15 @@ pub fn plot_runs(runs: &[PathBuf], out: &Path, title: &str) -> Result<()> {
             "curriculum" => "PickPlace&HER".to_string(),
             _ => name.clone(),
         };
-        // Runs with the HER paper's exploration aid are their own series.
+        // Runs with the HER paper's exploration aid, and runs named for the
+        // AMX bf16 switch (docs/qmp.md), are their own series.
         let label = if name.contains("grasped") {
             format!("{label}, grasped starts")
+        } else {
+            label
+        };
+        let label = if name.split('-').any(|p| p == "amx") {
+            format!("{label}, AMX bf16 switch")
         } else {
             label
         };
