@@ -152,12 +152,10 @@ pub fn forward(mlp: &Mlp, x: &[f32], rows: usize) -> Result<Option<Vec<f32>>> {
         return Ok(None);
     }
     let p = packed(mlp)?;
-    assert_eq!(
-        x.len(),
-        rows * p.input,
-        "amx::forward: {rows} rows of {} inputs",
-        p.input
-    );
+    if x.len() != rows * p.input {
+        let msg = format!("{} inputs for {rows} rows of {}", x.len(), p.input);
+        return Err(candle_core::Error::Msg(msg).into());
+    }
     // SAFETY: `available` checked AMX and AVX-512 (F, BW).
     Ok(Some(unsafe { run(&p, x, rows) }))
 }
@@ -389,6 +387,8 @@ mod tests {
             );
             // The same weights again come from the cache and give the same numbers.
             assert_eq!(forward(&mlp, &x, rows).unwrap().unwrap(), fast);
+            // Inputs of the wrong width are an error, not a panic.
+            assert!(forward(&mlp, &x[1..], rows).is_err());
         }
     }
 

@@ -389,6 +389,29 @@ mod tests {
         }
     }
 
+    /// The behaviour policy's passes (bf16 on AMX where there is AMX, else
+    /// exactly the f32 ones) agree with the f32 passes, and wrong shapes are
+    /// errors on both paths.
+    #[test]
+    fn fast_passes_agree_with_the_exact_ones() {
+        let p = policy().policy;
+        let obs = [0.3, -2.0, 7.0, 1.0, 1.0, 1.0, 4.0, 0.5, -1.0];
+        let goals = [0.5, 0.2, -0.4, 9.0, 1.5, -0.3];
+        let acts = [0.1, -0.7, 0.9, 0.0, 0.5, 0.5, -0.5, 0.2, 1.0, -1.0, 0.3, 0.3];
+        let close = |a: &[f32], b: &[f32]| {
+            assert_eq!(a.len(), b.len());
+            for (x, y) in a.iter().zip(b) {
+                assert!((x - y).abs() <= 0.02 * (1.0 + y.abs()), "{a:?} vs {b:?}");
+            }
+        };
+        close(&p.act_fast(&obs, &goals).unwrap(), &p.act(&obs, &goals).unwrap());
+        close(
+            &p.q_values_fast(&obs, &goals, &acts).unwrap().unwrap(),
+            &p.q_values(&obs, &goals, &acts).unwrap().unwrap(),
+        );
+        assert!(p.q_values_fast(&obs, &goals, &acts[1..]).is_err());
+    }
+
     #[test]
     fn save_then_load_gives_identical_actions() {
         let dir = std::env::temp_dir().join(format!("qmp-policy-{}", std::process::id()));
