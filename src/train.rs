@@ -478,7 +478,10 @@ pub fn plot_runs(runs: &[PathBuf], out: &Path, title: &str) -> Result<()> {
                 }
             }
             Series {
-                label: format!("{label} ({} seeds)", curves.len()),
+                label: match curves.len() {
+                    1 => format!("{label} (1 seed)"),
+                    n => format!("{label} ({n} seeds)"),
+                },
                 points,
                 band,
             }
