@@ -89,8 +89,16 @@ fn round_up(x: usize, m: usize) -> usize {
 fn pack(mlp: &Mlp) -> Result<Packed> {
     let last = mlp.layers.len() - 1;
     let mut layers = Vec::with_capacity(mlp.layers.len());
+    let mut prev_n = mlp.input_dim();
     for (i, l) in mlp.layers.iter().enumerate() {
         let (k, n) = (l.w.dims()[0], l.w.dims()[1]);
+        // The kernel reads each layer's input with the previous layer's
+        // padded width: a network whose widths do not chain is refused here.
+        if k != prev_n || l.b.elem_count() != n {
+            let msg = format!("layer {i}: weights {k}x{n}, bias {}, input {prev_n}", l.b.elem_count());
+            return Err(candle_core::Error::Msg(msg).into());
+        }
+        prev_n = n;
         let kp = round_up(k, TILE_K);
         let np = round_up(n, if i == last { TILE_N } else { TILE_K });
         let (kb, nb) = (kp / TILE_K, np / TILE_N);
@@ -390,6 +398,20 @@ mod tests {
             // Inputs of the wrong width are an error, not a panic.
             assert!(forward(&mlp, &x[1..], rows).is_err());
         }
+    }
+
+    #[test]
+    fn networks_whose_widths_do_not_chain_are_refused() {
+        if !available() {
+            return;
+        }
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let mut mlp = Mlp::new(&[3, 40, 2], Activation::Linear, &mut rng).unwrap();
+        mlp.layers[1] = Mlp::new(&[70, 2], Activation::Linear, &mut rng)
+            .unwrap()
+            .layers
+            .remove(0);
+        assert!(forward(&mlp, &[0.0; 3], 1).is_err());
     }
 
     #[test]
