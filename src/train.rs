@@ -417,7 +417,7 @@ pub fn plot_runs(runs: &[PathBuf], out: &Path, title: &str) -> Result<()> {
                 .unwrap_or(&name)
                 .to_string(),
         };
-        let label = match method.as_str() {
+        let mut label = match method.as_str() {
             "qmp" => "QMP-HER".to_string(),
             "her" => "HER".to_string(),
             "curriculum" => "PickPlace&HER".to_string(),
@@ -425,16 +425,12 @@ pub fn plot_runs(runs: &[PathBuf], out: &Path, title: &str) -> Result<()> {
         };
         // Runs with the HER paper's exploration aid, and runs named for the
         // AMX bf16 switch (docs/qmp.md), are their own series.
-        let label = if name.contains("grasped") {
-            format!("{label}, grasped starts")
-        } else {
-            label
-        };
-        let label = if name.split('-').any(|p| p == "amx") {
-            format!("{label}, AMX bf16 switch")
-        } else {
-            label
-        };
+        if name.contains("grasped") {
+            label += ", grasped starts";
+        }
+        if name.split('-').any(|p| p == "amx") {
+            label += ", AMX bf16 switch";
+        }
         let curve = read_success(dir)?;
         let first = |t: f64| {
             curve

@@ -103,16 +103,12 @@ impl Policy {
     /// CPU has it ([`crate::amx`]), else exactly `act`. Not for test
     /// episodes or training.
     pub fn act_fast(&self, obs: &[f32], goals: &[f32]) -> Result<Vec<f32>> {
+        if !crate::amx::available() {
+            return self.act(obs, goals);
+        }
         let x = self.norm.normalize_batch(obs, goals);
         let rows = x.len() / self.norm.input_dim();
-        match crate::amx::forward(&self.actor, &x, rows)? {
-            Some(y) => Ok(y),
-            None => Ok(self
-                .actor
-                .forward(&from_vec(x, &[rows, self.norm.input_dim()])?)?
-                .flatten_all()?
-                .to_vec1()?),
-        }
+        Ok(crate::amx::forward(&self.actor, &x, rows)?.expect("AMX is available"))
     }
 
     /// [`Policy::q_values`] for scoring candidates: in bf16 on AMX where the
