@@ -51,6 +51,66 @@ pub fn available() -> bool {
     })
 }
 
+/// A zero-initialised buffer of `u16` or `f32` that starts on a 64-byte
+/// boundary. Tile loads whose rows straddle cache lines run about three
+/// times slower (`cargo run --release -p qmp-nets --example amx_tile_loads`:
+/// 17-21 against 5.5-8 ns per 1 KB tile on this project's Xeon), and the
+/// allocator only promises 16 bytes.
+struct Aligned<T> {
+    lines: Vec<Line>,
+    len: usize,
+    _t: std::marker::PhantomData<T>,
+}
+
+#[derive(Clone, Copy)]
+#[repr(C, align(64))]
+struct Line([u8; 64]);
+
+/// Element types for which all-zero bytes are a valid value.
+trait Plain: Copy {}
+impl Plain for u16 {}
+impl Plain for f32 {}
+
+impl<T: Plain> Aligned<T> {
+    fn zeroed(len: usize) -> Self {
+        let lines = vec![Line([0; 64]); (len * size_of::<T>()).div_ceil(64)];
+        Aligned {
+            lines,
+            len,
+            _t: std::marker::PhantomData,
+        }
+    }
+
+    /// At least `len` elements; the contents are unspecified after growth.
+    fn ensure(&mut self, len: usize) {
+        if self.len < len {
+            *self = Self::zeroed(len);
+        }
+    }
+}
+
+impl<T: Plain> Default for Aligned<T> {
+    fn default() -> Self {
+        Self::zeroed(0)
+    }
+}
+
+impl<T: Plain> std::ops::Deref for Aligned<T> {
+    type Target = [T];
+    fn deref(&self) -> &[T] {
+        // SAFETY: `lines` holds at least `len` elements' bytes, 64-byte
+        // aligned (so aligned for `T`), all valid values of a `Plain` type.
+        unsafe { std::slice::from_raw_parts(self.lines.as_ptr().cast(), self.len) }
+    }
+}
+
+impl<T: Plain> std::ops::DerefMut for Aligned<T> {
+    fn deref_mut(&mut self) -> &mut [T] {
+        // SAFETY: as in `deref`, and `self` is borrowed mutably.
+        unsafe { std::slice::from_raw_parts_mut(self.lines.as_mut_ptr().cast(), self.len) }
+    }
+}
+
 /// One layer, packed: weights in AMX's pair-interleaved bf16 layout,
 /// `(n block, k block)` tiles of 16 rows x 64 bytes, zero-padded.
 struct PackedLayer {
@@ -60,7 +120,7 @@ struct PackedLayer {
     /// of 16 at the output).
     n: usize,
     np: usize,
-    w: Vec<u16>,
+    w: Aligned<u16>,
     b: Vec<f32>,
 }
 
@@ -102,7 +162,7 @@ fn pack(mlp: &Mlp) -> Result<Packed> {
         let kp = round_up(k, TILE_K);
         let np = round_up(n, if i == last { TILE_N } else { TILE_K });
         let (kb, nb) = (kp / TILE_K, np / TILE_N);
-        let mut w = vec![0u16; kp * np];
+        let mut w = Aligned::<u16>::zeroed(kp * np);
         with_f32(&l.w, |src| {
             for (r, row) in src.chunks_exact(n).enumerate() {
                 let (kblock, pair, half) = (r / TILE_K, (r % TILE_K) / 2, r % 2);
@@ -171,7 +231,7 @@ pub fn forward(mlp: &Mlp, x: &[f32], rows: usize) -> Result<Option<Vec<f32>>> {
 thread_local! {
     /// Per-thread scratch: layer inputs (bf16) and outputs (f32), reused
     /// across calls so that a pass allocates only its result.
-    static SCRATCH: std::cell::RefCell<(Vec<u16>, Vec<u16>, Vec<f32>)> = Default::default();
+    static SCRATCH: std::cell::RefCell<(Aligned<u16>, Aligned<u16>, Aligned<f32>)> = Default::default();
 }
 
 /// The pass itself, compiled for AVX-512 so that the bias, ReLU and bf16
@@ -187,27 +247,30 @@ unsafe fn run(p: &Packed, x: &[f32], rows: usize) -> Vec<f32> {
         let kp0 = p.layers[0].kp;
         // The first input is zeroed: its padding columns meet zero weights,
         // and must not hold infinities that would make NaNs of them.
-        a.clear();
-        a.resize(mp * kp0, 0);
+        a.ensure(mp * kp0);
+        a[..mp * kp0].fill(0);
         for (dst, src) in a.chunks_exact_mut(kp0).zip(x.chunks_exact(p.input)) {
             for (d, &s) in dst.iter_mut().zip(src) {
                 *d = bf16(s);
             }
         }
         let last = p.layers.len() - 1;
+        // One tile configuration for the whole pass (loading one costs about
+        // 200 cycles, as much as a dozen tile products).
+        // SAFETY: AMX is available; CONFIG is a valid palette-1 configuration.
+        unsafe { asm!("ldtilecfg [{}]", in(reg) CONFIG.0.as_ptr(), options(nostack, readonly)) };
         for (i, l) in p.layers.iter().enumerate() {
-            // Every element of `c` and `next` is written below: no zeroing.
-            if c.len() < mp * l.np {
-                c.resize(mp * l.np, 0.0);
-            }
+            // Every element of `c` is written by the tile products. Only the
+            // real rows of `next` are: its padding rows keep what earlier
+            // passes left there, and feed only padding rows of the products
+            // (rows do not mix), which are dropped.
+            c.ensure(mp * l.np);
             // SAFETY: `a` holds mp x kp bf16, `l.w` (np / 16) x (kp / 32)
             // tiles, `c` at least mp x np f32: the sizes the kernel touches.
             unsafe { matmul(a, l, c, mp) };
             if i < last {
-                if next.len() < mp * l.np {
-                    next.resize(mp * l.np, 0);
-                }
-                for (dst, src) in next.chunks_exact_mut(l.np).zip(c[..mp * l.np].chunks_exact(l.np)) {
+                next.ensure(mp * l.np);
+                for (dst, src) in next.chunks_exact_mut(l.np).zip(c[..rows * l.np].chunks_exact(l.np)) {
                     for ((d, &s), &b) in dst.iter_mut().zip(src).zip(&l.b) {
                         *d = bf16((s + b).max(0.0));
                     }
@@ -215,6 +278,8 @@ unsafe fn run(p: &Packed, x: &[f32], rows: usize) -> Vec<f32> {
                 std::mem::swap(a, next);
             }
         }
+        // SAFETY: AMX is available; no tile is used after this.
+        unsafe { asm!("tilerelease", options(nostack, nomem)) };
         let l = &p.layers[last];
         let mut out = Vec::with_capacity(rows * l.n);
         for row in c.chunks_exact(l.np).take(rows) {
@@ -248,7 +313,8 @@ const CONFIG: TileConfig = {
 /// an odd last one is left), so that each tile loaded serves two products.
 ///
 /// # Safety
-/// AMX must be [`available`]; `mp` a multiple of 16; `a`, `c` of the sizes above.
+/// AMX must be [`available`] and [`CONFIG`] loaded; `mp` a multiple of 16;
+/// `a`, `c` of the sizes above.
 #[inline]
 unsafe fn matmul(a: &[u16], l: &PackedLayer, c: &mut [f32], mp: usize) {
     let (kb, nb, mb) = (l.kp / TILE_K, l.np / TILE_N, mp / TILE_ROWS);
@@ -259,13 +325,63 @@ unsafe fn matmul(a: &[u16], l: &PackedLayer, c: &mut [f32], mp: usize) {
     // SAFETY (whole block): every address below lies inside `a`, `l.w` or
     // `c` by the size relations above; tiles are only touched in this function.
     unsafe {
-        asm!("ldtilecfg [{}]", in(reg) CONFIG.0.as_ptr(), options(nostack, readonly));
         let mut m = 0;
         while m < mb {
             let two_m = m + 1 < mb;
             let a0 = a.as_ptr().add(m * TILE_ROWS * l.kp);
             let a1 = a.as_ptr().add((m + usize::from(two_m)) * TILE_ROWS * l.kp);
             let mut n = 0;
+            // A single row tile (the switch's usual case: up to 16
+            // candidates) has no second A tile to share B loads with; four
+            // column tiles at a time keep four independent accumulations in
+            // flight instead of two.
+            while !two_m && n + 4 <= nb {
+                let b = l.w.as_ptr().add(n * kb * tile_bytes);
+                let bs = kb * tile_bytes;
+                asm!(
+                    "tilezero tmm0",
+                    "tilezero tmm1",
+                    "tilezero tmm2",
+                    "tilezero tmm3",
+                    options(nostack, nomem)
+                );
+                for k in 0..kb {
+                    let (ka, kw) = (k * TILE_K, k * tile_bytes);
+                    asm!(
+                        "tileloadd tmm4, [{a0} + {sa}*1]",
+                        "tileloadd tmm5, [{b0} + {sb}*1]",
+                        "tileloadd tmm6, [{b1} + {sb}*1]",
+                        "tdpbf16ps tmm0, tmm4, tmm5",
+                        "tileloadd tmm7, [{b2} + {sb}*1]",
+                        "tdpbf16ps tmm1, tmm4, tmm6",
+                        "tileloadd tmm5, [{b3} + {sb}*1]",
+                        "tdpbf16ps tmm2, tmm4, tmm7",
+                        "tdpbf16ps tmm3, tmm4, tmm5",
+                        a0 = in(reg) a0.add(ka),
+                        b0 = in(reg) b.add(kw),
+                        b1 = in(reg) b.add(bs + kw),
+                        b2 = in(reg) b.add(2 * bs + kw),
+                        b3 = in(reg) b.add(3 * bs + kw),
+                        sa = in(reg) a_stride,
+                        sb = in(reg) 64usize,
+                        options(nostack, readonly),
+                    );
+                }
+                let c0 = c.as_mut_ptr().add(m * TILE_ROWS * l.np + n * TILE_N);
+                asm!(
+                    "tilestored [{c0} + {s}*1], tmm0",
+                    "tilestored [{c1} + {s}*1], tmm1",
+                    "tilestored [{c2} + {s}*1], tmm2",
+                    "tilestored [{c3} + {s}*1], tmm3",
+                    c0 = in(reg) c0,
+                    c1 = in(reg) c0.add(TILE_N),
+                    c2 = in(reg) c0.add(2 * TILE_N),
+                    c3 = in(reg) c0.add(3 * TILE_N),
+                    s = in(reg) c_stride,
+                    options(nostack),
+                );
+                n += 4;
+            }
             while n < nb {
                 let two_n = n + 1 < nb;
                 let b0 = l.w.as_ptr().add(n * kb * tile_bytes);
@@ -330,7 +446,6 @@ unsafe fn matmul(a: &[u16], l: &PackedLayer, c: &mut [f32], mp: usize) {
             }
             m += if two_m { 2 } else { 1 };
         }
-        asm!("tilerelease", options(nostack, nomem));
     }
 }
 
@@ -397,6 +512,14 @@ mod tests {
             assert_eq!(forward(&mlp, &x, rows).unwrap().unwrap(), fast);
             // Inputs of the wrong width are an error, not a panic.
             assert!(forward(&mlp, &x[1..], rows).is_err());
+            // A pass leaves its rows in the scratch, where the next, smaller
+            // pass has its padding rows; even infinite ones stay out of the
+            // real rows.
+            let huge = vec![f32::MAX; 40 * sizes[0]];
+            forward(&mlp, &huge, 40).unwrap();
+            let few = rows.min(3);
+            let again = forward(&mlp, &x[..few * sizes[0]], few).unwrap().unwrap();
+            assert_eq!(again, fast[..again.len()], "{sizes:?}: padding rows leaked");
         }
     }
 
