@@ -4,6 +4,7 @@
 
 mod bench;
 mod bench_distributed;
+mod episodes;
 mod node;
 mod plot;
 mod render;
@@ -96,6 +97,18 @@ enum Command {
         #[arg(long, default_value_t = 1_000_000)]
         seed: u64,
     },
+    /// What a run's training episodes did with the block, per cycle.
+    ///
+    /// Reads DIR/episodes.bin (every stored episode, warm-up included) and
+    /// prints CSV: cycle (0 = warm-up), episodes, and the shares of episodes in
+    /// which the block moved 1 cm sideways, rose 2 cm and 5 cm above its resting
+    /// height, and was still 2 cm up at the last step; then the mean number of
+    /// steps it spent 2 cm up. These are the behaviour policy's episodes (noise,
+    /// primitive candidates and grasped starts included), not an evaluation.
+    Episodes {
+        /// Run directory.
+        dir: PathBuf,
+    },
     /// Export a run's policy (actor, critic, normaliser, input layout) for reuse as a primitive.
     ExportPrimitive {
         /// Run directory.
@@ -162,6 +175,7 @@ fn main() -> Result<()> {
         Command::PrimitiveServer(args) => node::primitive_server(args),
         Command::Tap(args) => node::tap(args),
         Command::Eval { dir, episodes, seed } => train::eval(&dir, episodes, seed),
+        Command::Episodes { dir } => episodes::run(&dir),
         Command::ExportPrimitive { dir, out } => train::export_primitive(&dir, &out),
         Command::Bench { what } => bench::run(what),
         Command::Plot { runs, out, title } => train::plot_runs(&runs, &out, &title),

@@ -1,0 +1,128 @@
+//! `qmp episodes DIR`: what a run's logged training episodes did with the
+//! block, cycle by cycle (how often exploration moved it, lifted it, and
+//! still held it up at the end).
+//!
+//! It reads the run's episode log (`episodes.bin`, every stored episode,
+//! warm-up included), so it answers for runs made before it existed. It is
+//! not an evaluation: these are the behaviour policy's episodes, exploration
+//! noise, primitive candidates and grasped starts included.
+
+use std::path::Path;
+
+use anyhow::{Context, Result, bail};
+use qmp_learner::checkpoint::{TrainState, read_episodes};
+use qmp_proto::Episode;
+use qmp_sim::task::BLOCK_REST_Z;
+
+/// Heights above the resting block's centre that count as lifted.
+const LOW: f32 = 0.02;
+const HIGH: f32 = 0.05;
+/// Horizontal travel that counts as having moved the block.
+const MOVED: f32 = 0.01;
+
+/// What one episode did with the block.
+#[derive(Clone, Copy, Default, Debug, PartialEq)]
+struct Lift {
+    moved: bool,
+    rose_low: bool,
+    rose_high: bool,
+    up_at_end: bool,
+    steps_up: usize,
+}
+
+/// The block is the achieved goal of every task that has one.
+fn lift(ep: &Episode) -> Lift {
+    let g = ep.goal_dim;
+    let at = |t: usize| &ep.achieved[t * g..t * g + 3];
+    let start = at(0);
+    let mut out = Lift::default();
+    for t in 1..=ep.len {
+        let p = at(t);
+        let (dx, dy) = (p[0] - start[0], p[1] - start[1]);
+        out.moved |= (dx * dx + dy * dy).sqrt() >= MOVED;
+        let up = p[2] - BLOCK_REST_Z;
+        out.rose_low |= up >= LOW;
+        out.rose_high |= up >= HIGH;
+        out.steps_up += usize::from(up >= LOW);
+    }
+    out.up_at_end = at(ep.len)[2] - BLOCK_REST_Z >= LOW;
+    out
+}
+
+/// Runs `qmp episodes DIR`: prints one CSV row per cycle (cycle 0 is the
+/// warm-up) to stdout.
+pub fn run(dir: &Path) -> Result<()> {
+    let state = TrainState::load(dir, None).with_context(|| format!("{} is not a run directory", dir.display()))?;
+    if !state.task.has_block() {
+        bail!("{} has no block: its achieved goal is the gripper", state.task);
+    }
+    eprintln!("reading {} logged episodes of {}", state.episodes_logged, dir.display());
+    let episodes = read_episodes(dir, state.episodes_logged, state.episodes_logged as usize)?;
+    // Cycle k holds the episodes up to progress row k's cumulative count;
+    // those before the first cycle's share are the warm-up.
+    let first = state.progress.first().map_or(episodes.len() as u64, |r| {
+        r.episodes.saturating_sub(state.config.episodes_per_cycle as u64)
+    });
+    let mut bounds = vec![(0u64, first)];
+    let mut prev = first;
+    for r in &state.progress {
+        bounds.push((prev, r.episodes));
+        prev = r.episodes;
+    }
+    println!("cycle,episodes,moved,rose_2cm,rose_5cm,up_at_end,mean_steps_up");
+    for (cycle, &(lo, hi)) in bounds.iter().enumerate() {
+        let eps = &episodes[(lo as usize).min(episodes.len())..(hi as usize).min(episodes.len())];
+        if eps.is_empty() {
+            continue;
+        }
+        let lifts: Vec<Lift> = eps.iter().map(lift).collect();
+        let n = lifts.len() as f64;
+        let share = |f: fn(&Lift) -> bool| lifts.iter().filter(|l| f(l)).count() as f64 / n;
+        println!(
+            "{cycle},{},{:.4},{:.4},{:.4},{:.4},{:.3}",
+            lifts.len(),
+            share(|l| l.moved),
+            share(|l| l.rose_low),
+            share(|l| l.rose_high),
+            share(|l| l.up_at_end),
+            lifts.iter().map(|l| l.steps_up as f64).sum::<f64>() / n,
+        );
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn episode(zs: &[f32], x_shift: f32) -> Episode {
+        let mut ep = Episode::with_capacity(1, 3, 1, zs.len() - 1);
+        ep.len = zs.len() - 1;
+        for (t, &z) in zs.iter().enumerate() {
+            let x = if t == 0 { 1.3 } else { 1.3 + x_shift };
+            ep.achieved.extend([x, 0.75, z]);
+        }
+        ep
+    }
+
+    #[test]
+    fn lifts_are_measured_from_the_resting_height() {
+        let rest = BLOCK_REST_Z;
+        let still = lift(&episode(&[rest, rest, rest], 0.0));
+        assert_eq!(still, Lift::default());
+        let raised = lift(&episode(&[rest, rest + 0.03, rest + 0.06, rest + 0.01], 0.02));
+        assert_eq!(
+            raised,
+            Lift {
+                moved: true,
+                rose_low: true,
+                rose_high: true,
+                up_at_end: false,
+                steps_up: 2
+            }
+        );
+        // A block that starts in the air (grasped starts) and stays there counts.
+        let held = lift(&episode(&[rest + 0.1, rest + 0.1], 0.0));
+        assert!(held.rose_high && held.up_at_end && !held.moved);
+    }
+}
