@@ -257,13 +257,14 @@ unsafe fn run(p: &Packed, x: &[f32], rows: usize) -> Vec<f32> {
         let last = p.layers.len() - 1;
         // One tile configuration for the whole pass (loading one costs about
         // 200 cycles, as much as a dozen tile products).
-        // SAFETY: AMX is available; CONFIG is a valid palette-1 configuration.
-        unsafe { asm!("ldtilecfg [{}]", in(reg) CONFIG.0.as_ptr(), options(nostack, readonly)) };
+        let config = tile_config(rows);
+        // SAFETY: AMX is available; `config` is a valid palette-1 configuration.
+        unsafe { asm!("ldtilecfg [{}]", in(reg) config.0.as_ptr(), options(nostack, readonly)) };
         for (i, l) in p.layers.iter().enumerate() {
-            // Every element of `c` is written by the tile products. Only the
-            // real rows of `next` are: its padding rows keep what earlier
-            // passes left there, and feed only padding rows of the products
-            // (rows do not mix), which are dropped.
+            // Only the real rows of `next` are written: its padding rows keep
+            // what earlier passes left there. They feed only padding rows of
+            // the products (rows do not mix), which are dropped, or, within
+            // one row tile, are not read at all.
             c.ensure(mp * l.np);
             // SAFETY: `a` holds mp x kp bf16, `l.w` (np / 16) x (kp / 32)
             // tiles, `c` at least mp x np f32: the sizes the kernel touches.
@@ -292,29 +293,39 @@ unsafe fn run(p: &Packed, x: &[f32], rows: usize) -> Vec<f32> {
     })
 }
 
-/// The tile configuration: palette 1, tiles 0-7 all 16 rows x 64 bytes.
+/// A tile configuration: palette 1, tiles of 64 bytes per row.
 #[repr(C, align(64))]
 struct TileConfig([u8; 64]);
 
-const CONFIG: TileConfig = {
+/// The configuration for a pass over `rows` rows. Past one row tile every
+/// tile has 16 rows. Within one (the switch's usual case) the accumulators
+/// `tmm0`-`tmm3` and the input tile `tmm4` take only the real rows: the tile
+/// unit's time and the input loads shrink with them. The weight tiles
+/// `tmm5`-`tmm7` always have 16 rows (32 input columns in pairs).
+fn tile_config(rows: usize) -> TileConfig {
+    let short = rows.clamp(1, TILE_ROWS) as u8;
     let mut c = [0u8; 64];
     c[0] = 1;
-    let mut t = 0;
-    while t < 8 {
+    for t in 0..8 {
         c[16 + 2 * t] = 64;
-        c[48 + t] = TILE_ROWS as u8;
-        t += 1;
+        c[48 + t] = if t < 5 && rows < TILE_ROWS {
+            short
+        } else {
+            TILE_ROWS as u8
+        };
     }
     TileConfig(c)
-};
+}
 
 /// `c = a * w` for `a` (mp x kp bf16, row-major), `w` packed, `c` (mp x np
 /// f32, row-major): two row tiles by two column tiles at a time (one where
 /// an odd last one is left), so that each tile loaded serves two products.
 ///
 /// # Safety
-/// AMX must be [`available`] and [`CONFIG`] loaded; `mp` a multiple of 16;
-/// `a`, `c` of the sizes above.
+/// AMX must be [`available`] and [`tile_config`]`(rows)` loaded, `mp` the
+/// rows rounded up to 16; `a`, `c` of the sizes above. With one row tile only
+/// the real rows of `a` are read and of `c` written; the 2x2 path (which
+/// uses `tmm5` as a second input tile) runs only with two or more.
 #[inline]
 unsafe fn matmul(a: &[u16], l: &PackedLayer, c: &mut [f32], mp: usize) {
     let (kb, nb, mb) = (l.kp / TILE_K, l.np / TILE_N, mp / TILE_ROWS);
