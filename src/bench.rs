@@ -50,7 +50,9 @@ pub enum Bench {
     ///
     /// Steps --envs environments in lock-step; per step, times the simulator
     /// and, separately, the Q-switch (all primitive candidates plus the actor's,
-    /// scored in one critic pass). Prints {"bench":"qmp",..} with microseconds
+    /// scored in one critic pass). As in training, the learner's critic and
+    /// target actor change after every episode (one untimed DDPG update), so
+    /// the switch's time includes preparing new weights. Prints {"bench":"qmp",..} with microseconds
     /// per environment step for each, and the kernel the switch ran on
     /// (`amx-bf16` where the CPU has AMX, else `f32`; `QMP_AMX=0` forces f32).
     Qmp {
@@ -202,15 +204,7 @@ fn update_ms(batch: usize, threads: usize, updates: usize) -> Result<f64> {
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let spec = Task::Push.spec();
     let mut agent = qmp_learner::Ddpg::new(spec.obs_dim, spec.goal_dim, spec.action_dim, &config, &mut rng)?;
-    let mut b = qmp_learner::Batch::default();
-    for _ in 0..batch {
-        b.obs.extend((0..spec.obs_dim).map(|_| rng.random::<f32>()));
-        b.next_obs.extend((0..spec.obs_dim).map(|_| rng.random::<f32>()));
-        b.goals.extend((0..spec.goal_dim).map(|_| rng.random::<f32>()));
-        b.actions
-            .extend((0..spec.action_dim).map(|_| rng.random_range(-1.0..1.0f32)));
-        b.rewards.push(-1.0);
-    }
+    let b = random_batch(Task::Push, batch, &mut rng);
     for _ in 0..20 {
         agent.update(&b)?;
     }
@@ -222,6 +216,21 @@ fn update_ms(batch: usize, threads: usize, updates: usize) -> Result<f64> {
         }
     }
     Ok(start.elapsed().as_secs_f64() * 1e3 / updates as f64)
+}
+
+/// `batch` transitions of uniform random numbers, shaped for `task`.
+fn random_batch(task: Task, batch: usize, rng: &mut ChaCha8Rng) -> qmp_learner::Batch {
+    let spec = task.spec();
+    let mut b = qmp_learner::Batch::default();
+    for _ in 0..batch {
+        b.obs.extend((0..spec.obs_dim).map(|_| rng.random::<f32>()));
+        b.next_obs.extend((0..spec.obs_dim).map(|_| rng.random::<f32>()));
+        b.goals.extend((0..spec.goal_dim).map(|_| rng.random::<f32>()));
+        b.actions
+            .extend((0..spec.action_dim).map(|_| rng.random_range(-1.0..1.0f32)));
+        b.rewards.push(-1.0);
+    }
+    b
 }
 
 /// Times one full training cycle after an untimed warm-up.
@@ -349,8 +358,9 @@ fn qmp_cost(task: Task, n: usize, steps: usize, dir: &std::path::Path, random_ep
     let switch = qmp_actor::QmpSwitch::load(&config.qmp, task, dir, &[], eps)?;
     let spec = task.spec();
     let mut rng = ChaCha8Rng::seed_from_u64(0);
-    let agent = qmp_learner::Ddpg::new(spec.obs_dim, spec.goal_dim, spec.action_dim, &config, &mut rng)?;
-    let learner = agent.target_policy();
+    let mut agent = qmp_learner::Ddpg::new(spec.obs_dim, spec.goal_dim, spec.action_dim, &config, &mut rng)?;
+    let mut learner = agent.target_policy();
+    let updates = random_batch(task, 64, &mut rng);
     let mut envs = qmp_sim::VecEnv::new(task, n);
     let mut obs = envs.reset_all(&(0..n as u64).collect::<Vec<_>>());
     let (mut sim, mut qmp) = (0.0f64, 0.0f64);
@@ -365,6 +375,12 @@ fn qmp_cost(task: Task, n: usize, steps: usize, dir: &std::path::Path, random_ep
         let steps_out = envs.step(&batch)?;
         sim += start.elapsed().as_secs_f64();
         obs = if (t + 1) % spec.episode_len == 0 {
+            // As in training, the learner's critic and target actor change
+            // between episodes (untimed), and the switch's first pass with
+            // them pays for preparing them again (AMX packs their weights).
+            agent.update(&updates)?;
+            agent.update_targets()?;
+            learner = agent.target_policy();
             envs.reset_all(&(0..n as u64).map(|i| i + t as u64).collect::<Vec<_>>())
         } else {
             steps_out.into_iter().map(|s| s.obs).collect()

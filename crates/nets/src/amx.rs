@@ -29,7 +29,7 @@ const TILE_N: usize = 16;
 const CACHE: usize = 16;
 
 /// Whether this process may use AMX: the CPU has AMX-TILE and AMX-BF16 (and
-/// AVX-512 F and BW, which every AMX CPU has), the kernel granted the tile
+/// AVX-512 F, BW and BF16, which every AMX CPU has), the kernel granted the tile
 /// data permission, and `QMP_AMX` is not `0`.
 pub fn available() -> bool {
     static OK: OnceLock<bool> = OnceLock::new();
@@ -39,7 +39,9 @@ pub fn available() -> bool {
         }
         let leaf7 = std::arch::x86_64::__cpuid_count(7, 0);
         let (tile, bf16) = (leaf7.edx & (1 << 24) != 0, leaf7.edx & (1 << 22) != 0);
-        let avx512 = std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("avx512bw");
+        let avx512 = std::arch::is_x86_feature_detected!("avx512f")
+            && std::arch::is_x86_feature_detected!("avx512bw")
+            && std::arch::is_x86_feature_detected!("avx512bf16");
         if !(tile && bf16 && avx512) {
             return false;
         }
@@ -163,13 +165,26 @@ fn pack(mlp: &Mlp) -> Result<Packed> {
         let np = round_up(n, if i == last { TILE_N } else { TILE_K });
         let (kb, nb) = (kp / TILE_K, np / TILE_N);
         let mut w = Aligned::<u16>::zeroed(kp * np);
+        // In the order of the packed tiles, so that the writes run
+        // sequentially and each read takes 16 adjacent weights of one row
+        // (the learner's weights change every episode: this runs often).
         with_f32(&l.w, |src| {
-            for (r, row) in src.chunks_exact(n).enumerate() {
-                let (kblock, pair, half) = (r / TILE_K, (r % TILE_K) / 2, r % 2);
-                for (c, &v) in row.iter().enumerate() {
-                    let (nblock, col) = (c / TILE_N, c % TILE_N);
-                    let tile = (nblock * kb + kblock) * TILE_ROWS * TILE_K;
-                    w[tile + pair * TILE_K + col * 2 + half] = bf16(v);
+            for (t, tile) in w.chunks_exact_mut(TILE_ROWS * TILE_K).enumerate() {
+                let (nblock, kblock) = (t / kb, t % kb);
+                let c0 = nblock * TILE_N;
+                let cols = n.saturating_sub(c0).min(TILE_N);
+                if cols == 0 {
+                    // Padding columns only: they stay zero.
+                    continue;
+                }
+                let row = |r: usize| (r < k).then(|| &src[r * n + c0..r * n + c0 + cols]);
+                for (pair, dst) in tile.chunks_exact_mut(TILE_K).enumerate() {
+                    let r = kblock * TILE_K + pair * 2;
+                    if let Some(even) = row(r) {
+                        // SAFETY: `available` checked AVX-512 F, BW and BF16;
+                        // `even` and `odd` hold `cols` <= 16 weights, `dst` 32.
+                        unsafe { pair_row(even, row(r + 1), dst.try_into().expect("32 per tile row")) };
+                    }
                 }
             }
         })?;
@@ -183,6 +198,33 @@ fn pack(mlp: &Mlp) -> Result<Packed> {
         layers,
         out: mlp.out,
     })
+}
+
+/// One row of a weight tile: `dst[2c] = bf16(even[c])`, `dst[2c + 1] =
+/// bf16(odd[c])` (zero where `odd` is `None` or past the weights), with the
+/// CPU's conversion (round to nearest even, denormals to zero).
+///
+/// # Safety
+/// AVX-512 F, BW and BF16 must be [`available`]; `even` (and `odd`) hold at
+/// most 16 weights.
+#[target_feature(enable = "avx512f,avx512bw,avx512bf16")]
+unsafe fn pair_row(even: &[f32], odd: Option<&[f32]>, dst: &mut [u16; 32]) {
+    use std::arch::x86_64::*;
+    debug_assert!(even.len() <= 16 && odd.is_none_or(|o| o.len() == even.len()));
+    let mask = (1u32 << even.len()).wrapping_sub(1) as __mmask16;
+    // SAFETY: masked loads read only the first `even.len()` elements; the
+    // store writes 64 bytes into `dst`.
+    unsafe {
+        let e = _mm512_maskz_loadu_ps(mask, even.as_ptr());
+        let o = odd.map_or(_mm512_setzero_ps(), |o| _mm512_maskz_loadu_ps(mask, o.as_ptr()));
+        // Low 16 lanes: `even`, high 16: `odd`; then interleave them.
+        let both: __m512i = std::mem::transmute(_mm512_cvtne2ps_pbh(o, e));
+        let interleave = _mm512_set_epi16(
+            31, 15, 30, 14, 29, 13, 28, 12, 27, 11, 26, 10, 25, 9, 24, 8, 23, 7, 22, 6, 21, 5, 20, 4, 19, 3, 18, 2, 17,
+            1, 16, 0,
+        );
+        _mm512_storeu_si512(dst.as_mut_ptr().cast(), _mm512_permutexvar_epi16(interleave, both));
+    }
 }
 
 /// The packed form of `mlp`, from the cache when its weights are the same
@@ -224,7 +266,7 @@ pub fn forward(mlp: &Mlp, x: &[f32], rows: usize) -> Result<Option<Vec<f32>>> {
         let msg = format!("{} inputs for {rows} rows of {}", x.len(), p.input);
         return Err(candle_core::Error::Msg(msg).into());
     }
-    // SAFETY: `available` checked AMX and AVX-512 (F, BW).
+    // SAFETY: `available` checked AMX and AVX-512 (F, BW, BF16).
     Ok(Some(unsafe { run(&p, x, rows) }))
 }
 
