@@ -359,9 +359,28 @@ fn tile_config(rows: usize) -> TileConfig {
     TileConfig(c)
 }
 
+/// Zeroes the accumulator tiles `tmm0`-`tmm3`.
+///
+/// # Safety
+/// AMX must be [`available`] and a tile configuration loaded.
+#[inline(always)]
+unsafe fn zero_accumulators() {
+    // SAFETY: as the caller promises; touches tile registers only.
+    unsafe {
+        asm!(
+            "tilezero tmm0",
+            "tilezero tmm1",
+            "tilezero tmm2",
+            "tilezero tmm3",
+            options(nostack, nomem)
+        )
+    };
+}
+
 /// `c = a * w` for `a` (mp x kp bf16, row-major), `w` packed, `c` (mp x np
 /// f32, row-major): two row tiles by two column tiles at a time (one where
-/// an odd last one is left), so that each tile loaded serves two products.
+/// an odd last one is left), so that each tile loaded serves two products;
+/// a lone row tile takes four column tiles at a time while four are left.
 ///
 /// # Safety
 /// AMX must be [`available`] and [`tile_config`]`(rows)` loaded, `mp` the
@@ -391,13 +410,7 @@ unsafe fn matmul(a: &[u16], l: &PackedLayer, c: &mut [f32], mp: usize) {
             while !two_m && n + 4 <= nb {
                 let b = l.w.as_ptr().add(n * kb * tile_bytes);
                 let bs = kb * tile_bytes;
-                asm!(
-                    "tilezero tmm0",
-                    "tilezero tmm1",
-                    "tilezero tmm2",
-                    "tilezero tmm3",
-                    options(nostack, nomem)
-                );
+                zero_accumulators();
                 for k in 0..kb {
                     let (ka, kw) = (k * TILE_K, k * tile_bytes);
                     asm!(
@@ -439,13 +452,7 @@ unsafe fn matmul(a: &[u16], l: &PackedLayer, c: &mut [f32], mp: usize) {
                 let two_n = n + 1 < nb;
                 let b0 = l.w.as_ptr().add(n * kb * tile_bytes);
                 let b1 = l.w.as_ptr().add((n + usize::from(two_n)) * kb * tile_bytes);
-                asm!(
-                    "tilezero tmm0",
-                    "tilezero tmm1",
-                    "tilezero tmm2",
-                    "tilezero tmm3",
-                    options(nostack, nomem)
-                );
+                zero_accumulators();
                 for k in 0..kb {
                     let (ka, kw) = (k * TILE_K, k * tile_bytes);
                     asm!(
