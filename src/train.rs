@@ -423,13 +423,19 @@ pub fn plot_runs(runs: &[PathBuf], out: &Path, title: &str) -> Result<()> {
             "curriculum" => "PickPlace&HER".to_string(),
             _ => name.clone(),
         };
-        // Runs with the HER paper's exploration aid, and runs named for the
-        // AMX bf16 switch (docs/qmp.md), are their own series.
+        // Runs with the HER paper's exploration aid, runs named for the AMX
+        // bf16 switch (docs/qmp.md) and runs with the current primitive
+        // chain are their own series.
         if name.contains("grasped") {
             label += ", grasped starts";
         }
         if name.split('-').any(|p| p == "amx") {
             label += ", AMX bf16 switch";
+        }
+        // Pick-obstacle and pick-and-throw runs made with the shipped
+        // primitive chain since it took the 150-cycle pick-and-place policy.
+        if name.split('-').any(|p| p == "pp150" || p == "chain2") {
+            label += ", 150-cycle pick-and-place primitive";
         }
         let curve = read_success(dir)?;
         let first = |t: f64| {

@@ -233,3 +233,53 @@ fn a_resumed_run_matches_an_uninterrupted_one() {
     let _ = std::fs::remove_dir_all(&a);
     let _ = std::fs::remove_dir_all(&b);
 }
+
+#[test]
+fn episodes_reports_what_every_cycle_did_with_the_block() {
+    let dir = tmp("episodes");
+    let mut args = vec![
+        "train",
+        "pick-and-place",
+        "--method",
+        "her",
+        "--cycles",
+        "2",
+        "--out",
+        dir.to_str().unwrap(),
+    ];
+    args.extend(SMALL);
+    // Every episode starts with the block in the gripper.
+    args.extend(["--set", "grasped_starts=1"]);
+    ok(&qmp(&args));
+    let csv = ok(&qmp(&["episodes", dir.to_str().unwrap()]));
+    let rows: Vec<Vec<&str>> = csv.lines().map(|l| l.split(',').collect()).collect();
+    assert_eq!(
+        rows[0],
+        [
+            "cycle",
+            "episodes",
+            "moved",
+            "rose_2cm",
+            "rose_5cm",
+            "up_at_end",
+            "mean_steps_up"
+        ]
+    );
+    // Cycle 0 is the warm-up (100 steps: 2 episodes), then 3 a cycle.
+    let counts: Vec<(&str, &str)> = rows[1..].iter().map(|r| (r[0], r[1])).collect();
+    assert_eq!(counts, [("0", "2"), ("1", "3"), ("2", "3")]);
+    // A grasped start holds the block 0-20 cm up, so most of the 8 episodes
+    // have it 2 cm up at their first step at least (random actions soon drop it).
+    let mut risen = 0.0;
+    for r in &rows[1..] {
+        let shares: Vec<f64> = r[2..6].iter().map(|v| v.parse().unwrap()).collect();
+        assert!(shares.iter().all(|v| (0.0..=1.0).contains(v)), "{r:?}");
+        risen += shares[1] * r[1].parse::<f64>().unwrap();
+    }
+    assert!(risen >= 4.0, "grasped starts seen in {risen} of 8 episodes:\n{csv}");
+
+    let reach = tmp("episodes-reach");
+    ok(&train("reach", &reach, "1"));
+    assert!(err(&qmp(&["episodes", reach.to_str().unwrap()])).contains("has no block"));
+    assert!(err(&qmp(&["episodes", "/nonexistent"])).contains("is not a run directory"));
+}
