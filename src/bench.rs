@@ -60,10 +60,10 @@ pub enum Bench {
         #[arg(long, default_value = "push")]
         task: Task,
         /// Environments stepped together (the candidate batch grows with them).
-        #[arg(long, value_delimiter = ',', default_values_t = [1, 8, 32])]
+        #[arg(long, value_delimiter = ',', default_values_t = [1, 4, 8, 32])]
         envs: Vec<usize>,
         /// Lock-step steps to time per setting.
-        #[arg(long, default_value_t = 500)]
+        #[arg(long, default_value_t = 3000)]
         steps: usize,
         /// Where primitives live.
         #[arg(long, default_value = "primitives")]
