@@ -5,7 +5,8 @@
 //! spans and rectangles) over an RGB buffer, an embedded 5x7 bitmap font and
 //! the `png` encoder, so charts need no font or plotting dependency.
 //! What it is not: a general plotting library. Size, palette, layout and
-//! legend position are fixed; there are no log axes, markers or annotations.
+//! legend placement are fixed (inside the plot for up to two series, below
+//! it for more); there are no log axes, markers or annotations.
 
 use std::fs::File;
 use std::io::BufWriter;
@@ -22,6 +23,8 @@ const SCALE: i32 = 2;
 const CAP_H: i32 = 7 * SCALE;
 /// Height of one text line including the descender and a gap.
 const LINE_H: i32 = 9 * SCALE;
+/// Height of one legend row.
+const LEGEND_ROW_H: i32 = LINE_H + 6;
 /// Plot area margins that do not depend on the tick labels.
 const TOP: i32 = 44;
 const RIGHT: i32 = 24;
@@ -70,7 +73,9 @@ pub struct Chart {
 type Finite = (Vec<(f64, f64)>, Vec<(f64, f64, f64)>);
 
 impl Chart {
-    /// Draws the chart and writes it to `path` as an 800x500 RGB PNG.
+    /// Draws the chart and writes it to `path` as an RGB PNG, 800x500 with
+    /// up to two series; with more, the legend goes below the plot and the
+    /// image grows by its height.
     ///
     /// Missing parent directories are created. The file is written next to
     /// `path` and renamed over it, because charts are redrawn every training
@@ -88,7 +93,7 @@ impl Chart {
     }
 
     fn draw(&self) -> Canvas {
-        let mut cv = Canvas::new(WIDTH, HEIGHT);
+        let mut cv = Canvas::new(WIDTH, HEIGHT + self.legend_below());
         let data: Vec<Finite> = self.series.iter().map(finite).collect();
         let f = self.frame(&data);
         f.draw_grid_and_axes(&mut cv);
@@ -143,15 +148,31 @@ impl Chart {
         cv.text(12, (f.top + f.bottom + yw) / 2, &self.y_label, INK, true);
     }
 
-    /// Legend box in the lower right of the plot area, where rising curves rarely are.
+    /// Height of the legend box.
+    fn legend_h(&self) -> i32 {
+        LEGEND_ROW_H * self.series.len() as i32 + 10
+    }
+
+    /// Extra image height for a legend below the plot (more than two series,
+    /// whose box inside the plot would cover the curves).
+    fn legend_below(&self) -> i32 {
+        if self.series.len() > 2 { self.legend_h() + 12 } else { 0 }
+    }
+
+    /// Legend box: in the lower right of the plot area, where rising curves
+    /// rarely are, or below the plot when it would cover too much of it.
     fn draw_legend(&self, cv: &mut Canvas, f: &Frame) {
         if self.series.is_empty() {
             return;
         }
-        let row_h = LINE_H + 6;
+        let row_h = LEGEND_ROW_H;
         let label_w = self.series.iter().map(|s| text_width(&s.label)).max().unwrap_or(0);
-        let (w, h) = (label_w + 54, row_h * self.series.len() as i32 + 10);
-        let (x0, y0) = (f.right - 12 - w, f.bottom - 12 - h);
+        let (w, h) = (label_w + 54, self.legend_h());
+        let (x0, y0) = if self.legend_below() > 0 {
+            (f.left.min(WIDTH - 4 - w).max(4), HEIGHT)
+        } else {
+            (f.right - 12 - w, f.bottom - 12 - h)
+        };
         cv.rect(x0, y0, x0 + w, y0 + h, FRAME, 1.0);
         cv.rect(x0 + 1, y0 + 1, x0 + w - 1, y0 + h - 1, WHITE, 1.0);
         for (i, s) in self.series.iter().enumerate() {
@@ -550,6 +571,33 @@ mod tests {
             .push(series("one", vec![(3.0, 0.5)], vec![(3.0, 0.4, 0.6)]));
         chart.write_png(&dir.join("odd.png")).unwrap();
         assert_eq!(decoded_size(&dir.join("odd.png")), (WIDTH as u32, HEIGHT as u32));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_legend_of_many_series_goes_below_the_plot() {
+        let dir = std::env::temp_dir().join(format!("qmp-plot-many-{}", std::process::id()));
+        let mut chart = sample();
+        for name in ["a", "b"] {
+            chart.series.push(series(name, vec![(0.0, 0.5), (100.0, 0.5)], vec![]));
+        }
+        chart.write_png(&dir.join("many.png")).unwrap();
+        let below = LEGEND_ROW_H * 4 + 10 + 12;
+        assert_eq!(
+            decoded_size(&dir.join("many.png")),
+            (WIDTH as u32, (HEIGHT + below) as u32)
+        );
+        // Where the box would sit inside the plot (its lower edge, 13 pixels
+        // above the x axis) there is no frame colour; a two-series chart has it.
+        let frame = FRAME.to_be_bytes()[1..].to_vec();
+        let edge = |cv: &Canvas| {
+            let y = HEIGHT - BOTTOM - 13;
+            (WIDTH - RIGHT - 200..WIDTH - RIGHT - 20)
+                .filter(|&x| cv.rgb[((y * WIDTH + x) * 3) as usize..][..3] == frame[..])
+                .count()
+        };
+        assert_eq!(edge(&chart.draw()), 0);
+        assert!(edge(&sample().draw()) > 100);
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

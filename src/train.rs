@@ -432,10 +432,17 @@ pub fn plot_runs(runs: &[PathBuf], out: &Path, title: &str) -> Result<()> {
         if name.split('-').any(|p| p == "amx") {
             label += ", AMX bf16 switch";
         }
-        // Pick-obstacle and pick-and-throw runs made with the shipped
-        // primitive chain since it took the 150-cycle pick-and-place policy.
+        // Pick-obstacle and pick-and-throw take the pick-and-place primitive,
+        // which the shipped chain replaced on 2026-12-14 (docs/qmp.md): runs
+        // named `pp150` or `chain2` have the current one.
+        let reuses_pick_and_place = ["pick-obstacle-", "pick-and-throw-"]
+            .iter()
+            .any(|t| name.starts_with(t))
+            && ["qmp", "curriculum"].contains(&method.as_str());
         if name.split('-').any(|p| p == "pp150" || p == "chain2") {
-            label += ", 150-cycle pick-and-place primitive";
+            label += ", current primitives";
+        } else if reuses_pick_and_place {
+            label += ", earlier primitives";
         }
         let curve = read_success(dir)?;
         let first = |t: f64| {
