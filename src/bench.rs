@@ -52,8 +52,9 @@ pub enum Bench {
     /// and, separately, the Q-switch (all primitive candidates plus the actor's,
     /// scored in one critic pass). As in training, the learner's critic and
     /// target actor change after every episode (one untimed DDPG update), so
-    /// the switch's time includes preparing new weights. Prints {"bench":"qmp",..} with microseconds
-    /// per environment step for each, and the kernel the switch ran on
+    /// the switch's time includes preparing new weights. Prints
+    /// {"bench":"qmp",..} with microseconds per environment step for each,
+    /// and the kernel the switch ran on
     /// (`amx-bf16` where the CPU has AMX, else `f32`; `QMP_AMX=0` forces f32).
     Qmp {
         /// Task (its shipped config names the primitives).
