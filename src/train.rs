@@ -468,20 +468,26 @@ pub fn plot_runs(runs: &[PathBuf], out: &Path, title: &str) -> Result<()> {
     let series = groups
         .into_iter()
         .map(|(label, curves)| {
-            let max_cycle = curves.iter().filter_map(|c| c.last().map(|p| p.0)).min().unwrap_or(0);
+            // Past the shortest run the curve goes on over the runs that are
+            // longer, and the label says where the seed count drops.
+            let ends: Vec<u64> = curves.iter().filter_map(|c| c.last().map(|p| p.0)).collect();
+            let (all_to, max_cycle) = (
+                ends.iter().copied().min().unwrap_or(0),
+                ends.iter().copied().max().unwrap_or(0),
+            );
             let (mut points, mut band) = (Vec::new(), Vec::new());
             for cycle in 1..=max_cycle {
                 let vals: Vec<f64> = curves
                     .iter()
                     .filter_map(|c| c.iter().find(|p| p.0 == cycle).map(|p| p.1))
                     .collect();
-                if vals.len() == curves.len() {
+                if !vals.is_empty() && (vals.len() == curves.len() || cycle > all_to) {
                     let mean = vals.iter().sum::<f64>() / vals.len() as f64;
                     let (lo, hi) = vals
                         .iter()
                         .fold((f64::MAX, f64::MIN), |(a, b), &v| (a.min(v), b.max(v)));
                     points.push((cycle as f64, mean));
-                    if curves.len() > 1 {
+                    if vals.len() > 1 {
                         band.push((cycle as f64, lo, hi));
                     }
                 }
@@ -489,6 +495,7 @@ pub fn plot_runs(runs: &[PathBuf], out: &Path, title: &str) -> Result<()> {
             Series {
                 label: match curves.len() {
                     1 => format!("{label} (1 seed)"),
+                    n if all_to < max_cycle => format!("{label} ({n} seeds to cycle {all_to}, fewer after)"),
                     n => format!("{label} ({n} seeds)"),
                 },
                 points,
