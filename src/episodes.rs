@@ -10,7 +10,7 @@
 use std::path::Path;
 
 use anyhow::{Context, Result, bail};
-use qmp_learner::checkpoint::{TrainState, read_episodes};
+use qmp_learner::checkpoint::{TrainState, for_each_episode};
 use qmp_proto::Episode;
 use qmp_sim::task::BLOCK_REST_Z;
 
@@ -57,10 +57,12 @@ pub fn run(dir: &Path) -> Result<()> {
         bail!("{} has no block: its achieved goal is the gripper", state.task);
     }
     eprintln!("reading {} logged episodes of {}", state.episodes_logged, dir.display());
-    let episodes = read_episodes(dir, state.episodes_logged, state.episodes_logged as usize)?;
+    // One `Lift` per episode, not the episodes: a long run's log is large.
+    let mut lifts = Vec::with_capacity(state.episodes_logged as usize);
+    for_each_episode(dir, state.episodes_logged, |ep| lifts.push(lift(&ep)))?;
     // Cycle k holds the episodes up to progress row k's cumulative count;
     // those before the first cycle's share are the warm-up.
-    let first = state.progress.first().map_or(episodes.len() as u64, |r| {
+    let first = state.progress.first().map_or(lifts.len() as u64, |r| {
         r.episodes.saturating_sub(state.config.episodes_per_cycle as u64)
     });
     let mut bounds = vec![(0u64, first)];
@@ -71,11 +73,10 @@ pub fn run(dir: &Path) -> Result<()> {
     }
     println!("cycle,episodes,moved,rose_2cm,rose_5cm,up_at_end,mean_steps_up");
     for (cycle, &(lo, hi)) in bounds.iter().enumerate() {
-        let eps = &episodes[(lo as usize).min(episodes.len())..(hi as usize).min(episodes.len())];
-        if eps.is_empty() {
+        let lifts = &lifts[(lo as usize).min(lifts.len())..(hi as usize).min(lifts.len())];
+        if lifts.is_empty() {
             continue;
         }
-        let lifts: Vec<Lift> = eps.iter().map(lift).collect();
         let n = lifts.len() as f64;
         let share = |f: fn(&Lift) -> bool| lifts.iter().filter(|l| f(l)).count() as f64 / n;
         println!(

@@ -410,9 +410,21 @@ fn frame_offset(path: &Path, frames: u64) -> Result<u64, CheckpointError> {
 
 /// Reads the first `frames` episodes of the log and keeps the last `keep`.
 pub fn read_episodes(dir: &Path, frames: u64, keep: usize) -> Result<Vec<Episode>, CheckpointError> {
+    let mut out = std::collections::VecDeque::with_capacity(keep);
+    for_each_episode(dir, frames, |ep| {
+        if out.len() == keep {
+            out.pop_front();
+        }
+        out.push_back(ep);
+    })?;
+    Ok(out.into())
+}
+
+/// Calls `f` on each of the first `frames` episodes of the log, in order,
+/// holding one at a time.
+pub fn for_each_episode(dir: &Path, frames: u64, mut f: impl FnMut(Episode)) -> Result<(), CheckpointError> {
     let path = dir.join(EPISODES_FILE);
     let mut r = BufReader::new(File::open(&path).map_err(io(&path))?);
-    let mut out = std::collections::VecDeque::with_capacity(keep);
     let mut len = [0u8; 4];
     let mut buf = Vec::new();
     for i in 0..frames {
@@ -426,10 +438,7 @@ pub fn read_episodes(dir: &Path, frames: u64, keep: usize) -> Result<Vec<Episode
         r.read_exact(&mut buf).map_err(io(&path))?;
         let (ep, _): (Episode, usize) = bincode::serde::decode_from_slice(&buf, BINCODE)
             .map_err(|e| bad(&path, format!("damaged episode {i}: {e}")))?;
-        if out.len() == keep {
-            out.pop_front();
-        }
-        out.push_back(ep);
+        f(ep);
     }
-    Ok(out.into())
+    Ok(())
 }
