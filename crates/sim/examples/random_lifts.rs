@@ -20,8 +20,8 @@
 //! and after the step, target not clipped by the workspace), next to how far the
 //! action asked it to move.
 //!
-//! Run: `cargo run --release -p qmp-sim --example random_lifts -- --episodes N --scale S --seed K`
-//! (defaults 2000, 1, 0). Prints one JSON line.
+//! Run: `cargo run --release -p qmp-sim --example random_lifts -- --episodes N --scale S --seed K [--classify]`
+//! (defaults 2000, 1, 0). Prints one JSON line (two with `--classify`).
 //!
 //! At `--scale 1` these are the episodes of HER's random warm-up, so its shares
 //! compare with the cycle-0 row of `qmp episodes DIR` after `qmp train
@@ -29,13 +29,38 @@
 //! (2,000 random episodes, other seeds) and with `bench/mujoco_lift_rates.py`
 //! (MuJoCo's FetchPickAndPlace; it measures rises from the first observation's
 //! block height, which is the resting height there).
+//!
+//! `--classify` adds a second JSON line (the first stays as without it): what
+//! the block was doing at each episode's first step 2 cm up, read from that
+//! step's observation (the same rules as `--classify` of the MuJoCo script),
+//! and how many of each kind went on to 5 cm. Offsets are of the block centre
+//! from the grip point (x; y measured from the midpoint of the two finger pads,
+//! along the closing axis; z); the opening is the sum of the finger positions
+//! (about the block width, 0.05 m, when it is pinched). The kinds, first match:
+//! - "held": between the pads (|x| <= 3 cm, |y| <= 1 cm, z from -4.5 to +3 cm),
+//!   opening 3 to 6.5 cm, and not tumbling about the two axes that a pinch
+//!   does not pivot about (x and z, below 5 rad/s);
+//! - "tumbling": spinning at 5 rad/s or more, i.e. knocked into the air;
+//! - "tipped": tilted 20 degrees or more (angle between the vertical and the
+//!   block's nearest face normal, from its Euler angles), spinning slower;
+//! - "other": the rest.
+//!
+//! For each kind: the median upward speed of the block at the 2 cm step, and
+//! its highest upward speed up to that step. For the held rises that did not
+//! reach 5 cm, what ended the hold, at the first later step at which the
+//! block was no longer held or had sunk below 2 cm: "fingers_opened" (opening
+//! past 6.5 cm), "slipped_out" (out of the pad region, spinning, or the fingers
+//! closed past it, with the opening at most 6.5 cm), "lowered_while_held"
+//! (still held but below 2 cm: the gripper moved down), "episode_ended" (held
+//! and up to the last step).
 
 use std::time::Instant;
 
-use qmp_sim::task::{ACTION_SCALE, BLOCK_REST_Z, TABLE_TOP_Z};
+use qmp_sim::task::{ACTION_SCALE, BLOCK_REST_Z, STEP_DT, TABLE_TOP_Z};
 use qmp_sim::{FetchEnv, Task};
 use rand::{Rng, RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use rapier3d::glamx::{EulerRot, Quat, Vec3};
 
 /// Heights above the resting block's centre that count as lifted (as in `qmp episodes`).
 const LOW: f32 = 0.02;
@@ -46,6 +71,172 @@ const MOVED: f32 = 0.01;
 const FREE_BLOCK_DIST: f32 = 0.12;
 /// ... and the grip point at least this high above the table top.
 const FREE_ABOVE_TABLE: f32 = 0.05;
+
+/// `--classify`: the pad region (block centre from the grip point, m) ...
+const PAD_X: f32 = 0.03;
+const PAD_Y: f32 = 0.01;
+const PAD_Z: [f32; 2] = [-0.045, 0.03];
+/// ... the finger opening of a pinched block (m) ...
+const PINCH_OPENING: [f32; 2] = [0.03, 0.065];
+/// ... the spin (rad/s) that counts as tumbling ...
+const TUMBLING: f32 = 5.0;
+/// ... and the tilt (degrees) that counts as tipped.
+const TIPPED: f32 = 20.0;
+
+/// What the block was doing at an episode's first 2 cm step.
+#[derive(Clone, Copy, PartialEq)]
+enum Rise {
+    Held,
+    Tumbling,
+    Tipped,
+    Other,
+}
+
+impl Rise {
+    const ALL: [Rise; 4] = [Rise::Held, Rise::Tumbling, Rise::Tipped, Rise::Other];
+
+    fn name(self) -> &'static str {
+        match self {
+            Rise::Held => "held",
+            Rise::Tumbling => "tumbling",
+            Rise::Tipped => "tipped",
+            Rise::Other => "other",
+        }
+    }
+}
+
+/// What ended the hold of a held rise that did not reach 5 cm.
+#[derive(Clone, Copy)]
+enum End {
+    FingersOpened,
+    SlippedOut,
+    LoweredWhileHeld,
+    EpisodeEnded,
+}
+
+const ENDS: [(End, &str); 4] = [
+    (End::FingersOpened, "fingers_opened"),
+    (End::SlippedOut, "slipped_out"),
+    (End::LoweredWhileHeld, "lowered_while_held"),
+    (End::EpisodeEnded, "episode_ended"),
+];
+
+/// The block as one observation shows it (SPEC section 2 layout).
+struct Look {
+    /// Block centre from the grip point: x, y from the pads' midpoint, z (m).
+    off: [f32; 3],
+    /// Sum of the two finger positions (m).
+    opening: f32,
+    /// Angle between the vertical and the block's nearest face normal (degrees).
+    tilt: f32,
+    /// Angular speed, all axes and about x and z only (rad/s).
+    spin: f32,
+    spin_xz: f32,
+    /// Upward speed of the block (m/s).
+    vz: f32,
+}
+
+fn look(o: &[f32]) -> Look {
+    let q = Quat::from_euler(EulerRot::XYZ, o[11], o[12], o[13]);
+    let up = [Vec3::X, Vec3::Y, Vec3::Z]
+        .map(|a| (q * a).z.abs())
+        .into_iter()
+        .fold(0.0, f32::max);
+    let w = [o[17] / STEP_DT, o[18] / STEP_DT, o[19] / STEP_DT];
+    Look {
+        off: [o[6], o[7] - 0.5 * (o[9] - o[10]), o[8]],
+        opening: o[9] + o[10],
+        tilt: up.min(1.0).acos().to_degrees(),
+        spin: norm(w),
+        spin_xz: w[0].hypot(w[2]),
+        // The observation has the block's velocity relative to the gripper.
+        vz: (o[16] + o[22]) / STEP_DT,
+    }
+}
+
+impl Look {
+    fn held(&self) -> bool {
+        let [x, y, z] = self.off;
+        x.abs() <= PAD_X
+            && y.abs() <= PAD_Y
+            && (PAD_Z[0]..=PAD_Z[1]).contains(&z)
+            && (PINCH_OPENING[0]..=PINCH_OPENING[1]).contains(&self.opening)
+            && self.spin_xz < TUMBLING
+    }
+
+    fn rise(&self) -> Rise {
+        if self.held() {
+            Rise::Held
+        } else if self.spin >= TUMBLING {
+            Rise::Tumbling
+        } else if self.tilt >= TIPPED {
+            Rise::Tipped
+        } else {
+            Rise::Other
+        }
+    }
+}
+
+/// One episode's rise, as `--classify` follows it.
+#[derive(Default)]
+struct Follow {
+    /// Highest upward block speed so far, until the rise.
+    peak_vz: f32,
+    /// Kind, upward speed at the rise, peak upward speed up to it.
+    rise: Option<(Rise, f32, f32)>,
+    /// What ended the hold (held rises).
+    end: Option<End>,
+}
+
+impl Follow {
+    fn step(&mut self, o: &[f32], up: f32) {
+        let l = look(o);
+        match self.rise {
+            None => {
+                self.peak_vz = self.peak_vz.max(l.vz);
+                if up >= LOW {
+                    self.rise = Some((l.rise(), l.vz, self.peak_vz));
+                }
+            }
+            Some((Rise::Held, ..)) if self.end.is_none() => {
+                let held = l.held();
+                if !held || up < LOW {
+                    self.end = Some(if held {
+                        End::LoweredWhileHeld
+                    } else if l.opening > PINCH_OPENING[1] {
+                        End::FingersOpened
+                    } else {
+                        End::SlippedOut
+                    });
+                }
+            }
+            Some(_) => {}
+        }
+    }
+}
+
+/// Rises of one kind, over the run.
+#[derive(Default)]
+struct Kind {
+    count: u64,
+    rose_high: u64,
+    vz: Vec<f32>,
+    peak_vz: Vec<f32>,
+}
+
+fn median(v: &mut [f32]) -> String {
+    if v.is_empty() {
+        return "null".into();
+    }
+    v.sort_by(f32::total_cmp);
+    let n = v.len();
+    let m = if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    };
+    format!("{:.3}", m)
+}
 
 #[derive(Default)]
 struct Counts {
@@ -89,12 +280,13 @@ fn arg<T: std::str::FromStr>(args: &[String], name: &str, default: T) -> T {
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     if args.iter().any(|a| a == "--help" || a == "-h") {
-        eprintln!("usage: random_lifts [--episodes N (2000)] [--scale S (1)] [--seed K (0)]");
+        eprintln!("usage: random_lifts [--episodes N (2000)] [--scale S (1)] [--seed K (0)] [--classify]");
         return;
     }
     let episodes: u64 = arg(&args, "--episodes", 2000);
     let scale: f32 = arg(&args, "--scale", 1.0);
     let seed: u64 = arg(&args, "--seed", 0);
+    let classify = args.iter().any(|a| a == "--classify");
 
     let task = Task::PickAndPlace;
     let len = task.spec().episode_len;
@@ -104,6 +296,8 @@ fn main() {
     let mut c = Counts::default();
     let mut sp = Speed::default();
     let mut first_block_z = None;
+    let mut kinds: [Kind; 4] = Default::default();
+    let mut ends = [0u64; 4];
     let free = |o: &[f32]| norm(sub(&o[3..6], &o[0..3])) >= FREE_BLOCK_DIST && o[2] >= TABLE_TOP_Z + FREE_ABOVE_TABLE;
     let t0 = Instant::now();
 
@@ -113,6 +307,7 @@ fn main() {
         first_block_z.get_or_insert(start[2]);
         let (mut moved, mut rose_low, mut rose_high) = (false, false, false);
         let mut up = 0.0;
+        let mut follow = Follow::default();
         for _ in 0..len {
             let mut a: [f32; 4] = std::array::from_fn(|_| rng.random_range(-1.0..=1.0));
             for x in &mut a[..3] {
@@ -139,6 +334,19 @@ fn main() {
             rose_low |= up >= LOW;
             rose_high |= up >= HIGH;
             c.steps_up += u64::from(up >= LOW);
+            if classify {
+                follow.step(&o, up);
+            }
+        }
+        if let Some((rise, vz, peak_vz)) = follow.rise {
+            let k = &mut kinds[rise as usize];
+            k.count += 1;
+            k.rose_high += u64::from(rose_high);
+            k.vz.push(vz);
+            k.peak_vz.push(peak_vz);
+            if rise == Rise::Held && !rose_high {
+                ends[follow.end.unwrap_or(End::EpisodeEnded) as usize] += 1;
+            }
         }
         c.moved += u64::from(moved);
         c.rose_low += u64::from(rose_low);
@@ -180,4 +388,33 @@ fn main() {
         sp.steps,
         sp.steps as f64 / dt,
     );
+    if classify {
+        let rises: u64 = kinds.iter().map(|k| k.count).sum();
+        let kinds: Vec<String> = Rise::ALL
+            .iter()
+            .zip(&mut kinds)
+            .map(|(r, k)| {
+                format!(
+                    "{{\"kind\": \"{}\", \"count\": {}, \"share\": {:.4}, \"rose_5cm\": {}, \
+                     \"vz_at_rise_median\": {}, \"peak_vz_median\": {}}}",
+                    r.name(),
+                    k.count,
+                    k.count as f64 / rises.max(1) as f64,
+                    k.rose_high,
+                    median(&mut k.vz),
+                    median(&mut k.peak_vz),
+                )
+            })
+            .collect();
+        let ends: Vec<String> = ENDS
+            .iter()
+            .map(|&(e, name)| format!("\"{name}\": {}", ends[e as usize]))
+            .collect();
+        println!(
+            "{{\"classify\": {{\"seed\": {seed}, \"episodes\": {episodes}, \"rose_2cm_count\": {rises}, \
+             \"kinds\": [{}], \"held_not_5cm_ended_by\": {{{}}}}}}}",
+            kinds.join(", "),
+            ends.join(", "),
+        );
+    }
 }
