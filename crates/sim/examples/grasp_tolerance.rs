@@ -31,13 +31,13 @@
 //! step for x actions 0.25-1 and z = 1, pad gap while closing), since the two
 //! simulators move the gripper different distances per unit of action.
 //!
-//! Run: `cargo run --release -p qmp-sim --example grasp_tolerance [-- --seeds 3 --max-cm 3 --step-cm 0.5]`
+//! Run: `cargo run --release -p qmp-sim --example grasp_tolerance [-- --seeds 3 --max-cm 3 --step-cm 0.5]` (`-- --help` lists the flags)
 //! (seeds 0..N-1 per cell). Prints one JSON line (an ASCII map of the grids
 //! goes to stderr). `-- --trace SEED ALONG_CM ACROSS_CM DZ_CM` instead prints
 //! every step of one probe (variant flags: `--close-steps N`,
 //! `--close-early-cm H`, `--move-x V`, `--jitter`).
 
-use std::fmt::Write as _;
+use std::collections::BTreeMap;
 use std::time::Instant;
 
 use qmp_sim::scene::{FINGER_HALF, FINGER_OFFSET_Z, PALM_HALF, PALM_OFFSET_Z};
@@ -205,8 +205,7 @@ fn probe(sim: &mut Sim, seed: u64, along: f32, across: f32, dz: f32, v: Variant)
 /// [`CALIBRATION_ACTIONS`], the x displacement of each of 6 steps of that x
 /// action and of 3 steps of zero action after them (cm); the same for z = +1;
 /// and the pad gap (mm) over 4 steps of closing from open.
-fn calibration(sim: &mut Sim) -> String {
-    let mut parts = Vec::new();
+fn calibration(sim: &mut Sim) -> Calibration {
     let mut run = |axis: usize, a: f32| -> Vec<f32> {
         let mut o = sim.reset(0);
         let mut d = Vec::new();
@@ -221,32 +220,114 @@ fn calibration(sim: &mut Sim) -> String {
         }
         d
     };
-    let xs: Vec<String> = CALIBRATION_ACTIONS
-        .iter()
-        .map(|(name, a)| format!("\"{name}\": {}", list(run(0, *a))))
-        .collect();
-    parts.push(format!("\"x_disp_cm_by_action\": {{{}}}", xs.join(", ")));
-    parts.push(format!("\"z_disp_cm_action_1\": {}", list(run(2, 1.0))));
+    let x_disp_cm_by_action = CALIBRATION_ACTIONS.iter().map(|&(name, a)| (name, run(0, a))).collect();
+    let z_disp_cm_action_1 = run(2, 1.0);
     let mut o = sim.reset(0);
     for _ in 0..3 {
         o = sim.step([0.0, 0.0, 0.0, 1.0]);
     }
-    let mut gaps = vec![round2(1000.0 * pad_gap(&o))];
+    let mut finger_close_gap_mm = vec![round2(1000.0 * pad_gap(&o))];
     for _ in 0..4 {
         o = sim.step([0.0, 0.0, 0.0, -1.0]);
-        gaps.push(round2(1000.0 * pad_gap(&o)));
+        finger_close_gap_mm.push(round2(1000.0 * pad_gap(&o)));
     }
-    parts.push(format!("\"finger_close_gap_mm\": {}", list(gaps)));
-    format!("{{{}}}", parts.join(", "))
+    Calibration {
+        x_disp_cm_by_action,
+        z_disp_cm_action_1,
+        finger_close_gap_mm,
+    }
+}
+
+/// Free-space displacement per step, and the pad gap while closing.
+#[derive(serde::Serialize)]
+struct Calibration {
+    x_disp_cm_by_action: BTreeMap<&'static str, Vec<f32>>,
+    z_disp_cm_action_1: Vec<f32>,
+    finger_close_gap_mm: Vec<f32>,
+}
+
+/// One variant of the along sweep.
+#[derive(serde::Serialize)]
+struct VariantOut {
+    lift_by_along_cm: Vec<f32>,
+    hold_by_along_cm: Vec<f32>,
+    lift_range_along_cm: Option<[f32; 2]>,
+    lift_width_along_cm: f32,
+}
+
+/// The probe's settings, as printed.
+#[derive(serde::Serialize)]
+struct ProbeOut {
+    hover_m: f32,
+    close_steps: usize,
+    lift_steps: usize,
+    hold_steps: usize,
+    lift_min_m: f32,
+    hold_min_m: f32,
+}
+
+/// Gripper and block geometry, m.
+#[derive(serde::Serialize)]
+struct Geometry {
+    block_width_m: f32,
+    table_top_z: f32,
+    fingertip_below_grip_m: f32,
+    palm_bottom_above_grip_m: f32,
+    pad_width_across_m: f32,
+    pad_height_m: f32,
+    open_pad_gap_m: f32,
+}
+
+/// The output line (field order as printed).
+#[derive(serde::Serialize)]
+struct Report<'a> {
+    sim: &'static str,
+    env_id: &'static str,
+    versions: BTreeMap<&'static str, &'static str>,
+    seeds: Vec<u64>,
+    closing_axis: &'static str,
+    open_sign: f32,
+    probe: ProbeOut,
+    offsets_cm: Vec<f32>,
+    dz_cm: Vec<f32>,
+    grid_rows: &'static str,
+    grid_lift: Vec<Vec<f32>>,
+    grid_hold: Vec<Vec<f32>>,
+    grid_max_rise_cm: Vec<Vec<f32>>,
+    dz_lift: Vec<f32>,
+    dz_hold: Vec<f32>,
+    dz_max_rise_cm: Vec<f32>,
+    dz_reach_err_z_mm: Vec<f32>,
+    dz_pad_overlap_mm: Vec<f32>,
+    lift_range_along_cm: Option<[f32; 2]>,
+    lift_width_along_cm: f32,
+    lift_range_across_cm: Option<[f32; 2]>,
+    lift_width_across_cm: f32,
+    lift_range_dz_cm: Option<[f32; 2]>,
+    lift_width_dz_cm: f32,
+    grid_share_lift: f32,
+    grid_share_hold: f32,
+    variants: BTreeMap<&'static str, VariantOut>,
+    centre: &'a Cell,
+    calibration: Calibration,
+    pad_gap_by_along_mm: Vec<f32>,
+    block_shift_by_along_mm: Vec<f32>,
+    geometry: Geometry,
+    env_steps: usize,
+    steps_per_s: f64,
 }
 
 /// Actions of the speed calibration, named as in the JSON.
 const CALIBRATION_ACTIONS: [(&str, f32); 4] = [("0.25", 0.25), ("0.5", 0.5), ("0.75", 0.75), ("1", 1.0)];
 
 /// Shares over the seeds of one (along, across, dz) cell, offsets in cm.
+#[derive(serde::Serialize)]
 struct Cell {
+    #[serde(rename = "along_cm")]
     along: f32,
+    #[serde(rename = "across_cm")]
     across: f32,
+    #[serde(rename = "dz_cm")]
     dz: f32,
     lift: f32,
     hold: f32,
@@ -255,25 +336,6 @@ struct Cell {
     block_shift_mm: f32,
     reach_err_z_mm: f32,
     descent_blocked: f32,
-}
-
-impl Cell {
-    fn json(&self) -> String {
-        format!(
-            "{{\"along_cm\": {}, \"across_cm\": {}, \"dz_cm\": {}, \"lift\": {}, \"hold\": {}, \"max_rise_cm\": {}, \
-             \"pad_gap_mm\": {}, \"block_shift_mm\": {}, \"reach_err_z_mm\": {}, \"descent_blocked\": {}}}",
-            self.along,
-            self.across,
-            self.dz,
-            self.lift,
-            self.hold,
-            self.max_rise_cm,
-            self.pad_gap_mm,
-            self.block_shift_mm,
-            self.reach_err_z_mm,
-            self.descent_blocked
-        )
-    }
 }
 
 fn round2(x: f32) -> f32 {
@@ -336,15 +398,6 @@ fn offsets(lo: f32, hi: f32, step: f32) -> Vec<f32> {
         .collect()
 }
 
-fn list<T: std::fmt::Display>(xs: impl IntoIterator<Item = T>) -> String {
-    let items: Vec<String> = xs.into_iter().map(|x| x.to_string()).collect();
-    format!("[{}]", items.join(", "))
-}
-
-fn range_json(r: Option<[f32; 2]>) -> String {
-    r.map_or("null".to_string(), |[a, b]| format!("[{a}, {b}]"))
-}
-
 fn line_map<'a>(cells: impl IntoIterator<Item = &'a Cell>) -> String {
     cells
         .into_iter()
@@ -356,46 +409,55 @@ fn line_map<'a>(cells: impl IntoIterator<Item = &'a Cell>) -> String {
         .collect()
 }
 
-fn arg(args: &[String], name: &str, default: f32) -> f32 {
-    args.iter()
-        .position(|a| a == name)
-        .and_then(|i| args.get(i + 1))
-        .map_or(default, |v| {
-            v.parse().unwrap_or_else(|_| panic!("{name} takes a number, got {v}"))
-        })
+/// A scripted grasp at offsets from the block centre, then a lift and a hold.
+#[derive(clap::Parser)]
+struct Args {
+    /// Seeds per cell (0..N-1).
+    #[arg(long, default_value_t = 3)]
+    seeds: u64,
+    /// Largest horizontal offset, cm.
+    #[arg(long, default_value_t = 3.0)]
+    max_cm: f32,
+    /// Offset step, cm (also of the grip-height sweep).
+    #[arg(long, default_value_t = 0.5)]
+    step_cm: f32,
+    /// Instead of the sweeps, one probe with every step on stderr.
+    #[arg(long, num_args = 4, value_names = ["SEED", "ALONG_CM", "ACROSS_CM", "DZ_CM"], allow_negative_numbers = true)]
+    trace: Option<Vec<f32>>,
+    /// With --trace: closing steps.
+    #[arg(long, default_value_t = CLOSE_STEPS)]
+    close_steps: usize,
+    /// With --trace: start closing this far above the grasp height, cm.
+    #[arg(long, default_value_t = 0.0)]
+    close_early_cm: f32,
+    /// With --trace: x action while closing.
+    #[arg(long, default_value_t = 0.0)]
+    move_x: f32,
+    /// With --trace: random x and y actions while lifting and holding.
+    #[arg(long)]
+    jitter: bool,
 }
 
 fn main() {
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    let n_seeds = arg(&args, "--seeds", 3.0) as u64;
-    let max_cm = arg(&args, "--max-cm", 3.0);
-    let step_cm = arg(&args, "--step-cm", 0.5);
-
+    let args = <Args as clap::Parser>::parse();
     let mut sim = Sim {
         env: FetchEnv::new(Task::PickAndPlace),
         steps: 0,
         trace: false,
     };
-    if let Some(i) = args.iter().position(|a| a == "--trace") {
-        // One probe, every step on stderr: `--trace SEED ALONG_CM ACROSS_CM DZ_CM`, with the
-        // variant from `--close-steps N`, `--close-early-cm H`, `--move-x V` and `--jitter`.
-        let num = |k: usize| -> f32 {
-            args.get(i + k)
-                .and_then(|v| v.parse().ok())
-                .expect("--trace SEED ALONG ACROSS DZ")
-        };
+    if let Some(t) = &args.trace {
         sim.trace = true;
         let r = probe(
             &mut sim,
-            num(1) as u64,
-            num(2) / 100.0,
-            num(3) / 100.0,
-            num(4) / 100.0,
+            t[0] as u64,
+            t[1] / 100.0,
+            t[2] / 100.0,
+            t[3] / 100.0,
             Variant {
-                close_steps: arg(&args, "--close-steps", CLOSE_STEPS as f32) as usize,
-                close_early: arg(&args, "--close-early-cm", 0.0) / 100.0,
-                close_move_x: arg(&args, "--move-x", 0.0),
-                jitter: args.iter().any(|a| a == "--jitter"),
+                close_steps: args.close_steps,
+                close_early: args.close_early_cm / 100.0,
+                close_move_x: args.move_x,
+                jitter: args.jitter,
             },
         );
         eprintln!(
@@ -404,7 +466,8 @@ fn main() {
         );
         return;
     }
-    let seeds: Vec<u64> = (0..n_seeds).collect();
+    let (max_cm, step_cm) = (args.max_cm, args.step_cm);
+    let seeds: Vec<u64> = (0..args.seeds).collect();
     let offs = offsets(-max_cm, max_cm, step_cm);
     let dzs = offsets(-1.5, 4.5, step_cm);
     let t0 = Instant::now();
@@ -428,7 +491,7 @@ fn main() {
         close_move_x,
         ..STANDARD
     };
-    let mut variants = Vec::new();
+    let mut variants = BTreeMap::new();
     for (name, t) in [
         ("close_steps_1", timing(1, 0.0)),
         ("close_steps_2", timing(2, 0.0)),
@@ -451,13 +514,13 @@ fn main() {
         let cs = sweep(&mut sim, &seeds, &along_cells, t);
         let refs: Vec<&Cell> = cs.iter().collect();
         let (r, w) = success_range(&refs, |c| c.along);
-        variants.push(format!(
-            "\"{name}\": {{\"lift_by_along_cm\": {}, \"hold_by_along_cm\": {}, \"lift_range_along_cm\": {}, \
-             \"lift_width_along_cm\": {w}}}",
-            list(cs.iter().map(|c| c.lift)),
-            list(cs.iter().map(|c| c.hold)),
-            range_json(r)
-        ));
+        let v = VariantOut {
+            lift_by_along_cm: cs.iter().map(|c| c.lift).collect(),
+            hold_by_along_cm: cs.iter().map(|c| c.hold).collect(),
+            lift_range_along_cm: r,
+            lift_width_along_cm: w,
+        };
+        variants.insert(name, v);
     }
     let calib = calibration(&mut sim);
     let dt = t0.elapsed().as_secs_f64();
@@ -470,46 +533,14 @@ fn main() {
         .iter()
         .find(|c| c.along == 0.0 && c.across == 0.0)
         .expect("0 is on the grid");
-    let rows = |f: fn(&Cell) -> f32| list(offs.iter().map(|&r| list(grid.iter().filter(|c| c.across == r).map(f))));
+    let rows = |f: fn(&Cell) -> f32| -> Vec<Vec<f32>> {
+        offs.iter()
+            .map(|&r| grid.iter().filter(|c| c.across == r).map(f).collect())
+            .collect()
+    };
     let mean = |f: fn(&Cell) -> f32| grid.iter().map(f).sum::<f32>() / grid.len() as f32;
-
-    let mut j = String::from("{");
-    let _ = write!(
-        j,
-        "\"sim\": \"qmp-sim (rapier3d)\", \"env_id\": \"{}\", ",
-        Task::PickAndPlace
-    );
-    let _ = write!(j, "\"versions\": {{\"qmp_sim\": \"{}\"}}, ", env!("CARGO_PKG_VERSION"));
-    let _ = write!(
-        j,
-        "\"seeds\": {}, \"closing_axis\": \"y\", \"open_sign\": 1.0, ",
-        list(&seeds)
-    );
-    let _ = write!(
-        j,
-        "\"probe\": {{\"hover_m\": {HOVER}, \"close_steps\": {CLOSE_STEPS}, \"lift_steps\": {LIFT_STEPS}, \
-         \"hold_steps\": {HOLD_STEPS}, \"lift_min_m\": {LIFT_MIN}, \"hold_min_m\": {HOLD_MIN}}}, "
-    );
-    let _ = write!(j, "\"offsets_cm\": {}, \"dz_cm\": {}, ", list(&offs), list(&dzs));
-    let _ = write!(
-        j,
-        "\"grid_rows\": \"across_cm (world x), one row per offset; columns along_cm (world y, finger-closing axis)\", "
-    );
-    let _ = write!(j, "\"grid_lift\": {}, ", rows(|c| c.lift));
-    let _ = write!(j, "\"grid_hold\": {}, ", rows(|c| c.hold));
-    let _ = write!(j, "\"grid_max_rise_cm\": {}, ", rows(|c| c.max_rise_cm));
-    let _ = write!(j, "\"dz_lift\": {}, ", list(dz_sweep.iter().map(|c| c.lift)));
-    let _ = write!(j, "\"dz_hold\": {}, ", list(dz_sweep.iter().map(|c| c.hold)));
-    let _ = write!(
-        j,
-        "\"dz_max_rise_cm\": {}, ",
-        list(dz_sweep.iter().map(|c| c.max_rise_cm))
-    );
-    let _ = write!(
-        j,
-        "\"dz_reach_err_z_mm\": {}, ",
-        list(dz_sweep.iter().map(|c| c.reach_err_z_mm))
-    );
+    let dz_of = |f: fn(&Cell) -> f32| -> Vec<f32> { dz_sweep.iter().map(f).collect() };
+    let row_of = |f: fn(&Cell) -> f32| -> Vec<f32> { centre_row.iter().map(|c| f(c)).collect() };
     // How much of the block's height the pads cover at each dz, by geometry.
     let tip = FINGER_HALF[2] - FINGER_OFFSET_Z;
     let overlap = |dz: f32| {
@@ -517,63 +548,62 @@ fn main() {
         let top = bottom + 2.0 * FINGER_HALF[2];
         round2(1000.0 * (top.min(BLOCK_HALF_SIZE) - bottom.max(-BLOCK_HALF_SIZE)).max(0.0))
     };
-    let _ = write!(j, "\"dz_pad_overlap_mm\": {}, ", list(dzs.iter().map(|&z| overlap(z))));
-    let _ = write!(
-        j,
-        "\"lift_range_along_cm\": {}, \"lift_width_along_cm\": {along_w}, ",
-        range_json(along_r)
-    );
-    let _ = write!(
-        j,
-        "\"lift_range_across_cm\": {}, \"lift_width_across_cm\": {across_w}, ",
-        range_json(across_r)
-    );
-    let _ = write!(
-        j,
-        "\"lift_range_dz_cm\": {}, \"lift_width_dz_cm\": {dz_w}, ",
-        range_json(dz_r)
-    );
-    let _ = write!(
-        j,
-        "\"grid_share_lift\": {}, \"grid_share_hold\": {}, ",
-        mean(|c| c.lift),
-        mean(|c| c.hold)
-    );
-    let _ = write!(j, "\"variants\": {{{}}}, ", variants.join(", "));
-    let _ = write!(j, "\"centre\": {}, ", centre.json());
-    let _ = write!(j, "\"calibration\": {calib}, ");
-    let _ = write!(
-        j,
-        "\"pad_gap_by_along_mm\": {}, ",
-        list(centre_row.iter().map(|c| c.pad_gap_mm))
-    );
-    let _ = write!(
-        j,
-        "\"block_shift_by_along_mm\": {}, ",
-        list(centre_row.iter().map(|c| c.block_shift_mm))
-    );
-    let _ = write!(
-        j,
-        "\"geometry\": {{\"block_width_m\": {}, \"table_top_z\": {TABLE_TOP_Z}, \"fingertip_below_grip_m\": {}, \
-         \"palm_bottom_above_grip_m\": {}, \"pad_width_across_m\": {}, \"pad_height_m\": {}, \"open_pad_gap_m\": {}}}, ",
-        2.0 * BLOCK_HALF_SIZE,
-        round4(FINGER_HALF[2] - FINGER_OFFSET_Z),
-        round4(PALM_OFFSET_Z - PALM_HALF[2]),
-        2.0 * FINGER_HALF[0],
-        2.0 * FINGER_HALF[2],
-        2.0 * FINGER_TRAVEL
-    );
-    let _ = write!(
-        j,
-        "\"env_steps\": {}, \"steps_per_s\": {}}}",
-        sim.steps,
-        sim.steps as f64 / dt
-    );
+    let report = Report {
+        sim: "qmp-sim (rapier3d)",
+        env_id: Task::PickAndPlace.name(),
+        versions: BTreeMap::from([("qmp_sim", env!("CARGO_PKG_VERSION"))]),
+        seeds,
+        closing_axis: "y",
+        open_sign: 1.0,
+        probe: ProbeOut {
+            hover_m: HOVER,
+            close_steps: CLOSE_STEPS,
+            lift_steps: LIFT_STEPS,
+            hold_steps: HOLD_STEPS,
+            lift_min_m: LIFT_MIN,
+            hold_min_m: HOLD_MIN,
+        },
+        offsets_cm: offs.clone(),
+        dz_cm: dzs.clone(),
+        grid_rows: "across_cm (world x), one row per offset; columns along_cm (world y, finger-closing axis)",
+        grid_lift: rows(|c| c.lift),
+        grid_hold: rows(|c| c.hold),
+        grid_max_rise_cm: rows(|c| c.max_rise_cm),
+        dz_lift: dz_of(|c| c.lift),
+        dz_hold: dz_of(|c| c.hold),
+        dz_max_rise_cm: dz_of(|c| c.max_rise_cm),
+        dz_reach_err_z_mm: dz_of(|c| c.reach_err_z_mm),
+        dz_pad_overlap_mm: dzs.iter().map(|&z| overlap(z)).collect(),
+        lift_range_along_cm: along_r,
+        lift_width_along_cm: along_w,
+        lift_range_across_cm: across_r,
+        lift_width_across_cm: across_w,
+        lift_range_dz_cm: dz_r,
+        lift_width_dz_cm: dz_w,
+        grid_share_lift: mean(|c| c.lift),
+        grid_share_hold: mean(|c| c.hold),
+        variants,
+        centre,
+        calibration: calib,
+        pad_gap_by_along_mm: row_of(|c| c.pad_gap_mm),
+        block_shift_by_along_mm: row_of(|c| c.block_shift_mm),
+        geometry: Geometry {
+            block_width_m: 2.0 * BLOCK_HALF_SIZE,
+            table_top_z: TABLE_TOP_Z,
+            fingertip_below_grip_m: round4(FINGER_HALF[2] - FINGER_OFFSET_Z),
+            palm_bottom_above_grip_m: round4(PALM_OFFSET_Z - PALM_HALF[2]),
+            pad_width_across_m: 2.0 * FINGER_HALF[0],
+            pad_height_m: 2.0 * FINGER_HALF[2],
+            open_pad_gap_m: 2.0 * FINGER_TRAVEL,
+        },
+        env_steps: sim.steps,
+        steps_per_s: sim.steps as f64 / dt,
+    };
 
     eprintln!("lift/hold map, rows across_cm, columns along_cm ('#' lift+hold, 'L' lift only):");
     for &r in &offs {
         eprintln!("{r:+5.1} {}", line_map(grid.iter().filter(|c| c.across == r)));
     }
     eprintln!("dz    {}  ({}..{} cm)", line_map(&dz_sweep), dzs[0], dzs[dzs.len() - 1]);
-    println!("{j}");
+    println!("{}", serde_json::to_string(&report).expect("plain data serialises"));
 }

@@ -224,9 +224,10 @@ struct Kind {
     peak_vz: Vec<f32>,
 }
 
-fn median(v: &mut [f32]) -> String {
+/// The median to 3 decimals, `None` (JSON null) for no values.
+fn median(v: &mut [f32]) -> Option<f32> {
     if v.is_empty() {
-        return "null".into();
+        return None;
     }
     v.sort_by(f32::total_cmp);
     let n = v.len();
@@ -235,7 +236,7 @@ fn median(v: &mut [f32]) -> String {
     } else {
         0.5 * (v[n / 2 - 1] + v[n / 2])
     };
-    format!("{:.3}", m)
+    Some((m * 1000.0).round() / 1000.0)
 }
 
 #[derive(Default)]
@@ -268,25 +269,95 @@ fn sub(a: &[f32], b: &[f32]) -> [f32; 3] {
     [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
 }
 
-fn arg<T: std::str::FromStr>(args: &[String], name: &str, default: T) -> T {
-    args.iter()
-        .position(|a| a == name)
-        .and_then(|i| args.get(i + 1))
-        .map_or(default, |v| {
-            v.parse().unwrap_or_else(|_| panic!("{name} takes a number, got {v}"))
-        })
+/// The first output line (field order as printed).
+#[derive(serde::Serialize)]
+struct Summary {
+    sim: &'static str,
+    task: &'static str,
+    scale: f32,
+    episodes: u64,
+    steps_per_episode: usize,
+    seed: u64,
+    moved: f64,
+    rose_2cm: f64,
+    rose_5cm: f64,
+    up_at_end: f64,
+    moved_count: u64,
+    rose_2cm_count: u64,
+    rose_5cm_count: u64,
+    up_at_end_count: u64,
+    mean_steps_up: f64,
+    free_steps: u64,
+    free_step_share: f64,
+    grip_step_cm_free: f64,
+    asked_step_cm_free: f64,
+    grip_step_cm_free_by_axis: [f64; 3],
+    block_rest_z: f32,
+    first_reset_block_z: Option<f32>,
+    env_steps: u64,
+    steps_per_s: u64,
+}
+
+/// The `--classify` line.
+#[derive(serde::Serialize)]
+struct ClassifyLine {
+    classify: Classify,
+}
+
+/// Its body.
+#[derive(serde::Serialize)]
+struct Classify {
+    seed: u64,
+    episodes: u64,
+    rose_2cm_count: u64,
+    kinds: Vec<KindOut>,
+    held_not_5cm_ended_by: EndedBy,
+}
+
+/// One kind of 2 cm rise.
+#[derive(serde::Serialize)]
+struct KindOut {
+    kind: &'static str,
+    count: u64,
+    share: f64,
+    rose_5cm: u64,
+    vz_at_rise_median: Option<f32>,
+    peak_vz_median: Option<f32>,
+}
+
+/// Counts by [`End`], written as a map keyed by the names in [`ENDS`].
+struct EndedBy([u64; 4]);
+
+impl serde::Serialize for EndedBy {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_map(ENDS.iter().map(|&(e, name)| (name, self.0[e as usize])))
+    }
+}
+
+/// Uniform random PickAndPlace episodes: how often they move, lift and hold the block.
+#[derive(clap::Parser)]
+struct Args {
+    /// Episodes to run.
+    #[arg(long, default_value_t = 2000)]
+    episodes: u64,
+    /// Factor on the x, y and z action components (the fingers' is left as drawn).
+    #[arg(long, default_value_t = 1.0)]
+    scale: f32,
+    /// Seed of the generator that draws the reset seeds and the actions.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Also print what the block was doing at each first 2 cm rise (a second JSON line).
+    #[arg(long)]
+    classify: bool,
 }
 
 fn main() {
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    if args.iter().any(|a| a == "--help" || a == "-h") {
-        eprintln!("usage: random_lifts [--episodes N (2000)] [--scale S (1)] [--seed K (0)] [--classify]");
-        return;
-    }
-    let episodes: u64 = arg(&args, "--episodes", 2000);
-    let scale: f32 = arg(&args, "--scale", 1.0);
-    let seed: u64 = arg(&args, "--seed", 0);
-    let classify = args.iter().any(|a| a == "--classify");
+    let Args {
+        episodes,
+        scale,
+        seed,
+        classify,
+    } = <Args as clap::Parser>::parse();
 
     let task = Task::PickAndPlace;
     let len = task.spec().episode_len;
@@ -359,62 +430,55 @@ fn main() {
     let share = |k: u64| k as f64 / n;
     let free_n = sp.free.max(1) as f64;
     let cm = |m: f64| (m / free_n * 1e4).round() / 100.0;
-    println!(
-        "{{\"sim\": \"qmp-sim (rapier3d)\", \"task\": \"{task}\", \"scale\": {scale}, \"episodes\": {episodes}, \
-         \"steps_per_episode\": {len}, \"seed\": {seed}, \
-         \"moved\": {}, \"rose_2cm\": {}, \"rose_5cm\": {}, \"up_at_end\": {}, \
-         \"moved_count\": {}, \"rose_2cm_count\": {}, \"rose_5cm_count\": {}, \"up_at_end_count\": {}, \
-         \"mean_steps_up\": {:.4}, \
-         \"free_steps\": {}, \"free_step_share\": {:.4}, \"grip_step_cm_free\": {}, \"asked_step_cm_free\": {}, \
-         \"grip_step_cm_free_by_axis\": [{}, {}, {}], \
-         \"block_rest_z\": {BLOCK_REST_Z}, \"first_reset_block_z\": {}, \"env_steps\": {}, \"steps_per_s\": {:.0}}}",
-        share(c.moved),
-        share(c.rose_low),
-        share(c.rose_high),
-        share(c.up_at_end),
-        c.moved,
-        c.rose_low,
-        c.rose_high,
-        c.up_at_end,
-        c.steps_up as f64 / n,
-        sp.free,
-        sp.free as f64 / sp.steps.max(1) as f64,
-        cm(sp.moved),
-        cm(sp.asked),
-        cm(sp.moved_axis[0]),
-        cm(sp.moved_axis[1]),
-        cm(sp.moved_axis[2]),
-        first_block_z.unwrap_or(f32::NAN),
-        sp.steps,
-        sp.steps as f64 / dt,
-    );
+    let summary = Summary {
+        sim: "qmp-sim (rapier3d)",
+        task: task.name(),
+        scale,
+        episodes,
+        steps_per_episode: len,
+        seed,
+        moved: share(c.moved),
+        rose_2cm: share(c.rose_low),
+        rose_5cm: share(c.rose_high),
+        up_at_end: share(c.up_at_end),
+        moved_count: c.moved,
+        rose_2cm_count: c.rose_low,
+        rose_5cm_count: c.rose_high,
+        up_at_end_count: c.up_at_end,
+        mean_steps_up: c.steps_up as f64 / n,
+        free_steps: sp.free,
+        free_step_share: sp.free as f64 / sp.steps.max(1) as f64,
+        grip_step_cm_free: cm(sp.moved),
+        asked_step_cm_free: cm(sp.asked),
+        grip_step_cm_free_by_axis: sp.moved_axis.map(cm),
+        block_rest_z: BLOCK_REST_Z,
+        first_reset_block_z: first_block_z,
+        env_steps: sp.steps,
+        steps_per_s: (sp.steps as f64 / dt).round() as u64,
+    };
+    println!("{}", serde_json::to_string(&summary).expect("plain data serialises"));
     if classify {
         let rises: u64 = kinds.iter().map(|k| k.count).sum();
-        let kinds: Vec<String> = Rise::ALL
+        let kinds = Rise::ALL
             .iter()
             .zip(&mut kinds)
-            .map(|(r, k)| {
-                format!(
-                    "{{\"kind\": \"{}\", \"count\": {}, \"share\": {:.4}, \"rose_5cm\": {}, \
-                     \"vz_at_rise_median\": {}, \"peak_vz_median\": {}}}",
-                    r.name(),
-                    k.count,
-                    k.count as f64 / rises.max(1) as f64,
-                    k.rose_high,
-                    median(&mut k.vz),
-                    median(&mut k.peak_vz),
-                )
+            .map(|(r, k)| KindOut {
+                kind: r.name(),
+                count: k.count,
+                share: k.count as f64 / rises.max(1) as f64,
+                rose_5cm: k.rose_high,
+                vz_at_rise_median: median(&mut k.vz),
+                peak_vz_median: median(&mut k.peak_vz),
             })
             .collect();
-        let ends: Vec<String> = ENDS
-            .iter()
-            .map(|&(e, name)| format!("\"{name}\": {}", ends[e as usize]))
-            .collect();
-        println!(
-            "{{\"classify\": {{\"seed\": {seed}, \"episodes\": {episodes}, \"rose_2cm_count\": {rises}, \
-             \"kinds\": [{}], \"held_not_5cm_ended_by\": {{{}}}}}}}",
-            kinds.join(", "),
-            ends.join(", "),
-        );
+        let classify = Classify {
+            seed,
+            episodes,
+            rose_2cm_count: rises,
+            kinds,
+            held_not_5cm_ended_by: EndedBy(ends),
+        };
+        let line = serde_json::to_string(&ClassifyLine { classify }).expect("plain data serialises");
+        println!("{line}");
     }
 }
