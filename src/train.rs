@@ -405,17 +405,22 @@ pub fn plot_runs(runs: &[PathBuf], out: &Path, title: &str) -> Result<()> {
     println!("|---|---|---|---|---|---|---|");
     let mut groups: Vec<(String, Vec<Curve>)> = Vec::new();
     for dir in runs {
-        // The method from the checkpoint, else from a default run name `<task>-<method>-s<seed>`.
+        // The method and configuration from the checkpoint; a committed
+        // table has no checkpoint, so then the method comes from a default
+        // run name `<task>-<method>-s<seed>` and the configuration from its
+        // config.toml.
         let name = dir
             .file_name()
             .map_or("run".into(), |n| n.to_string_lossy().to_string());
-        let method = match TrainState::load(dir, None) {
-            Ok(s) => s.method,
-            Err(_) => name
-                .split('-')
-                .find(|p| ["her", "qmp", "curriculum"].contains(p))
-                .unwrap_or(&name)
-                .to_string(),
+        let (method, config) = match TrainState::load(dir, None) {
+            Ok(s) => (s.method, Some(s.config)),
+            Err(_) => (
+                name.split('-')
+                    .find(|p| ["her", "qmp", "curriculum"].contains(p))
+                    .unwrap_or(&name)
+                    .to_string(),
+                Config::load(Some(&dir.join("config.toml")), &[]).ok(),
+            ),
         };
         let mut label = match method.as_str() {
             "qmp" => "QMP-HER".to_string(),
@@ -426,7 +431,7 @@ pub fn plot_runs(runs: &[PathBuf], out: &Path, title: &str) -> Result<()> {
         // Runs with the HER paper's exploration aid, runs named for the AMX
         // bf16 switch (docs/qmp.md) and runs with the current primitive
         // chain are their own series.
-        if name.contains("grasped") {
+        if config.is_some_and(|c| c.grasped_starts > 0.0) {
             label += ", grasped starts";
         }
         if name.split('-').any(|p| p == "amx") {
