@@ -394,7 +394,7 @@ fn qmp_cost(task: Task, n: usize, steps: usize, dir: &std::path::Path, random_ep
         serde_json::json!({
             "bench": "qmp", "task": task.name(), "envs": n, "random_eps": (eps as f64 * 1000.0).round() / 1000.0,
             "candidates_per_env": switch.sources.names.len() - 1,
-            "kernel": if qmp_nets::amx::available() { "amx-bf16" } else { "f32" },
+            "kernel": qmp_nets::amx::kernel().map_or("f32", qmp_nets::amx::Kernel::name),
             "sim_us_per_env_step": (sim_us * 10.0).round() / 10.0,
             "switch_us_per_env_step": (qmp_us * 10.0).round() / 10.0,
             "switch_over_sim": (qmp_us / sim_us * 1000.0).round() / 1000.0,

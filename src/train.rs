@@ -256,15 +256,18 @@ pub fn git_commit() -> Option<String> {
     Some(commit)
 }
 
-/// Appends this invocation to DIR/commands.txt (commit and command line), so
-/// that a run's provenance travels with it.
+/// Appends this invocation to DIR/commands.txt (commit, command line, and
+/// the kernel the behaviour policy's switch runs on: `switch=f32`,
+/// `switch=amx-bf16` or `switch=amx-int8`), so that a run's provenance
+/// travels with it.
 pub fn record_command(dir: &Path) -> Result<()> {
     use std::io::Write;
     let path = dir.join("commands.txt");
     let line = format!(
-        "{}\t{}\n",
+        "{}\t{}\tswitch={}\n",
         git_commit().unwrap_or_else(|| "unknown-commit".into()),
-        std::env::args().collect::<Vec<_>>().join(" ")
+        std::env::args().collect::<Vec<_>>().join(" "),
+        qmp_nets::amx::kernel().map_or("f32", qmp_nets::amx::Kernel::name)
     );
     std::fs::OpenOptions::new()
         .create(true)

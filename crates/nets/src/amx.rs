@@ -1,17 +1,22 @@
-//! bf16 inference on Intel AMX tiles, for the behaviour policy's many small
-//! forward passes (primitive candidates and their critic scores).
+//! Low-precision inference on Intel AMX tiles, for the behaviour policy's
+//! many small forward passes (primitive candidates and their critic scores).
 //!
-//! What it is: an MLP forward pass whose matrix products run on AMX
-//! (`TDPBF16PS`: bf16 inputs, f32 accumulation) with the weights packed once
-//! per set of weights and cached; bias, ReLU and tanh stay in f32. Results
-//! differ from the f32 pass by bf16 rounding of the inputs of each layer
-//! (about 3 significant digits), which is harmless for choosing among
+//! What it is: an MLP forward pass whose matrix products run on AMX tiles
+//! with the weights packed once per set of weights and cached. By default
+//! ([`Kernel::Int8`]) the hidden-to-hidden layers, which hold nearly all of
+//! the weights, run in int8 (`TDPBUSD`: inputs as u8 with one scale per row,
+//! weights as s8 with one scale per output column, i32 sums), and the first
+//! and last layers in bf16 (`TDPBF16PS`, f32 sums); [`Kernel::Bf16`] keeps
+//! every layer in bf16. Bias, ReLU and tanh stay in f32. Results differ from
+//! the f32 pass by the rounding of each layer's inputs and weights (a few
+//! parts in a thousand per value), which is harmless for choosing among
 //! candidates but not meant for training or for measuring success.
 //! What it is not: a general GEMM, or used anywhere without AMX: [`forward`]
 //! answers `None` on CPUs (or kernels) without AMX, or when `QMP_AMX=0`, and
 //! the caller keeps its f32 path.
 
 use std::arch::asm;
+use std::arch::x86_64::*;
 use std::sync::{Arc, Mutex, OnceLock};
 
 use candle_core::TensorId;
@@ -20,10 +25,13 @@ use crate::Result;
 use crate::mlp::{Activation, Mlp};
 use crate::tensor::with_f32;
 
-/// Rows and bf16 columns of one A tile; columns of one C tile.
+/// Rows of one A tile; bf16 and int8 values in one 64-byte tile row;
+/// columns of one C tile; bytes of one tile.
 const TILE_ROWS: usize = 16;
-const TILE_K: usize = 32;
+const TILE_K_BF16: usize = 32;
+const TILE_K_INT8: usize = 64;
 const TILE_N: usize = 16;
+const TILE_BYTES: usize = 1024;
 /// How many packed networks stay cached (learner actor and critic, target
 /// actor, a few primitives).
 const CACHE: usize = 16;
@@ -53,7 +61,43 @@ pub fn available() -> bool {
     })
 }
 
-/// A zero-initialised buffer of `u16` or `f32` that starts on a 64-byte
+/// The tile products a pass runs on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Kernel {
+    /// Hidden-to-hidden layers in int8, the first and last layers in bf16
+    /// (the default where the CPU has AMX-INT8).
+    Int8,
+    /// Every layer in bf16 (`QMP_AMX=bf16`; the switch before int8, for
+    /// reproducing runs made with it).
+    Bf16,
+}
+
+impl Kernel {
+    /// The name benches and docs use: `amx-int8` or `amx-bf16`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Kernel::Int8 => "amx-int8",
+            Kernel::Bf16 => "amx-bf16",
+        }
+    }
+}
+
+/// The kernel [`forward`] uses in this process; `None` without AMX (see
+/// [`available`]). `QMP_AMX=bf16` chooses [`Kernel::Bf16`]; otherwise
+/// [`Kernel::Int8`] where the CPU has AMX-INT8.
+pub fn kernel() -> Option<Kernel> {
+    static K: OnceLock<Option<Kernel>> = OnceLock::new();
+    *K.get_or_init(|| {
+        if !available() {
+            return None;
+        }
+        let int8 = std::arch::x86_64::__cpuid_count(7, 0).edx & (1 << 25) != 0;
+        let bf16_only = std::env::var("QMP_AMX").is_ok_and(|v| v == "bf16");
+        Some(if int8 && !bf16_only { Kernel::Int8 } else { Kernel::Bf16 })
+    })
+}
+
+/// A zero-initialised buffer of `u8` or `f32` that starts on a 64-byte
 /// boundary. Tile loads whose rows straddle cache lines run about three
 /// times slower (`cargo run --release -p qmp-nets --example amx_tile_loads`:
 /// 17-21 against 5.5-8 ns per 1 KB tile on this project's Xeon), and the
@@ -70,7 +114,7 @@ struct Line([u8; 64]);
 
 /// Element types for which all-zero bytes are a valid value.
 trait Plain: Copy {}
-impl Plain for u16 {}
+impl Plain for u8 {}
 impl Plain for f32 {}
 
 impl<T: Plain> Aligned<T> {
@@ -113,17 +157,33 @@ impl<T: Plain> std::ops::DerefMut for Aligned<T> {
     }
 }
 
-/// One layer, packed: weights in AMX's pair-interleaved bf16 layout,
-/// `(n block, k block)` tiles of 16 rows x 64 bytes, zero-padded.
+/// One layer, packed: weights in (n block, k block) tiles of 16 rows x 64
+/// bytes, zero-padded, in the layout of the layer's tile product.
 struct PackedLayer {
-    /// Padded input width (multiple of 32).
+    /// Int8 product (u8 inputs, s8 weights) or bf16 (see [`Kernel`]).
+    int8: bool,
+    /// Padded input width: a multiple of 32 (bf16) or 64 (int8) values, 64
+    /// bytes per tile row either way.
     kp: usize,
-    /// Output width and padded width (multiple of 32 between hidden layers,
-    /// of 16 at the output).
+    /// Output width and padded width (a multiple of 16).
     n: usize,
     np: usize,
-    w: Aligned<u16>,
+    w: Aligned<u8>,
+    /// Int8: each output column's weight scale (`np` of them), else empty.
+    scale: Vec<f32>,
     b: Vec<f32>,
+}
+
+impl PackedLayer {
+    /// Input values per tile row.
+    fn tile_k(&self) -> usize {
+        if self.int8 { TILE_K_INT8 } else { TILE_K_BF16 }
+    }
+
+    /// Bytes per input value.
+    fn input_bytes(&self) -> usize {
+        if self.int8 { 1 } else { 2 }
+    }
 }
 
 /// A network packed for [`forward`].
@@ -133,65 +193,54 @@ struct Packed {
     out: Activation,
 }
 
-/// `x` rounded to the nearest bf16 (ties to even).
-fn bf16(x: f32) -> u16 {
-    let u = x.to_bits();
-    if x.is_nan() {
-        return (u >> 16) as u16 | 0x40;
-    }
-    // Finite and infinite values: no overflow, since the largest finite
-    // magnitude rounds up to infinity at most.
-    ((u + 0x7fff + ((u >> 16) & 1)) >> 16) as u16
-}
-
 fn round_up(x: usize, m: usize) -> usize {
     x.div_ceil(m) * m
 }
 
-fn pack(mlp: &Mlp) -> Result<Packed> {
+fn pack(mlp: &Mlp, kernel: Kernel) -> Result<Packed> {
     let last = mlp.layers.len() - 1;
     let mut layers = Vec::with_capacity(mlp.layers.len());
     let mut prev_n = mlp.input_dim();
     for (i, l) in mlp.layers.iter().enumerate() {
         let (k, n) = (l.w.dims()[0], l.w.dims()[1]);
         // The kernel reads each layer's input with the previous layer's
-        // padded width: a network whose widths do not chain is refused here.
+        // output width: a network whose widths do not chain is refused here.
         if k != prev_n || l.b.elem_count() != n {
             let msg = format!("layer {i}: weights {k}x{n}, bias {}, input {prev_n}", l.b.elem_count());
             return Err(candle_core::Error::Msg(msg).into());
         }
         prev_n = n;
-        let kp = round_up(k, TILE_K);
-        let np = round_up(n, if i == last { TILE_N } else { TILE_K });
-        let (kb, nb) = (kp / TILE_K, np / TILE_N);
-        let mut w = Aligned::<u16>::zeroed(kp * np);
+        // Hidden-to-hidden layers hold nearly all the weights; the first
+        // layer sees raw (normalised) inputs and the last gives the output,
+        // which stay in bf16 for their precision.
+        let int8 = kernel == Kernel::Int8 && i > 0 && i < last;
+        let tile_k = if int8 { TILE_K_INT8 } else { TILE_K_BF16 };
+        let kp = round_up(k, tile_k);
+        let np = round_up(n, TILE_N);
+        let kb = kp / tile_k;
+        let mut w = Aligned::<u8>::zeroed(np / TILE_N * kb * TILE_BYTES);
         // In the order of the packed tiles, so that the writes run
         // sequentially and each read takes 16 adjacent weights of one row
         // (the learner's weights change every episode: this runs often).
-        with_f32(&l.w, |src| {
-            for (t, tile) in w.chunks_exact_mut(TILE_ROWS * TILE_K).enumerate() {
-                let (nblock, kblock) = (t / kb, t % kb);
-                let c0 = nblock * TILE_N;
-                let cols = n.saturating_sub(c0).min(TILE_N);
-                if cols == 0 {
-                    // Padding columns only: they stay zero.
-                    continue;
-                }
-                let row = |r: usize| (r < k).then(|| &src[r * n + c0..r * n + c0 + cols]);
-                for (pair, dst) in tile.chunks_exact_mut(TILE_K).enumerate() {
-                    let r = kblock * TILE_K + pair * 2;
-                    if let Some(even) = row(r) {
-                        // SAFETY: `available` checked AVX-512 F, BW and BF16;
-                        // `even` and `odd` hold `cols` <= 16 weights, `dst` 32.
-                        unsafe { pair_row(even, row(r + 1), dst.try_into().expect("32 per tile row")) };
-                    }
-                }
+        let scale = with_f32(&l.w, |src| {
+            if int8 {
+                pack_int8(src, k, n, kb, &mut w)
+            } else {
+                pack_bf16(src, k, n, kb, &mut w);
+                Vec::new()
             }
         })?;
-        debug_assert_eq!(w.len(), nb * kb * TILE_ROWS * TILE_K);
         let mut b = with_f32(&l.b, <[f32]>::to_vec)?;
         b.resize(np, 0.0);
-        layers.push(PackedLayer { kp, n, np, w, b });
+        layers.push(PackedLayer {
+            int8,
+            kp,
+            n,
+            np,
+            w,
+            scale,
+            b,
+        });
     }
     Ok(Packed {
         input: mlp.input_dim(),
@@ -200,16 +249,51 @@ fn pack(mlp: &Mlp) -> Result<Packed> {
     })
 }
 
-/// One row of a weight tile: `dst[2c] = bf16(even[c])`, `dst[2c + 1] =
-/// bf16(odd[c])` (zero where `odd` is `None` or past the weights), with the
-/// CPU's conversion (round to nearest even, denormals to zero).
+/// Where tile `t` of a layer (`kb` tiles per column block, `n` outputs,
+/// `tile_k` inputs per tile) lies: its first column, its number of real
+/// columns, and its first input row.
+fn tile_block(t: usize, kb: usize, n: usize, tile_k: usize) -> (usize, usize, usize) {
+    let (nblock, kblock) = (t / kb, t % kb);
+    let c0 = nblock * TILE_N;
+    (c0, n.saturating_sub(c0).min(TILE_N), kblock * tile_k)
+}
+
+/// `src` (k x n, row-major) as bf16 tiles: row `r` of a tile holds input
+/// rows `2r` and `2r + 1` of its block, pair-interleaved (`TDPBF16PS`).
+fn pack_bf16(src: &[f32], k: usize, n: usize, kb: usize, w: &mut [u8]) {
+    let row = |r: usize, c0: usize, cols: usize| (r < k).then(|| &src[r * n + c0..r * n + c0 + cols]);
+    for (t, tile) in w.chunks_exact_mut(TILE_BYTES).enumerate() {
+        let (c0, cols, r0) = tile_block(t, kb, n, TILE_K_BF16);
+        if cols == 0 {
+            // Padding columns only: they stay zero.
+            continue;
+        }
+        for (pair, dst) in tile.chunks_exact_mut(64).enumerate() {
+            let r = r0 + pair * 2;
+            if let Some(even) = row(r, c0, cols) {
+                // SAFETY: `available` checked AVX-512 F, BW and BF16;
+                // `even` and `odd` hold `cols` <= 16 weights, `dst` 64 bytes.
+                unsafe {
+                    pair_row(
+                        even,
+                        row(r + 1, c0, cols),
+                        dst.try_into().expect("64 bytes per tile row"),
+                    )
+                };
+            }
+        }
+    }
+}
+
+/// One row of a bf16 weight tile: bf16 pairs `(even[c], odd[c])` (zero
+/// where `odd` is `None` or past the weights), with the CPU's conversion
+/// (round to nearest even, denormals to zero).
 ///
 /// # Safety
 /// AVX-512 F, BW and BF16 must be [`available`]; `even` (and `odd`) hold at
 /// most 16 weights.
 #[target_feature(enable = "avx512f,avx512bw,avx512bf16")]
-unsafe fn pair_row(even: &[f32], odd: Option<&[f32]>, dst: &mut [u16; 32]) {
-    use std::arch::x86_64::*;
+unsafe fn pair_row(even: &[f32], odd: Option<&[f32]>, dst: &mut [u8; 64]) {
     debug_assert!(even.len() <= 16 && odd.is_none_or(|o| o.len() == even.len()));
     let mask = (1u32 << even.len()).wrapping_sub(1) as __mmask16;
     // SAFETY: masked loads read only the first `even.len()` elements; the
@@ -227,17 +311,130 @@ unsafe fn pair_row(even: &[f32], odd: Option<&[f32]>, dst: &mut [u16; 32]) {
     }
 }
 
+/// `src` (k x n, row-major) as s8 tiles: row `r` of a tile holds, for each
+/// of its 16 columns, input rows `4r` to `4r + 3` of its block (`TDPBUSD`).
+/// Each column is scaled to its largest magnitude (127); the scales are
+/// returned, NaN for a column with a non-finite weight so that its outputs
+/// are not finite, as in f32.
+fn pack_int8(src: &[f32], k: usize, n: usize, kb: usize, w: &mut [u8]) -> Vec<f32> {
+    let np = round_up(n, TILE_N);
+    let (mut max, mut bad) = (vec![0.0f32; np], vec![0.0f32; np]);
+    // SAFETY: AVX-512 F is available (`available`); the slices are as documented.
+    unsafe { column_max(src, n, &mut max, &mut bad) };
+    // A column with a non-finite weight has a NaN in `bad`.
+    let scale: Vec<f32> = max
+        .iter()
+        .zip(&bad)
+        .map(|(&m, &b)| if b == 0.0 { m / 127.0 } else { f32::NAN })
+        .collect();
+    let inv: Vec<f32> = max
+        .iter()
+        .zip(&bad)
+        .map(|(&m, &b)| if b == 0.0 && m > 0.0 { 127.0 / m } else { 0.0 })
+        .collect();
+    let row = |r: usize, c0: usize, cols: usize| (r < k).then(|| &src[r * n + c0..r * n + c0 + cols]);
+    for (t, tile) in w.chunks_exact_mut(TILE_BYTES).enumerate() {
+        let (c0, cols, r0) = tile_block(t, kb, n, TILE_K_INT8);
+        if cols == 0 {
+            continue;
+        }
+        for (quad, dst) in tile.chunks_exact_mut(64).enumerate() {
+            let r = r0 + quad * 4;
+            if r < k {
+                let rows = [
+                    row(r, c0, cols),
+                    row(r + 1, c0, cols),
+                    row(r + 2, c0, cols),
+                    row(r + 3, c0, cols),
+                ];
+                // SAFETY: AVX-512 F is available; each row holds `cols` <= 16
+                // weights, `inv` 16 from `c0` (it has `np`), `dst` 64 bytes.
+                unsafe {
+                    quad_row(
+                        rows,
+                        &inv[c0..c0 + TILE_N],
+                        dst.try_into().expect("64 bytes per tile row"),
+                    )
+                };
+            }
+        }
+    }
+    scale
+}
+
+/// For each column `c` of `src` (rows of `n`): `max[c]` = the largest
+/// magnitude, and `bad[c]` NaN where a weight is not finite, else 0.
+///
+/// # Safety
+/// AVX-512 F must be available; `max` and `bad` hold `n` rounded up to 16.
+#[target_feature(enable = "avx512f")]
+unsafe fn column_max(src: &[f32], n: usize, max: &mut [f32], bad: &mut [f32]) {
+    debug_assert!(max.len() == round_up(n, 16) && bad.len() == max.len());
+    // SAFETY: masked loads read the `n` weights of each row; the stores
+    // write 16 lanes inside `max` and `bad`.
+    unsafe {
+        let zero = _mm512_setzero_ps();
+        for c0 in (0..n).step_by(16) {
+            let mask = (1u32 << (n - c0).min(16)).wrapping_sub(1) as __mmask16;
+            let (mut m, mut b) = (zero, zero);
+            for row in src.chunks_exact(n) {
+                let w = _mm512_maskz_loadu_ps(mask, row.as_ptr().add(c0));
+                // `max` answers its second operand where the first is NaN,
+                // which `b` catches: 0 * w is NaN where w is not finite.
+                m = _mm512_max_ps(_mm512_abs_ps(w), m);
+                b = _mm512_add_ps(b, _mm512_mul_ps(w, zero));
+            }
+            _mm512_storeu_ps(max.as_mut_ptr().add(c0), m);
+            _mm512_storeu_ps(bad.as_mut_ptr().add(c0), b);
+        }
+    }
+}
+
+/// One row of an s8 weight tile: for column `c`, bytes `4c..4c + 4` are
+/// `round(rows[j][c] * inv[c])` for `j = 0..4` (zero for `None` rows).
+///
+/// # Safety
+/// AVX-512 F must be [`available`]; the rows hold at most 16 weights, all as
+/// many, and `inv` 16.
+#[target_feature(enable = "avx512f")]
+unsafe fn quad_row(rows: [Option<&[f32]>; 4], inv: &[f32], dst: &mut [u8; 64]) {
+    let cols = rows[0].map_or(0, <[f32]>::len);
+    debug_assert!(cols <= 16 && inv.len() == 16);
+    let mask = (1u32 << cols).wrapping_sub(1) as __mmask16;
+    // SAFETY: masked loads read only the first `cols` weights of each row;
+    // `inv` holds 16; the store writes 64 bytes into `dst`.
+    unsafe {
+        let inv = _mm512_loadu_ps(inv.as_ptr());
+        let byte = _mm512_set1_epi32(0xff);
+        let mut out = _mm512_setzero_si512();
+        for (j, r) in rows.iter().enumerate() {
+            if let Some(r) = r {
+                // |w * inv| <= 127: the default rounding (to nearest even) fits a byte.
+                let q = _mm512_cvtps_epi32(_mm512_mul_ps(_mm512_maskz_loadu_ps(mask, r.as_ptr()), inv));
+                let q = _mm512_sllv_epi32(_mm512_and_si512(q, byte), _mm512_set1_epi32(8 * j as i32));
+                out = _mm512_or_si512(out, q);
+            }
+        }
+        _mm512_storeu_si512(dst.as_mut_ptr().cast(), out);
+    }
+}
+
 /// The packed form of `mlp`, from the cache when its weights are the same
 /// tensors as when it was packed (candle tensors are immutable: new weights
 /// are new tensors with new ids).
-fn packed(mlp: &Mlp) -> Result<Arc<Packed>> {
-    type Cache = Mutex<Vec<(Vec<TensorId>, Arc<Packed>)>>;
+fn packed(mlp: &Mlp, kernel: Kernel) -> Result<Arc<Packed>> {
+    type Cache = Mutex<Vec<((Kernel, Vec<TensorId>), Arc<Packed>)>>;
     static CACHED: OnceLock<Cache> = OnceLock::new();
-    let key: Vec<TensorId> = mlp.layers.iter().flat_map(|l| [l.w.id(), l.b.id()]).collect();
+    let ids = || mlp.layers.iter().flat_map(|l| [l.w.id(), l.b.id()]);
     let cache = CACHED.get_or_init(|| Mutex::new(Vec::new()));
     {
         let mut c = cache.lock().expect("cache lock");
-        if let Some(i) = c.iter().position(|(k, _)| *k == key) {
+        // Compared without building the key: a hit (every call but one per
+        // set of weights) allocates nothing.
+        if let Some(i) = c
+            .iter()
+            .position(|((k, key), _)| *k == kernel && key.iter().copied().eq(ids()))
+        {
             // Most recently used last.
             let hit = c.remove(i);
             let p = hit.1.clone();
@@ -246,56 +443,76 @@ fn packed(mlp: &Mlp) -> Result<Arc<Packed>> {
         }
     }
     // Packed outside the lock: other threads' networks need not wait.
-    let p = Arc::new(pack(mlp)?);
+    let p = Arc::new(pack(mlp, kernel)?);
     let mut c = cache.lock().expect("cache lock");
     if c.len() == CACHE {
         c.remove(0);
     }
-    c.push((key, p.clone()));
+    c.push(((kernel, ids().collect()), p.clone()));
     Ok(p)
 }
 
 /// The output of `mlp` for `rows` rows of `x` (row-major, `mlp`'s input
-/// width), computed on AMX in bf16; `None` without AMX (see [`available`]).
+/// width), computed on AMX with [`kernel`]; `None` without AMX (see [`available`]).
 pub fn forward(mlp: &Mlp, x: &[f32], rows: usize) -> Result<Option<Vec<f32>>> {
-    if !available() || rows == 0 {
-        return Ok(None);
+    match kernel() {
+        Some(k) if rows > 0 => forward_with(k, mlp, x, rows).map(Some),
+        _ => Ok(None),
     }
-    let p = packed(mlp)?;
+}
+
+/// [`forward`] with a given kernel; AMX must be [`available`].
+fn forward_with(kernel: Kernel, mlp: &Mlp, x: &[f32], rows: usize) -> Result<Vec<f32>> {
+    assert!(available(), "AMX passes need AMX");
+    let p = packed(mlp, kernel)?;
     if x.len() != rows * p.input {
         let msg = format!("{} inputs for {rows} rows of {}", x.len(), p.input);
         return Err(candle_core::Error::Msg(msg).into());
     }
     // SAFETY: `available` checked AMX and AVX-512 (F, BW, BF16).
-    Ok(Some(unsafe { run(&p, x, rows) }))
+    Ok(unsafe { run(&p, x, rows) })
+}
+
+/// Per-thread scratch, reused across calls so that a pass allocates only
+/// its result.
+#[derive(Default)]
+struct Scratch {
+    /// This layer's and the next layer's inputs (bf16 or u8 rows).
+    a: Aligned<u8>,
+    next: Aligned<u8>,
+    /// A product's sums (f32, or i32 after an int8 product).
+    c: Aligned<f32>,
+    /// One row of a layer's output, in f32.
+    h: Vec<f32>,
+    /// Per-row scales of this layer's and the next layer's u8 inputs.
+    scales: Vec<f32>,
+    next_scales: Vec<f32>,
 }
 
 thread_local! {
-    /// Per-thread scratch: layer inputs (bf16) and outputs (f32), reused
-    /// across calls so that a pass allocates only its result.
-    static SCRATCH: std::cell::RefCell<(Aligned<u16>, Aligned<u16>, Aligned<f32>)> = Default::default();
+    static SCRATCH: std::cell::RefCell<Scratch> = Default::default();
 }
 
-/// The pass itself, compiled for AVX-512 so that the bias, ReLU and bf16
-/// conversion between the tile products run 16 lanes wide.
+/// The pass itself, compiled for AVX-512 so that the bias, ReLU and
+/// conversions between the tile products run 16 lanes wide.
 ///
 /// # Safety
-/// AMX and AVX-512 F and BW must be [`available`]; `x` holds `rows` rows of `p.input`.
-#[target_feature(enable = "avx512f,avx512bw")]
+/// AMX and AVX-512 F, BW and BF16 must be [`available`]; `x` holds `rows`
+/// rows of `p.input`.
+#[target_feature(enable = "avx512f,avx512bw,avx512bf16")]
 unsafe fn run(p: &Packed, x: &[f32], rows: usize) -> Vec<f32> {
-    SCRATCH.with_borrow_mut(|(a, next, c)| {
+    SCRATCH.with_borrow_mut(|s| {
         // Whole row tiles; padding rows are computed and dropped.
         let mp = round_up(rows, TILE_ROWS);
-        let kp0 = p.layers[0].kp;
-        // The first input is zeroed: its padding columns meet zero weights,
-        // and must not hold infinities that would make NaNs of them.
-        a.ensure(mp * kp0);
-        a[..mp * kp0].fill(0);
-        for (dst, src) in a.chunks_exact_mut(kp0).zip(x.chunks_exact(p.input)) {
-            for (d, &s) in dst.iter_mut().zip(src) {
-                *d = bf16(s);
-            }
+        let l0 = &p.layers[0];
+        let row_bytes = l0.kp * l0.input_bytes();
+        s.a.ensure(mp * row_bytes);
+        for (dst, src) in s.a.chunks_exact_mut(row_bytes).zip(x.chunks_exact(p.input)) {
+            // SAFETY: AVX-512 F and BF16 are available; `dst` holds `kp` bf16.
+            unsafe { encode_bf16(src, dst) };
         }
+        s.scales.resize(rows, 1.0);
+        s.next_scales.resize(rows, 1.0);
         let last = p.layers.len() - 1;
         // One tile configuration for the whole pass (loading one costs about
         // 200 cycles, as much as a dozen tile products).
@@ -307,25 +524,42 @@ unsafe fn run(p: &Packed, x: &[f32], rows: usize) -> Vec<f32> {
             // what earlier passes left there. They feed only padding rows of
             // the products (rows do not mix), which are dropped, or, within
             // one row tile, are not read at all.
-            c.ensure(mp * l.np);
-            // SAFETY: `a` holds mp x kp bf16, `l.w` (np / 16) x (kp / 32)
-            // tiles, `c` at least mp x np f32: the sizes the kernel touches.
-            unsafe { matmul(a, l, c, mp) };
-            if i < last {
-                next.ensure(mp * l.np);
-                for (dst, src) in next.chunks_exact_mut(l.np).zip(c[..rows * l.np].chunks_exact(l.np)) {
-                    for ((d, &s), &b) in dst.iter_mut().zip(src).zip(&l.b) {
-                        *d = bf16((s + b).max(0.0));
-                    }
+            s.c.ensure(mp * l.np);
+            // SAFETY: `a` holds mp rows of kp inputs, `l.w` (np / 16) x
+            // (kp / tile_k) tiles, `c` at least mp x np sums: the sizes the
+            // kernel touches; the configuration is loaded.
+            unsafe {
+                let (a, c) = (s.a.as_ptr(), s.c.as_mut_ptr());
+                if l.int8 {
+                    matmul_int8(a, l, c, mp);
+                } else {
+                    matmul_bf16(a, l, c, mp);
                 }
-                std::mem::swap(a, next);
             }
+            if i == last {
+                break;
+            }
+            let nl = &p.layers[i + 1];
+            let row_bytes = nl.kp * nl.input_bytes();
+            s.next.ensure(mp * row_bytes);
+            s.h.resize(l.np, 0.0);
+            for r in 0..rows {
+                let sums = &s.c[r * l.np..(r + 1) * l.np];
+                let dst = &mut s.next[r * row_bytes..(r + 1) * row_bytes];
+                // SAFETY: AVX-512 F, BW and BF16 are available; `sums` and
+                // `h` hold `np` values, `dst` the next layer's `kp` inputs,
+                // at least `np` (`kp` is `n` rounded up to 32 or 64).
+                s.next_scales[r] = unsafe { between(sums, l, s.scales[r], &mut s.h, nl.int8, dst) };
+            }
+            std::mem::swap(&mut s.a, &mut s.next);
+            std::mem::swap(&mut s.scales, &mut s.next_scales);
         }
         // SAFETY: AMX is available; no tile is used after this.
         unsafe { asm!("tilerelease", options(nostack, nomem)) };
         let l = &p.layers[last];
+        debug_assert!(!l.int8, "the last layer's sums are f32");
         let mut out = Vec::with_capacity(rows * l.n);
-        for row in c.chunks_exact(l.np).take(rows) {
+        for row in s.c.chunks_exact(l.np).take(rows) {
             out.extend(row[..l.n].iter().zip(&l.b).map(|(&s, &b)| match p.out {
                 Activation::Linear => s + b,
                 Activation::Tanh => (s + b).tanh(),
@@ -333,6 +567,100 @@ unsafe fn run(p: &Packed, x: &[f32], rows: usize) -> Vec<f32> {
         }
         out
     })
+}
+
+/// One row from a layer's sums to the next layer's input: `h = relu(sums
+/// + b)` after a bf16 product, `relu(sums * row_scale * column scale + b)`
+/// after an int8 one (whose sums are i32), then `h` as bf16, or as u8
+/// scaled to its largest value (255), zero past `np`. Returns the u8 scale
+/// (1 for bf16): NaN where `h` is not finite, so that the next layer's
+/// sums are not finite either. A NaN sum gives 0, as `f32::max` does.
+///
+/// # Safety
+/// AVX-512 F, BW and BF16 must be available; `sums` and `h` hold `l.np`
+/// values, `dst` a multiple of 64 bytes and at least `np` inputs.
+#[target_feature(enable = "avx512f,avx512bw,avx512bf16")]
+unsafe fn between(sums: &[f32], l: &PackedLayer, row_scale: f32, h: &mut [f32], u8_out: bool, dst: &mut [u8]) -> f32 {
+    let np = l.np;
+    let width = if u8_out { 1 } else { 2 };
+    debug_assert!(sums.len() == np && h.len() == np && dst.len() >= np * width && dst.len().is_multiple_of(64));
+    // SAFETY: every access is 16 lanes inside `np` (a multiple of 16) of
+    // `sums`, `h`, `l.b` and `l.scale`, or inside `dst` as asserted.
+    unsafe {
+        let zero = _mm512_setzero_ps();
+        let rs = _mm512_set1_ps(row_scale);
+        let mut decode = |j: usize| {
+            let b = _mm512_loadu_ps(l.b.as_ptr().add(j));
+            let v = if l.int8 {
+                let sum = _mm512_cvtepi32_ps(_mm512_loadu_si512(sums.as_ptr().add(j).cast()));
+                _mm512_fmadd_ps(sum, _mm512_mul_ps(rs, _mm512_loadu_ps(l.scale.as_ptr().add(j))), b)
+            } else {
+                _mm512_add_ps(_mm512_loadu_ps(sums.as_ptr().add(j)), b)
+            };
+            // `max(v, 0)` answers its second operand where `v` is NaN.
+            let v = _mm512_max_ps(v, zero);
+            _mm512_storeu_ps(h.as_mut_ptr().add(j), v);
+            v
+        };
+        // Four running maxima, so that the chain of maxima does not set the pace.
+        let mut m = [zero; 4];
+        let mut j = 0;
+        while j + 64 <= np {
+            for (q, m) in m.iter_mut().enumerate() {
+                *m = _mm512_max_ps(*m, decode(j + 16 * q));
+            }
+            j += 64;
+        }
+        while j < np {
+            m[0] = _mm512_max_ps(m[0], decode(j));
+            j += 16;
+        }
+        let (m0, m1) = (_mm512_max_ps(m[0], m[1]), _mm512_max_ps(m[2], m[3]));
+        let d = dst.as_mut_ptr();
+        if !u8_out {
+            for j in (0..np).step_by(16) {
+                let b: __m256i = std::mem::transmute(_mm512_cvtneps_pbh(_mm512_loadu_ps(h.as_ptr().add(j))));
+                _mm256_storeu_si256(d.add(2 * j).cast(), b);
+            }
+            dst[2 * np..].fill(0);
+            return 1.0;
+        }
+        // `h` holds no NaN (see above): it is finite unless its maximum is infinite.
+        let max = _mm512_reduce_max_ps(_mm512_max_ps(m0, m1));
+        if !max.is_finite() {
+            dst.fill(0);
+            return f32::NAN;
+        }
+        let inv = _mm512_set1_ps(if max > 0.0 { 255.0 / max } else { 0.0 });
+        for j in (0..np).step_by(16) {
+            // 0 <= h * inv <= 255 (to rounding): unsigned saturation is exact.
+            let q = _mm512_cvtps_epi32(_mm512_mul_ps(_mm512_loadu_ps(h.as_ptr().add(j)), inv));
+            _mm_storeu_si128(d.add(j).cast(), _mm512_cvtusepi32_epi8(q));
+        }
+        dst[np..].fill(0);
+        max / 255.0
+    }
+}
+
+/// `src` as one row of bf16 inputs (`dst`: 2 bytes each), zero past `src`.
+///
+/// # Safety
+/// AVX-512 F and BF16 must be available; `dst` holds a multiple of 32 bytes
+/// and at least `2 src.len()`.
+#[target_feature(enable = "avx512f,avx512bf16")]
+unsafe fn encode_bf16(src: &[f32], dst: &mut [u8]) {
+    debug_assert!(dst.len().is_multiple_of(32) && dst.len() >= 2 * src.len());
+    // SAFETY: masked loads read inside `src`; each store writes 32 bytes
+    // inside `dst`.
+    unsafe {
+        for (j, d) in dst.chunks_exact_mut(32).enumerate() {
+            let left = src.len().saturating_sub(16 * j).min(16);
+            let mask = (1u32 << left).wrapping_sub(1) as __mmask16;
+            let v = _mm512_maskz_loadu_ps(mask, src.as_ptr().add((16 * j).min(src.len())));
+            let b: __m256i = std::mem::transmute(_mm512_cvtneps_pbh(v));
+            _mm256_storeu_si256(d.as_mut_ptr().cast(), b);
+        }
+    }
 }
 
 /// A tile configuration: palette 1, tiles of 64 bytes per row.
@@ -343,7 +671,7 @@ struct TileConfig([u8; 64]);
 /// tile has 16 rows. Within one (the switch's usual case) the accumulators
 /// `tmm0`-`tmm3` and the input tile `tmm4` take only the real rows: the tile
 /// unit's time and the input loads shrink with them. The weight tiles
-/// `tmm5`-`tmm7` always have 16 rows (32 input columns in pairs).
+/// `tmm5`-`tmm7` always have 16 rows (of bf16 pairs or s8 quads).
 fn tile_config(rows: usize) -> TileConfig {
     let short = rows.clamp(1, TILE_ROWS) as u8;
     let mut c = [0u8; 64];
@@ -377,137 +705,146 @@ unsafe fn zero_accumulators() {
     };
 }
 
-/// `c = a * w` for `a` (mp x kp bf16, row-major), `w` packed, `c` (mp x np
-/// f32, row-major): two row tiles by two column tiles at a time (one where
-/// an odd last one is left), so that each tile loaded serves two products;
-/// a lone row tile takes four column tiles at a time while four are left.
+/// Defines `$name(a, l, c, mp)`: `c = a * w` for `a` (mp rows of `l.kp`
+/// inputs, row-major), `l.w` packed, `c` (mp x np sums, row-major), with
+/// `$dp` as the tile product: two row tiles by two column tiles at a time
+/// (one where an odd last one is left), so that each tile loaded serves two
+/// products; a lone row tile takes four column tiles at a time while four
+/// are left. The bf16 and int8 products differ only in the instruction:
+/// both read 64 bytes per tile row and write 16 four-byte sums per row.
 ///
-/// # Safety
+/// # Safety (of the function)
 /// AMX must be [`available`] and [`tile_config`]`(rows)` loaded, `mp` the
 /// rows rounded up to 16; `a`, `c` of the sizes above. With one row tile only
 /// the real rows of `a` are read and of `c` written; the 2x2 path (which
 /// uses `tmm5` as a second input tile) runs only with two or more.
-#[inline]
-unsafe fn matmul(a: &[u16], l: &PackedLayer, c: &mut [f32], mp: usize) {
-    let (kb, nb, mb) = (l.kp / TILE_K, l.np / TILE_N, mp / TILE_ROWS);
-    debug_assert!(a.len() >= mp * l.kp && c.len() >= mp * l.np && mp.is_multiple_of(TILE_ROWS));
-    let a_stride = l.kp * 2;
-    let c_stride = l.np * 4;
-    let tile_bytes = TILE_ROWS * TILE_K;
-    // SAFETY (whole block): every address below lies inside `a`, `l.w` or
-    // `c` by the size relations above; tiles are only touched in this function.
-    unsafe {
-        let mut m = 0;
-        while m < mb {
-            let two_m = m + 1 < mb;
-            let a0 = a.as_ptr().add(m * TILE_ROWS * l.kp);
-            let a1 = a.as_ptr().add((m + usize::from(two_m)) * TILE_ROWS * l.kp);
-            let mut n = 0;
-            // A single row tile (the switch's usual case: up to 16
-            // candidates) has no second A tile to share B loads with; four
-            // column tiles at a time keep four independent accumulations in
-            // flight instead of two.
-            while !two_m && n + 4 <= nb {
-                let b = l.w.as_ptr().add(n * kb * tile_bytes);
-                let bs = kb * tile_bytes;
-                zero_accumulators();
-                for k in 0..kb {
-                    let (ka, kw) = (k * TILE_K, k * tile_bytes);
-                    asm!(
-                        "tileloadd tmm4, [{a0} + {sa}*1]",
-                        "tileloadd tmm5, [{b0} + {sb}*1]",
-                        "tileloadd tmm6, [{b1} + {sb}*1]",
-                        "tdpbf16ps tmm0, tmm4, tmm5",
-                        "tileloadd tmm7, [{b2} + {sb}*1]",
-                        "tdpbf16ps tmm1, tmm4, tmm6",
-                        "tileloadd tmm5, [{b3} + {sb}*1]",
-                        "tdpbf16ps tmm2, tmm4, tmm7",
-                        "tdpbf16ps tmm3, tmm4, tmm5",
-                        a0 = in(reg) a0.add(ka),
-                        b0 = in(reg) b.add(kw),
-                        b1 = in(reg) b.add(bs + kw),
-                        b2 = in(reg) b.add(2 * bs + kw),
-                        b3 = in(reg) b.add(3 * bs + kw),
-                        sa = in(reg) a_stride,
-                        sb = in(reg) 64usize,
-                        options(nostack, readonly),
-                    );
-                }
-                let c0 = c.as_mut_ptr().add(m * TILE_ROWS * l.np + n * TILE_N);
-                asm!(
-                    "tilestored [{c0} + {s}*1], tmm0",
-                    "tilestored [{c1} + {s}*1], tmm1",
-                    "tilestored [{c2} + {s}*1], tmm2",
-                    "tilestored [{c3} + {s}*1], tmm3",
-                    c0 = in(reg) c0,
-                    c1 = in(reg) c0.add(TILE_N),
-                    c2 = in(reg) c0.add(2 * TILE_N),
-                    c3 = in(reg) c0.add(3 * TILE_N),
-                    s = in(reg) c_stride,
-                    options(nostack),
-                );
-                n += 4;
-            }
-            while n < nb {
-                let two_n = n + 1 < nb;
-                let b0 = l.w.as_ptr().add(n * kb * tile_bytes);
-                let b1 = l.w.as_ptr().add((n + usize::from(two_n)) * kb * tile_bytes);
-                zero_accumulators();
-                for k in 0..kb {
-                    let (ka, kw) = (k * TILE_K, k * tile_bytes);
-                    asm!(
-                        "tileloadd tmm4, [{a0} + {sa}*1]",
-                        "tileloadd tmm6, [{b0} + {sb}*1]",
-                        "tdpbf16ps tmm0, tmm4, tmm6",
-                        a0 = in(reg) a0.add(ka),
-                        b0 = in(reg) b0.add(kw),
-                        sa = in(reg) a_stride,
-                        sb = in(reg) 64usize,
-                        options(nostack, readonly),
-                    );
-                    if two_m {
-                        asm!(
-                            "tileloadd tmm5, [{a1} + {sa}*1]",
-                            "tdpbf16ps tmm2, tmm5, tmm6",
-                            a1 = in(reg) a1.add(ka),
-                            sa = in(reg) a_stride,
-                            options(nostack, readonly),
-                        );
-                    }
-                    if two_n {
-                        asm!(
-                            "tileloadd tmm7, [{b1} + {sb}*1]",
-                            "tdpbf16ps tmm1, tmm4, tmm7",
-                            b1 = in(reg) b1.add(kw),
-                            sb = in(reg) 64usize,
-                            options(nostack, readonly),
-                        );
-                        if two_m {
-                            asm!("tdpbf16ps tmm3, tmm5, tmm7", options(nostack, nomem));
+macro_rules! tile_matmul {
+    ($name:ident, $dp:literal) => {
+        #[inline]
+        unsafe fn $name(a: *const u8, l: &PackedLayer, c: *mut f32, mp: usize) {
+            let (kb, nb, mb) = (l.kp / l.tile_k(), l.np / TILE_N, mp / TILE_ROWS);
+            debug_assert!(mp.is_multiple_of(TILE_ROWS) && l.w.len() == nb * kb * TILE_BYTES);
+            let a_stride = l.kp * l.input_bytes();
+            let c_stride = l.np * 4;
+            // SAFETY (whole block): every address below lies inside `a`, `l.w` or
+            // `c` by the size relations above; tiles are only touched in this function.
+            unsafe {
+                let mut m = 0;
+                while m < mb {
+                    let two_m = m + 1 < mb;
+                    let a0 = a.add(m * TILE_ROWS * a_stride);
+                    let a1 = a.add((m + usize::from(two_m)) * TILE_ROWS * a_stride);
+                    let mut n = 0;
+                    // A single row tile (the switch's usual case: up to 16
+                    // candidates) has no second A tile to share B loads with; four
+                    // column tiles at a time keep four independent accumulations in
+                    // flight instead of two.
+                    while !two_m && n + 4 <= nb {
+                        let b = l.w.as_ptr().add(n * kb * TILE_BYTES);
+                        let bs = kb * TILE_BYTES;
+                        zero_accumulators();
+                        for k in 0..kb {
+                            let (ka, kw) = (k * 64, k * TILE_BYTES);
+                            asm!(
+                                "tileloadd tmm4, [{a0} + {sa}*1]",
+                                "tileloadd tmm5, [{b0} + {sb}*1]",
+                                "tileloadd tmm6, [{b1} + {sb}*1]",
+                                concat!($dp, " tmm0, tmm4, tmm5"),
+                                "tileloadd tmm7, [{b2} + {sb}*1]",
+                                concat!($dp, " tmm1, tmm4, tmm6"),
+                                "tileloadd tmm5, [{b3} + {sb}*1]",
+                                concat!($dp, " tmm2, tmm4, tmm7"),
+                                concat!($dp, " tmm3, tmm4, tmm5"),
+                                a0 = in(reg) a0.add(ka),
+                                b0 = in(reg) b.add(kw),
+                                b1 = in(reg) b.add(bs + kw),
+                                b2 = in(reg) b.add(2 * bs + kw),
+                                b3 = in(reg) b.add(3 * bs + kw),
+                                sa = in(reg) a_stride,
+                                sb = in(reg) 64usize,
+                                options(nostack, readonly),
+                            );
                         }
+                        let c0 = c.add(m * TILE_ROWS * l.np + n * TILE_N);
+                        asm!(
+                            "tilestored [{c0} + {s}*1], tmm0",
+                            "tilestored [{c1} + {s}*1], tmm1",
+                            "tilestored [{c2} + {s}*1], tmm2",
+                            "tilestored [{c3} + {s}*1], tmm3",
+                            c0 = in(reg) c0,
+                            c1 = in(reg) c0.add(TILE_N),
+                            c2 = in(reg) c0.add(2 * TILE_N),
+                            c3 = in(reg) c0.add(3 * TILE_N),
+                            s = in(reg) c_stride,
+                            options(nostack),
+                        );
+                        n += 4;
                     }
-                }
-                let c0 = c.as_mut_ptr().add(m * TILE_ROWS * l.np + n * TILE_N);
-                let c1 = c.as_mut_ptr().add((m + 1) * TILE_ROWS * l.np + n * TILE_N);
-                let s = c_stride;
-                asm!("tilestored [{c0} + {s}*1], tmm0", c0 = in(reg) c0, s = in(reg) s, options(nostack));
-                if two_n {
-                    let c0 = c0.add(TILE_N);
-                    asm!("tilestored [{c0} + {s}*1], tmm1", c0 = in(reg) c0, s = in(reg) s, options(nostack));
-                }
-                if two_m {
-                    asm!("tilestored [{c1} + {s}*1], tmm2", c1 = in(reg) c1, s = in(reg) s, options(nostack));
-                    if two_n {
-                        let c1 = c1.add(TILE_N);
-                        asm!("tilestored [{c1} + {s}*1], tmm3", c1 = in(reg) c1, s = in(reg) s, options(nostack));
+                    while n < nb {
+                        let two_n = n + 1 < nb;
+                        let b0 = l.w.as_ptr().add(n * kb * TILE_BYTES);
+                        let b1 = l.w.as_ptr().add((n + usize::from(two_n)) * kb * TILE_BYTES);
+                        zero_accumulators();
+                        for k in 0..kb {
+                            let (ka, kw) = (k * 64, k * TILE_BYTES);
+                            asm!(
+                                "tileloadd tmm4, [{a0} + {sa}*1]",
+                                "tileloadd tmm6, [{b0} + {sb}*1]",
+                                concat!($dp, " tmm0, tmm4, tmm6"),
+                                a0 = in(reg) a0.add(ka),
+                                b0 = in(reg) b0.add(kw),
+                                sa = in(reg) a_stride,
+                                sb = in(reg) 64usize,
+                                options(nostack, readonly),
+                            );
+                            if two_m {
+                                asm!(
+                                    "tileloadd tmm5, [{a1} + {sa}*1]",
+                                    concat!($dp, " tmm2, tmm5, tmm6"),
+                                    a1 = in(reg) a1.add(ka),
+                                    sa = in(reg) a_stride,
+                                    options(nostack, readonly),
+                                );
+                            }
+                            if two_n {
+                                asm!(
+                                    "tileloadd tmm7, [{b1} + {sb}*1]",
+                                    concat!($dp, " tmm1, tmm4, tmm7"),
+                                    b1 = in(reg) b1.add(kw),
+                                    sb = in(reg) 64usize,
+                                    options(nostack, readonly),
+                                );
+                                if two_m {
+                                    asm!(concat!($dp, " tmm3, tmm5, tmm7"), options(nostack, nomem));
+                                }
+                            }
+                        }
+                        let c0 = c.add(m * TILE_ROWS * l.np + n * TILE_N);
+                        let c1 = c.add((m + 1) * TILE_ROWS * l.np + n * TILE_N);
+                        let s = c_stride;
+                        asm!("tilestored [{c0} + {s}*1], tmm0", c0 = in(reg) c0, s = in(reg) s, options(nostack));
+                        if two_n {
+                            let c0 = c0.add(TILE_N);
+                            asm!("tilestored [{c0} + {s}*1], tmm1", c0 = in(reg) c0, s = in(reg) s, options(nostack));
+                        }
+                        if two_m {
+                            asm!("tilestored [{c1} + {s}*1], tmm2", c1 = in(reg) c1, s = in(reg) s, options(nostack));
+                            if two_n {
+                                let c1 = c1.add(TILE_N);
+                                asm!("tilestored [{c1} + {s}*1], tmm3", c1 = in(reg) c1, s = in(reg) s, options(nostack));
+                            }
+                        }
+                        n += if two_n { 2 } else { 1 };
                     }
+                    m += if two_m { 2 } else { 1 };
                 }
-                n += if two_n { 2 } else { 1 };
             }
-            m += if two_m { 2 } else { 1 };
         }
-    }
+    };
 }
+
+tile_matmul!(matmul_bf16, "tdpbf16ps");
+tile_matmul!(matmul_int8, "tdpbusd");
 
 #[cfg(test)]
 mod tests {
@@ -517,69 +854,174 @@ mod tests {
     use super::*;
     use crate::tensor::from_vec;
 
+    /// The kernels this CPU can run.
+    fn kernels() -> Vec<Kernel> {
+        let mut k = vec![Kernel::Bf16];
+        if kernel() == Some(Kernel::Int8) || std::arch::x86_64::__cpuid_count(7, 0).edx & (1 << 25) != 0 {
+            k.push(Kernel::Int8);
+        }
+        k
+    }
+
     #[test]
-    fn bf16_rounds_to_nearest_even() {
-        assert_eq!(bf16(1.0), 0x3f80);
-        assert_eq!(bf16(-2.0), 0xc000);
+    fn inputs_are_encoded_rounded_and_zero_padded() {
+        if !available() {
+            return;
+        }
         // 1 + 2^-8 lies halfway between 1 and the next bf16: ties go to even (1.0).
-        assert_eq!(bf16(1.0 + 1.0 / 256.0), 0x3f80);
-        assert_eq!(bf16(1.0 + 3.0 / 256.0), 0x3f82);
-        assert_eq!(bf16(f32::INFINITY), 0x7f80);
-        assert!(f32::from_bits(u32::from(bf16(f32::NAN)) << 16).is_nan());
+        let src = [1.0, -2.0, 1.0 + 1.0 / 256.0, 1.0 + 3.0 / 256.0, f32::INFINITY];
+        let mut dst = [0xabu8; 64];
+        // SAFETY: AVX-512 F, BW and BF16 are available; `dst` holds 32 bf16.
+        unsafe { encode_bf16(&src, &mut dst) };
+        let got: Vec<u16> = dst.chunks_exact(2).map(|b| u16::from_le_bytes([b[0], b[1]])).collect();
+        assert_eq!(got[..5], [0x3f80, 0xc000, 0x3f80, 0x3f82, 0x7f80]);
+        assert!(got[5..].iter().all(|&v| v == 0), "padding: {got:?}");
+
+        // Between layers: bias and ReLU, then u8 scaled to the row's largest value.
+        let layer = |int8: bool, scale: Vec<f32>| PackedLayer {
+            int8,
+            kp: 64,
+            n: 5,
+            np: 16,
+            w: Aligned::zeroed(0),
+            scale,
+            b: [vec![0.0, 1.0, 0.5, 0.0, 0.0], vec![0.0; 11]].concat(),
+        };
+        let mut sums = [0.0f32; 16];
+        sums[..5].copy_from_slice(&[-1.0, 1.0, 0.5, 0.5, 0.004]);
+        let (mut h, mut dst) = (vec![0.0; 16], [0xabu8; 64]);
+        // SAFETY: AVX-512 F, BW and BF16 are available; 16 sums, 64 bytes.
+        let scale = unsafe { between(&sums, &layer(false, vec![]), 1.0, &mut h, true, &mut dst) };
+        assert_eq!(scale, 2.0 / 255.0);
+        assert_eq!(
+            dst[..5],
+            [0, 255, 128, 64, 1],
+            "relu(-1), 2, 1, 0.5, 0.004 in steps of 2/255"
+        );
+        assert!(dst[5..].iter().all(|&v| v == 0));
+        // After an int8 product the sums are i32, times the row's and the column's scales.
+        let mut sums = [0.0f32; 16];
+        for (s, v) in sums.iter_mut().zip([3i32, 2, 1, 10, 0]) {
+            *s = f32::from_bits(v as u32);
+        }
+        let scales = [vec![0.5, 0.25, 1.0, 0.05, 1.0], vec![0.0; 11]].concat();
+        // SAFETY: as above.
+        let one = unsafe { between(&sums, &layer(true, scales), 2.0, &mut h, false, &mut dst) };
+        assert_eq!(one, 1.0);
+        assert_eq!(h[..5], [3.0, 2.0, 2.5, 1.0, 0.0]);
+        let got: Vec<u16> = dst.chunks_exact(2).map(|b| u16::from_le_bytes([b[0], b[1]])).collect();
+        assert_eq!(got[..5], [0x4040, 0x4000, 0x4020, 0x3f80, 0]);
+        assert!(got[5..].iter().all(|&v| v == 0));
+        // An infinite row gives a NaN scale; a row that ReLU zeroes a zero one.
+        sums[1] = f32::INFINITY;
+        // SAFETY: as above.
+        assert!(unsafe { between(&sums, &layer(false, vec![]), 1.0, &mut h, true, &mut dst) }.is_nan());
+        // SAFETY: as above.
+        let zero = unsafe { between(&[-1.0; 16], &layer(false, vec![]), 1.0, &mut h, true, &mut dst) };
+        assert!(zero == 0.0 && dst.iter().all(|&v| v == 0));
     }
 
     /// Networks of the switch's shapes (odd widths, both outputs) and batch
-    /// sizes that are not multiples of the tiles: the AMX pass agrees with
-    /// the f32 pass to bf16 precision. Skipped (passes) without AMX.
+    /// sizes that are not multiples of the tiles: each kernel's pass agrees
+    /// with the f32 pass to its precision. Skipped (passes) without AMX.
     #[test]
     fn amx_forward_matches_f32() {
         if !available() {
             eprintln!("no AMX here: nothing to compare");
             return;
         }
-        let mut rng = ChaCha8Rng::seed_from_u64(7);
-        for (sizes, out, rows) in [
-            (vec![32, 256, 256, 256, 1], Activation::Linear, 179),
-            (vec![13, 256, 256, 256, 4], Activation::Tanh, 7),
-            (vec![40, 48, 4], Activation::Tanh, 33),
-            (vec![40, 80, 80, 4], Activation::Tanh, 48),
-            (vec![5, 3], Activation::Linear, 1),
-        ] {
-            let mut mlp = Mlp::new(&sizes, out, &mut rng).unwrap();
-            // Non-zero biases, so that their padding and order are tested too.
-            for l in &mut mlp.layers {
-                let n = l.b.elem_count();
-                l.b = from_vec((0..n).map(|j| (j as f32 * 0.37).sin() * 0.1).collect(), &[n]).unwrap();
+        for kernel in kernels() {
+            let mut rng = ChaCha8Rng::seed_from_u64(7);
+            for (sizes, out, rows) in [
+                (vec![32, 256, 256, 256, 1], Activation::Linear, 179),
+                (vec![13, 256, 256, 256, 4], Activation::Tanh, 7),
+                (vec![40, 48, 4], Activation::Tanh, 33),
+                (vec![40, 80, 80, 4], Activation::Tanh, 48),
+                (vec![40, 80, 100, 70, 4], Activation::Tanh, 5),
+                (vec![5, 3], Activation::Linear, 1),
+            ] {
+                let mut mlp = Mlp::new(&sizes, out, &mut rng).unwrap();
+                // Non-zero biases, so that their padding and order are tested too.
+                for l in &mut mlp.layers {
+                    let n = l.b.elem_count();
+                    l.b = from_vec((0..n).map(|j| (j as f32 * 0.37).sin() * 0.1).collect(), &[n]).unwrap();
+                }
+                let x: Vec<f32> = (0..rows * sizes[0])
+                    .map(|i| ((i * 7919) % 1000) as f32 / 250.0 - 2.0)
+                    .collect();
+                let exact = mlp.forward(&from_vec(x.clone(), &[rows, sizes[0]]).unwrap()).unwrap();
+                let exact: Vec<f32> = exact.flatten_all().unwrap().to_vec1().unwrap();
+                let fast = forward_with(kernel, &mlp, &x, rows).unwrap();
+                assert_eq!(fast.len(), exact.len());
+                let scale = exact.iter().fold(0.0f32, |m, v| m.max(v.abs())).max(1e-3);
+                let worst = fast
+                    .iter()
+                    .zip(&exact)
+                    .map(|(f, e)| (f - e).abs())
+                    .fold(0.0f32, f32::max);
+                eprintln!("{kernel:?} {sizes:?}: worst error {worst} against scale {scale}");
+                assert!(
+                    worst <= 0.02 * scale,
+                    "{kernel:?} {sizes:?}: worst error {worst} against scale {scale}"
+                );
+                // The same weights again come from the cache and give the same numbers.
+                assert_eq!(forward_with(kernel, &mlp, &x, rows).unwrap(), fast);
+                // Inputs of the wrong width are an error, not a panic.
+                assert!(forward_with(kernel, &mlp, &x[1..], rows).is_err());
+                // A pass leaves its rows in the scratch, where the next, smaller
+                // pass has its padding rows; even infinite ones stay out of the
+                // real rows.
+                let huge = vec![f32::MAX; 40 * sizes[0]];
+                forward_with(kernel, &mlp, &huge, 40).unwrap();
+                let few = rows.min(3);
+                let again = forward_with(kernel, &mlp, &x[..few * sizes[0]], few).unwrap();
+                assert_eq!(again, fast[..again.len()], "{kernel:?} {sizes:?}: padding rows leaked");
             }
-            let x: Vec<f32> = (0..rows * sizes[0])
-                .map(|i| ((i * 7919) % 1000) as f32 / 250.0 - 2.0)
-                .collect();
-            let exact = mlp.forward(&from_vec(x.clone(), &[rows, sizes[0]]).unwrap()).unwrap();
-            let exact: Vec<f32> = exact.flatten_all().unwrap().to_vec1().unwrap();
-            let fast = forward(&mlp, &x, rows).unwrap().expect("AMX is available");
-            assert_eq!(fast.len(), exact.len());
-            let scale = exact.iter().fold(0.0f32, |m, v| m.max(v.abs())).max(1e-3);
-            let worst = fast
-                .iter()
-                .zip(&exact)
-                .map(|(f, e)| (f - e).abs())
-                .fold(0.0f32, f32::max);
-            assert!(
-                worst <= 0.02 * scale,
-                "{sizes:?}: worst error {worst} against scale {scale}"
-            );
-            // The same weights again come from the cache and give the same numbers.
-            assert_eq!(forward(&mlp, &x, rows).unwrap().unwrap(), fast);
-            // Inputs of the wrong width are an error, not a panic.
-            assert!(forward(&mlp, &x[1..], rows).is_err());
-            // A pass leaves its rows in the scratch, where the next, smaller
-            // pass has its padding rows; even infinite ones stay out of the
-            // real rows.
-            let huge = vec![f32::MAX; 40 * sizes[0]];
-            forward(&mlp, &huge, 40).unwrap();
-            let few = rows.min(3);
-            let again = forward(&mlp, &x[..few * sizes[0]], few).unwrap().unwrap();
-            assert_eq!(again, fast[..again.len()], "{sizes:?}: padding rows leaked");
+        }
+    }
+
+    /// What the switch asks of the passes: the candidate the f32 critic
+    /// scores highest is the one each kernel scores highest, wherever the
+    /// f32 scores tell the top two apart by more than the kernel's rounding.
+    #[test]
+    fn kernels_pick_the_candidate_f32_picks() {
+        if !available() {
+            return;
+        }
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let critic = Mlp::new(&[32, 256, 256, 256, 1], Activation::Linear, &mut rng).unwrap();
+        let (states, cands) = (300, 8);
+        // Per state: one observation and goal (28 inputs, normalised scale)
+        // with eight different actions.
+        let mut x = Vec::with_capacity(states * cands * 32);
+        for s in 0..states {
+            let sg: Vec<f32> = (0..28).map(|i| ((s * 31 + i * 7) % 97) as f32 / 24.0 - 2.0).collect();
+            for c in 0..cands {
+                x.extend_from_slice(&sg);
+                x.extend((0..4).map(|i| ((s + c * 13 + i * 5) % 19) as f32 / 9.0 - 1.0));
+            }
+        }
+        let exact = critic
+            .forward(&from_vec(x.clone(), &[states * cands, 32]).unwrap())
+            .unwrap();
+        let exact: Vec<f32> = exact.flatten_all().unwrap().to_vec1().unwrap();
+        let argmax = |q: &[f32]| (0..q.len()).fold(0, |b, i| if q[i] > q[b] { i } else { b });
+        for kernel in kernels() {
+            let (mut clear, mut same) = (0, 0);
+            for s in 0..states {
+                let rows = &x[s * cands * 32..(s + 1) * cands * 32];
+                let fast = forward_with(kernel, &critic, rows, cands).unwrap();
+                let q = &exact[s * cands..(s + 1) * cands];
+                let mut sorted = q.to_vec();
+                sorted.sort_by(|a, b| b.total_cmp(a));
+                let spread = sorted[0] - sorted[cands - 1];
+                if sorted[0] - sorted[1] > 0.05 * spread {
+                    clear += 1;
+                    same += usize::from(argmax(&fast) == argmax(q));
+                }
+            }
+            eprintln!("{kernel:?}: same pick in {same} of {clear} clear states");
+            assert!(clear > states / 2 && same == clear, "{kernel:?}: {same} of {clear}");
         }
     }
 

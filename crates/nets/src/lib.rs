@@ -15,7 +15,7 @@
 pub mod adam;
 #[cfg(all(target_arch = "x86_64", target_os = "linux"))]
 pub mod amx;
-/// bf16 inference on AMX: absent on this platform (x86-64 Linux only).
+/// Low-precision inference on AMX: absent on this platform (x86-64 Linux only).
 #[cfg(not(all(target_arch = "x86_64", target_os = "linux")))]
 pub mod amx {
     /// Never here.
@@ -25,6 +25,19 @@ pub mod amx {
     /// Always `None`: callers keep their f32 path.
     pub fn forward(_: &crate::Mlp, _: &[f32], _: usize) -> crate::Result<Option<Vec<f32>>> {
         Ok(None)
+    }
+    /// No AMX kernels here.
+    #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+    pub enum Kernel {}
+    impl Kernel {
+        /// Never called: there are no values.
+        pub fn name(self) -> &'static str {
+            match self {}
+        }
+    }
+    /// Always `None`.
+    pub fn kernel() -> Option<Kernel> {
+        None
     }
 }
 pub mod mlp;

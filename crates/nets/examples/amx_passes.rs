@@ -1,0 +1,78 @@
+//! How long the switch's forward passes take on AMX, one network at a time,
+//! with the weights already packed and in cache: the Reach primitive (7
+//! rows), the target actor (1 row) and the critic (8 rows, and 16 and 32 for
+//! four environments and more), as for one push environment; and packing a
+//! critic whose weights just changed, plus its pass, as happens once per
+//! episode.
+//!
+//! `cargo run --release -p qmp-nets --example amx_passes` uses the default
+//! kernel (int8 hidden layers where the CPU has AMX-INT8); prefix
+//! `QMP_AMX=bf16` for the bf16 kernel. Prints one JSON line per pass, in
+//! microseconds: the best of 30 rounds of 500 passes, since the machines
+//! this project runs on share their cores and the mean wanders. Needs a CPU
+//! with AMX (Linux, x86-64).
+
+#[cfg(all(target_arch = "x86_64", target_os = "linux"))]
+fn main() {
+    use std::time::Instant;
+
+    use qmp_nets::mlp::{Activation, Mlp};
+    use rand::SeedableRng;
+
+    let Some(kernel) = qmp_nets::amx::kernel() else {
+        eprintln!("this CPU has no AMX (or QMP_AMX=0): nothing to measure");
+        return;
+    };
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    let reach = Mlp::new(&[13, 256, 256, 256, 4], Activation::Tanh, &mut rng).expect("network");
+    let actor = Mlp::new(&[28, 256, 256, 256, 4], Activation::Tanh, &mut rng).expect("network");
+    let critic = Mlp::new(&[32, 256, 256, 256, 1], Activation::Linear, &mut rng).expect("network");
+    let inputs = |m: &Mlp, rows: usize| -> Vec<f32> {
+        (0..rows * m.input_dim())
+            .map(|i| (i % 17) as f32 / 10.0 - 0.8)
+            .collect()
+    };
+    let report = |pass: &str, rows: usize, us: f64| {
+        let line = serde_json::json!({"kernel": kernel.name(), "pass": pass, "rows": rows, "us": (us * 100.0).round() / 100.0});
+        println!("{line}");
+    };
+    for (name, m, rows) in [
+        ("reach", &reach, 7),
+        ("actor", &actor, 1),
+        ("critic", &critic, 8),
+        ("critic", &critic, 16),
+        ("critic", &critic, 32),
+    ] {
+        let x = inputs(m, rows);
+        qmp_nets::amx::forward(m, &x, rows).expect("pass");
+        let mut best = f64::MAX;
+        for _ in 0..30 {
+            let t = Instant::now();
+            for _ in 0..500 {
+                std::hint::black_box(qmp_nets::amx::forward(m, &x, rows).expect("pass"));
+            }
+            best = best.min(t.elapsed().as_secs_f64() / 500.0 * 1e6);
+        }
+        report(name, rows, best);
+    }
+    // New weights are new tensors, so each round packs the critic again;
+    // the copies are made (and left in cache) outside the timing, as an
+    // update leaves them.
+    let x = inputs(&critic, 8);
+    let mut best = f64::MAX;
+    for _ in 0..200 {
+        let mut fresh = critic.clone();
+        for l in &mut fresh.layers {
+            l.w = l.w.affine(1.0, 0.0).expect("copy");
+        }
+        let t = Instant::now();
+        std::hint::black_box(qmp_nets::amx::forward(&fresh, &x, 8).expect("pass"));
+        best = best.min(t.elapsed().as_secs_f64() * 1e6);
+    }
+    report("critic, new weights (pack + pass)", 8, best);
+}
+
+#[cfg(not(all(target_arch = "x86_64", target_os = "linux")))]
+fn main() {
+    eprintln!("AMX passes need x86-64 Linux");
+}
