@@ -314,23 +314,20 @@ unsafe fn pair_row(even: &[f32], odd: Option<&[f32]>, dst: &mut [u8; 64]) {
 /// `src` (k x n, row-major) as s8 tiles: row `r` of a tile holds, for each
 /// of its 16 columns, input rows `4r` to `4r + 3` of its block (`TDPBUSD`).
 /// Each column is scaled to its largest magnitude (127); the scales are
-/// returned, NaN for a column with a non-finite weight so that its outputs
-/// are not finite, as in f32.
+/// returned, NaN for a column with a non-finite weight (whose sums are then
+/// NaN, as in f32).
 fn pack_int8(src: &[f32], k: usize, n: usize, kb: usize, w: &mut [u8]) -> Vec<f32> {
     let np = round_up(n, TILE_N);
-    let (mut max, mut bad) = (vec![0.0f32; np], vec![0.0f32; np]);
-    // SAFETY: AVX-512 F is available (`available`); the slices are as documented.
-    unsafe { column_max(src, n, &mut max, &mut bad) };
-    // A column with a non-finite weight has a NaN in `bad`.
+    let mut max = vec![0.0f32; np];
+    // SAFETY: AVX-512 F is available (`available`); `max` holds `np`.
+    unsafe { column_max(src, n, &mut max) };
     let scale: Vec<f32> = max
         .iter()
-        .zip(&bad)
-        .map(|(&m, &b)| if b == 0.0 { m / 127.0 } else { f32::NAN })
+        .map(|&m| if m.is_finite() { m / 127.0 } else { f32::NAN })
         .collect();
     let inv: Vec<f32> = max
         .iter()
-        .zip(&bad)
-        .map(|(&m, &b)| if b == 0.0 && m > 0.0 { 127.0 / m } else { 0.0 })
+        .map(|&m| if m.is_finite() && m > 0.0 { 127.0 / m } else { 0.0 })
         .collect();
     let row = |r: usize, c0: usize, cols: usize| (r < k).then(|| &src[r * n + c0..r * n + c0 + cols]);
     for (t, tile) in w.chunks_exact_mut(TILE_BYTES).enumerate() {
@@ -362,30 +359,28 @@ fn pack_int8(src: &[f32], k: usize, n: usize, kb: usize, w: &mut [u8]) -> Vec<f3
     scale
 }
 
-/// For each column `c` of `src` (rows of `n`): `max[c]` = the largest
-/// magnitude, and `bad[c]` NaN where a weight is not finite, else 0.
+/// For each column `c` of `src` (rows of `n`): the largest magnitude, or
+/// infinity or NaN where a weight is not finite. (The magnitudes are
+/// compared as integers: for floats without sign, the bit patterns order as
+/// the values do, and those of infinity and NaN come above every finite one.)
 ///
 /// # Safety
-/// AVX-512 F must be available; `max` and `bad` hold `n` rounded up to 16.
+/// AVX-512 F must be available; `max` holds `n` rounded up to 16.
 #[target_feature(enable = "avx512f")]
-unsafe fn column_max(src: &[f32], n: usize, max: &mut [f32], bad: &mut [f32]) {
-    debug_assert!(max.len() == round_up(n, 16) && bad.len() == max.len());
+unsafe fn column_max(src: &[f32], n: usize, max: &mut [f32]) {
+    debug_assert!(max.len() == round_up(n, 16));
     // SAFETY: masked loads read the `n` weights of each row; the stores
-    // write 16 lanes inside `max` and `bad`.
+    // write 16 lanes inside `max`.
     unsafe {
-        let zero = _mm512_setzero_ps();
+        let magnitude = _mm512_set1_epi32(0x7fff_ffff);
         for c0 in (0..n).step_by(16) {
             let mask = (1u32 << (n - c0).min(16)).wrapping_sub(1) as __mmask16;
-            let (mut m, mut b) = (zero, zero);
+            let mut m = _mm512_setzero_si512();
             for row in src.chunks_exact(n) {
-                let w = _mm512_maskz_loadu_ps(mask, row.as_ptr().add(c0));
-                // `max` answers its second operand where the first is NaN,
-                // which `b` catches: 0 * w is NaN where w is not finite.
-                m = _mm512_max_ps(_mm512_abs_ps(w), m);
-                b = _mm512_add_ps(b, _mm512_mul_ps(w, zero));
+                let w = _mm512_maskz_loadu_epi32(mask, row.as_ptr().add(c0).cast());
+                m = _mm512_max_epu32(m, _mm512_and_si512(w, magnitude));
             }
-            _mm512_storeu_ps(max.as_mut_ptr().add(c0), m);
-            _mm512_storeu_ps(bad.as_mut_ptr().add(c0), b);
+            _mm512_storeu_si512(max.as_mut_ptr().add(c0).cast(), m);
         }
     }
 }
@@ -487,6 +482,8 @@ struct Scratch {
     /// Per-row scales of this layer's and the next layer's u8 inputs.
     scales: Vec<f32>,
     next_scales: Vec<f32>,
+    /// Rows whose values stopped being finite on the way (see [`between`]).
+    poisoned: Vec<bool>,
 }
 
 thread_local! {
@@ -513,6 +510,8 @@ unsafe fn run(p: &Packed, x: &[f32], rows: usize) -> Vec<f32> {
         }
         s.scales.resize(rows, 1.0);
         s.next_scales.resize(rows, 1.0);
+        s.poisoned.clear();
+        s.poisoned.resize(rows, false);
         let last = p.layers.len() - 1;
         // One tile configuration for the whole pass (loading one costs about
         // 200 cycles, as much as a dozen tile products).
@@ -549,7 +548,9 @@ unsafe fn run(p: &Packed, x: &[f32], rows: usize) -> Vec<f32> {
                 // SAFETY: AVX-512 F, BW and BF16 are available; `sums` and
                 // `h` hold `np` values, `dst` the next layer's `kp` inputs,
                 // at least `np` (`kp` is `n` rounded up to 32 or 64).
-                s.next_scales[r] = unsafe { between(sums, l, s.scales[r], &mut s.h, nl.int8, dst) };
+                let scale = unsafe { between(sums, l, s.scales[r], &mut s.h, nl.int8, dst) };
+                s.next_scales[r] = scale;
+                s.poisoned[r] |= scale.is_nan();
             }
             std::mem::swap(&mut s.a, &mut s.next);
             std::mem::swap(&mut s.scales, &mut s.next_scales);
@@ -559,8 +560,10 @@ unsafe fn run(p: &Packed, x: &[f32], rows: usize) -> Vec<f32> {
         let l = &p.layers[last];
         debug_assert!(!l.int8, "the last layer's sums are f32");
         let mut out = Vec::with_capacity(rows * l.n);
-        for row in s.c.chunks_exact(l.np).take(rows) {
+        for (row, &poisoned) in s.c.chunks_exact(l.np).zip(&s.poisoned) {
             out.extend(row[..l.n].iter().zip(&l.b).map(|(&s, &b)| match p.out {
+                // An int8 input can hold no infinity: the row's outputs say so.
+                _ if poisoned => f32::NAN,
                 Activation::Linear => s + b,
                 Activation::Tanh => (s + b).tanh(),
             }));
@@ -569,12 +572,14 @@ unsafe fn run(p: &Packed, x: &[f32], rows: usize) -> Vec<f32> {
     })
 }
 
-/// One row from a layer's sums to the next layer's input: `h = relu(sums
-/// + b)` after a bf16 product, `relu(sums * row_scale * column scale + b)`
-/// after an int8 one (whose sums are i32), then `h` as bf16, or as u8
+/// One row from a layer's sums to the next layer's input:
+/// `h = relu(sums + b)` after a bf16 product, `relu(sums * row_scale *
+/// column scale + b)` after an int8 one (whose sums are i32), then `h` as bf16, or as u8
 /// scaled to its largest value (255), zero past `np`. Returns the u8 scale
-/// (1 for bf16): NaN where `h` is not finite, so that the next layer's
-/// sums are not finite either. A NaN sum gives 0, as `f32::max` does.
+/// (1 for bf16): NaN where `h` is not finite, which u8 cannot hold (the
+/// pass then answers NaN for the row, as the f32 pass gives a non-finite
+/// output where a hidden value is infinite). A NaN sum gives 0, as the f32
+/// pass's ReLU does.
 ///
 /// # Safety
 /// AVX-512 F, BW and BF16 must be available; `sums` and `h` hold `l.np`
@@ -1022,6 +1027,38 @@ mod tests {
             }
             eprintln!("{kernel:?}: same pick in {same} of {clear} clear states");
             assert!(clear > states / 2 && same == clear, "{kernel:?}: {same} of {clear}");
+        }
+    }
+
+    /// A non-finite weight gives what the f32 pass gives: NaN sums, which
+    /// ReLU makes 0 in both, and non-finite outputs where a hidden value is
+    /// infinite (which u8 inputs cannot carry, so the int8 pass says so).
+    #[test]
+    fn non_finite_weights_give_what_f32_gives() {
+        if !available() {
+            return;
+        }
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        for bad in [f32::NAN, f32::INFINITY] {
+            for layer in 0..3 {
+                let mut mlp = Mlp::new(&[3, 32, 32, 1], Activation::Linear, &mut rng).unwrap();
+                let l = &mut mlp.layers[layer];
+                let (k, n) = (l.w.dims()[0], l.w.dims()[1]);
+                let mut w: Vec<f32> = l.w.flatten_all().unwrap().to_vec1().unwrap();
+                w[0] = bad;
+                l.w = from_vec(w, &[k, n]).unwrap();
+                let x = [0.5, -1.0, 2.0];
+                let exact = mlp.forward(&from_vec(x.to_vec(), &[1, 3]).unwrap()).unwrap();
+                let exact: f32 = exact.flatten_all().unwrap().to_vec1().unwrap()[0];
+                for kernel in kernels() {
+                    let fast = forward_with(kernel, &mlp, &x, 1).unwrap()[0];
+                    assert_eq!(
+                        fast.is_finite(),
+                        exact.is_finite(),
+                        "{kernel:?}, {bad} in layer {layer}: {fast} against {exact}"
+                    );
+                }
+            }
         }
     }
 
