@@ -15,9 +15,13 @@ out=${1:-bench/timings-$(hostname -s)-$(date +%F).log}
   echo "# $(date -u +%FT%TZ) $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2-) x $(nproc), commit $(git describe --always --dirty)"
   "$qmp" bench sim --steps 50000
   "$qmp" bench learner
-  "$qmp" bench qmp --task push
+  # The switch on each kernel, three times (the default is int8 on AMX).
+  for _ in 1 2 3; do
+    "$qmp" bench qmp --task push
+    QMP_AMX=bf16 "$qmp" bench qmp --task push
+    QMP_AMX=0 "$qmp" bench qmp --task push
+  done
   "$qmp" bench qmp --task push --envs 32 --random-eps 0
-  QMP_AMX=0 "$qmp" bench qmp --task push
   for tm in "pick-obstacle qmp" "pick-obstacle her" "pick-obstacle curriculum" \
             "pick-and-throw qmp" "pick-and-throw her" "pick-and-throw curriculum"; do
     # shellcheck disable=SC2086 # two words: task and method

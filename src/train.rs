@@ -256,6 +256,26 @@ pub fn git_commit() -> Option<String> {
     Some(commit)
 }
 
+/// The switch kernel a run was made with: the last `switch=` field of its
+/// commands.txt, or for runs made before that field was recorded
+/// (2026-12-15), `amx-bf16` for those whose names say they ran after the
+/// bf16 switch became the default on AMX (`amx`, `pp150`, `chain2`;
+/// experiments/plan.txt) and `f32` for the rest.
+fn switch_kernel(dir: &Path, name: &str) -> &'static str {
+    let commands = std::fs::read_to_string(dir.join("commands.txt")).unwrap_or_default();
+    let recorded = commands
+        .lines()
+        .filter_map(|l| l.split('\t').find_map(|f| f.strip_prefix("switch=")))
+        .next_back();
+    match recorded {
+        Some("amx-int8") => "amx-int8",
+        Some("amx-bf16") => "amx-bf16",
+        Some(_) => "f32",
+        None if name.split('-').any(|p| ["amx", "pp150", "chain2"].contains(&p)) => "amx-bf16",
+        None => "f32",
+    }
+}
+
 /// Appends this invocation to DIR/commands.txt (commit, command line, and
 /// the kernel the behaviour policy's switch runs on: `switch=f32`,
 /// `switch=amx-bf16` or `switch=amx-int8`), so that a run's provenance
@@ -431,14 +451,18 @@ pub fn plot_runs(runs: &[PathBuf], out: &Path, title: &str) -> Result<()> {
             "curriculum" => "PickPlace&HER".to_string(),
             _ => name.clone(),
         };
-        // Runs with the HER paper's exploration aid, runs named for the AMX
-        // bf16 switch (docs/qmp.md) and runs with the current primitive
-        // chain are their own series.
+        // Runs with the HER paper's exploration aid, runs with an AMX
+        // switch (docs/qmp.md) and runs with the current primitive chain are
+        // their own series.
         if config.is_some_and(|c| c.grasped_starts > 0.0) {
             label += ", grasped starts";
         }
-        if name.split('-').any(|p| p == "amx") {
-            label += ", AMX bf16 switch";
+        if ["qmp", "curriculum"].contains(&method.as_str()) {
+            match switch_kernel(dir, &name) {
+                "amx-int8" => label += ", AMX int8 switch",
+                "amx-bf16" => label += ", AMX bf16 switch",
+                _ => {}
+            }
         }
         // Pick-obstacle and pick-and-throw take the pick-and-place primitive,
         // which the shipped chain replaced on 2026-12-14 (docs/qmp.md): runs
