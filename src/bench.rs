@@ -54,8 +54,11 @@ pub enum Bench {
     /// target actor change after every episode (one untimed DDPG update), so
     /// the switch's time includes preparing new weights. Prints
     /// {"bench":"qmp",..} with microseconds per environment step for each,
-    /// and the kernel the switch ran on
-    /// (`amx-bf16` where the CPU has AMX, else `f32`; `QMP_AMX=0` forces f32).
+    /// the switch's steady cost (steps 10 on of each episode) and what its
+    /// first ten steps cost beyond that per episode (new weights, cold
+    /// caches), and the kernel the switch ran on
+    /// (`amx-int8` where the CPU has AMX-INT8, `amx-bf16` with
+    /// `QMP_AMX=bf16`, else `f32`; `QMP_AMX=0` forces f32).
     Qmp {
         /// Task (its shipped config names the primitives).
         #[arg(long, default_value = "push")]
@@ -365,12 +368,18 @@ fn qmp_cost(task: Task, n: usize, steps: usize, dir: &std::path::Path, random_ep
     let mut envs = qmp_sim::VecEnv::new(task, n);
     let mut obs = envs.reset_all(&(0..n as u64).collect::<Vec<_>>());
     let (mut sim, mut qmp) = (0.0f64, 0.0f64);
+    // The switch's time by step within the episode: the first steps after
+    // new weights pay for preparing them and for the caches the update
+    // left cold.
+    let mut by_step = vec![0.0f64; spec.episode_len];
     for t in 0..steps {
         let o: Vec<f32> = obs.iter().flat_map(|g| g.observation.iter().copied()).collect();
         let g: Vec<f32> = obs.iter().flat_map(|g| g.desired_goal).collect();
         let start = Instant::now();
         let (actions, _) = switch.choose(&learner, &o, &g, false, &mut rng)?;
-        qmp += start.elapsed().as_secs_f64();
+        let dt = start.elapsed().as_secs_f64();
+        qmp += dt;
+        by_step[t % spec.episode_len] += dt;
         let batch: Vec<[f32; 4]> = actions.chunks_exact(4).map(|a| [a[0], a[1], a[2], a[3]]).collect();
         let start = Instant::now();
         let steps_out = envs.step(&batch)?;
@@ -389,6 +398,12 @@ fn qmp_cost(task: Task, n: usize, steps: usize, dir: &std::path::Path, random_ep
     }
     let per = (steps * n) as f64;
     let (sim_us, qmp_us) = (sim / per * 1e6, qmp / per * 1e6);
+    // Microseconds per environment step at each step of the episode.
+    let episodes = (steps as f64 / spec.episode_len as f64).max(1.0);
+    let at: Vec<f64> = by_step.iter().map(|t| t / episodes / n as f64 * 1e6).collect();
+    let head = 10.min(at.len() / 2);
+    let steady = at[head..].iter().sum::<f64>() / (at.len() - head) as f64;
+    let extra: f64 = at[..head].iter().map(|t| t - steady).sum();
     println!(
         "{}",
         serde_json::json!({
@@ -398,6 +413,8 @@ fn qmp_cost(task: Task, n: usize, steps: usize, dir: &std::path::Path, random_ep
             "sim_us_per_env_step": (sim_us * 10.0).round() / 10.0,
             "switch_us_per_env_step": (qmp_us * 10.0).round() / 10.0,
             "switch_over_sim": (qmp_us / sim_us * 1000.0).round() / 1000.0,
+            "switch_us_steady_per_env_step": (steady * 10.0).round() / 10.0,
+            "switch_us_first_steps_extra_per_episode": extra.round(),
         })
     );
     Ok(())

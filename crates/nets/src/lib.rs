@@ -7,8 +7,8 @@
 //! policy file format ([`policy`]): safetensors weights plus a JSON metadata
 //! file, readable from Python's `safetensors` too. On CPUs with AMX, the
 //! behaviour policy's forward passes (primitive candidates, their critic
-//! scores) run in bf16 on the tile units ([`amx`], [`Policy::act_fast`]);
-//! training and test episodes always run in f32.
+//! scores) run in int8 and bf16 on the tile units ([`amx`],
+//! [`Policy::act_fast`]); training and test episodes always run in f32.
 //! What it is not: the DDPG update or replay (crate `qmp-learner`), nor any
 //! transport.
 

@@ -99,7 +99,7 @@ impl Policy {
         Ok(Some(q.flatten_all()?.to_vec1()?))
     }
 
-    /// [`Policy::act`] for the behaviour policy: in bf16 on AMX where the
+    /// [`Policy::act`] for the behaviour policy: on AMX tiles where the
     /// CPU has it ([`crate::amx`]), else exactly `act`. Not for test
     /// episodes or training.
     pub fn act_fast(&self, obs: &[f32], goals: &[f32]) -> Result<Vec<f32>> {
@@ -108,10 +108,14 @@ impl Policy {
         }
         let x = self.norm.normalize_batch(obs, goals);
         let rows = x.len() / self.norm.input_dim();
-        Ok(crate::amx::forward(&self.actor, &x, rows)?.expect("AMX is available"))
+        match crate::amx::forward(&self.actor, &x, rows)? {
+            Some(y) => Ok(y),
+            // No rows: nothing for the tiles to do.
+            None => self.act(obs, goals),
+        }
     }
 
-    /// [`Policy::q_values`] for scoring candidates: in bf16 on AMX where the
+    /// [`Policy::q_values`] for scoring candidates: on AMX tiles where the
     /// CPU has it, else exactly `q_values`.
     pub fn q_values_fast(&self, obs: &[f32], goals: &[f32], actions: &[f32]) -> Result<Option<Vec<f32>>> {
         let Some(critic) = &self.critic else { return Ok(None) };
@@ -385,7 +389,7 @@ mod tests {
         }
     }
 
-    /// The behaviour policy's passes (bf16 on AMX where there is AMX, else
+    /// The behaviour policy's passes (on AMX tiles where there is AMX, else
     /// exactly the f32 ones) agree with the f32 passes, and wrong shapes are
     /// errors on both paths.
     #[test]
