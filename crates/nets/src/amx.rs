@@ -249,40 +249,44 @@ fn pack(mlp: &Mlp, kernel: Kernel) -> Result<Packed> {
     })
 }
 
-/// Where tile `t` of a layer (`kb` tiles per column block, `n` outputs,
-/// `tile_k` inputs per tile) lies: its first column, its number of real
-/// columns, and its first input row.
-fn tile_block(t: usize, kb: usize, n: usize, tile_k: usize) -> (usize, usize, usize) {
-    let (nblock, kblock) = (t / kb, t % kb);
-    let c0 = nblock * TILE_N;
-    (c0, n.saturating_sub(c0).min(TILE_N), kblock * tile_k)
+/// Calls `f(rows, c0, dst)` for each 64-byte row of each tile of `w` (`kb`
+/// tiles per column block of 16 outputs, `n` outputs, `k` inputs, `per_row`
+/// input rows in one tile row: 2 for bf16, 4 for int8) that holds real
+/// weights: `rows` are those input rows' weights for the tile's real columns
+/// from `c0` (`None` past `k`). Padding stays zero.
+fn for_tile_rows<'a, const PER_ROW: usize>(
+    src: &'a [f32],
+    k: usize,
+    n: usize,
+    kb: usize,
+    w: &mut [u8],
+    mut f: impl FnMut([Option<&'a [f32]>; PER_ROW], usize, &mut [u8; 64]),
+) {
+    let tile_k = TILE_ROWS * PER_ROW;
+    for (t, tile) in w.chunks_exact_mut(TILE_BYTES).enumerate() {
+        let (nblock, kblock) = (t / kb, t % kb);
+        let c0 = nblock * TILE_N;
+        let cols = n.saturating_sub(c0).min(TILE_N);
+        for (i, dst) in tile.chunks_exact_mut(64).enumerate() {
+            let r0 = kblock * tile_k + i * PER_ROW;
+            if cols == 0 || r0 >= k {
+                continue;
+            }
+            let rows = std::array::from_fn(|j| (r0 + j < k).then(|| &src[(r0 + j) * n + c0..][..cols]));
+            f(rows, c0, dst.try_into().expect("64 bytes per tile row"));
+        }
+    }
 }
 
 /// `src` (k x n, row-major) as bf16 tiles: row `r` of a tile holds input
 /// rows `2r` and `2r + 1` of its block, pair-interleaved (`TDPBF16PS`).
 fn pack_bf16(src: &[f32], k: usize, n: usize, kb: usize, w: &mut [u8]) {
-    let row = |r: usize, c0: usize, cols: usize| (r < k).then(|| &src[r * n + c0..r * n + c0 + cols]);
-    for (t, tile) in w.chunks_exact_mut(TILE_BYTES).enumerate() {
-        let (c0, cols, r0) = tile_block(t, kb, n, TILE_K_BF16);
-        if cols == 0 {
-            // Padding columns only: they stay zero.
-            continue;
-        }
-        for (pair, dst) in tile.chunks_exact_mut(64).enumerate() {
-            let r = r0 + pair * 2;
-            if let Some(even) = row(r, c0, cols) {
-                // SAFETY: `available` checked AVX-512 F, BW and BF16;
-                // `even` and `odd` hold `cols` <= 16 weights, `dst` 64 bytes.
-                unsafe {
-                    pair_row(
-                        even,
-                        row(r + 1, c0, cols),
-                        dst.try_into().expect("64 bytes per tile row"),
-                    )
-                };
-            }
-        }
-    }
+    for_tile_rows::<2>(src, k, n, kb, w, |[even, odd], _, dst| {
+        let even = even.expect("a tile row starts at a real input row");
+        // SAFETY: `available` checked AVX-512 F, BW and BF16; `even` and
+        // `odd` hold the tile's real columns (at most 16), `dst` 64 bytes.
+        unsafe { pair_row(even, odd, dst) };
+    });
 }
 
 /// One row of a bf16 weight tile: bf16 pairs `(even[c], odd[c])` (zero
@@ -329,33 +333,11 @@ fn pack_int8(src: &[f32], k: usize, n: usize, kb: usize, w: &mut [u8]) -> Vec<f3
         .iter()
         .map(|&m| if m.is_finite() && m > 0.0 { 127.0 / m } else { 0.0 })
         .collect();
-    let row = |r: usize, c0: usize, cols: usize| (r < k).then(|| &src[r * n + c0..r * n + c0 + cols]);
-    for (t, tile) in w.chunks_exact_mut(TILE_BYTES).enumerate() {
-        let (c0, cols, r0) = tile_block(t, kb, n, TILE_K_INT8);
-        if cols == 0 {
-            continue;
-        }
-        for (quad, dst) in tile.chunks_exact_mut(64).enumerate() {
-            let r = r0 + quad * 4;
-            if r < k {
-                let rows = [
-                    row(r, c0, cols),
-                    row(r + 1, c0, cols),
-                    row(r + 2, c0, cols),
-                    row(r + 3, c0, cols),
-                ];
-                // SAFETY: AVX-512 F is available; each row holds `cols` <= 16
-                // weights, `inv` 16 from `c0` (it has `np`), `dst` 64 bytes.
-                unsafe {
-                    quad_row(
-                        rows,
-                        &inv[c0..c0 + TILE_N],
-                        dst.try_into().expect("64 bytes per tile row"),
-                    )
-                };
-            }
-        }
-    }
+    for_tile_rows::<4>(src, k, n, kb, w, |rows, c0, dst| {
+        // SAFETY: AVX-512 F is available; each row holds the tile's real
+        // columns (at most 16), `inv` 16 from `c0` (it has `np`), `dst` 64 bytes.
+        unsafe { quad_row(rows, &inv[c0..c0 + TILE_N], dst) };
+    });
     scale
 }
 
