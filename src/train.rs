@@ -212,8 +212,16 @@ pub fn train(args: TrainArgs) -> Result<()> {
     let (mut run, target) = open_run(&args, true)?;
     let dir = run.dir().to_path_buf();
     record_command(&dir)?;
+    // The switch's kernel changes a run's numbers (docs/qmp.md): say which.
+    let switch = match run.state.method.as_str() {
+        "her" => String::new(),
+        _ => format!(
+            ", switch {}",
+            qmp_nets::amx::kernel().map_or("f32", qmp_nets::amx::Kernel::name)
+        ),
+    };
     eprintln!(
-        "training {} with {} into {} (cycles {}..={target})",
+        "training {} with {} into {} (cycles {}..={target}{switch})",
         run.state.task,
         run.state.method,
         dir.display(),
