@@ -54,9 +54,10 @@ pub enum Bench {
     /// target actor change after every episode (one untimed DDPG update), so
     /// the switch's time includes preparing new weights. Prints
     /// {"bench":"qmp",..} with microseconds per environment step for each,
-    /// the switch's steady cost (steps 10 on of each episode) and what its
-    /// first ten steps cost beyond that per episode (new weights, cold
-    /// caches), and the kernel the switch ran on
+    /// the switch's steady cost (from the eleventh step of each episode on)
+    /// and what its first ten steps cost beyond that, per environment and
+    /// episode (new weights, cold caches; the lock-step batch pays it once
+    /// for all its environments), and the kernel the switch ran on
     /// (`amx-int8` where the CPU has AMX-INT8, `amx-bf16` with
     /// `QMP_AMX=bf16`, else `f32`; `QMP_AMX=0` forces f32).
     Qmp {
@@ -371,7 +372,7 @@ fn qmp_cost(task: Task, n: usize, steps: usize, dir: &std::path::Path, random_ep
     // The switch's time by step within the episode: the first steps after
     // new weights pay for preparing them and for the caches the update
     // left cold.
-    let mut by_step = vec![0.0f64; spec.episode_len];
+    let mut by_step = vec![(0.0f64, 0u64); spec.episode_len];
     for t in 0..steps {
         let o: Vec<f32> = obs.iter().flat_map(|g| g.observation.iter().copied()).collect();
         let g: Vec<f32> = obs.iter().flat_map(|g| g.desired_goal).collect();
@@ -379,7 +380,8 @@ fn qmp_cost(task: Task, n: usize, steps: usize, dir: &std::path::Path, random_ep
         let (actions, _) = switch.choose(&learner, &o, &g, false, &mut rng)?;
         let dt = start.elapsed().as_secs_f64();
         qmp += dt;
-        by_step[t % spec.episode_len] += dt;
+        by_step[t % spec.episode_len].0 += dt;
+        by_step[t % spec.episode_len].1 += 1;
         let batch: Vec<[f32; 4]> = actions.chunks_exact(4).map(|a| [a[0], a[1], a[2], a[3]]).collect();
         let start = Instant::now();
         let steps_out = envs.step(&batch)?;
@@ -398,23 +400,27 @@ fn qmp_cost(task: Task, n: usize, steps: usize, dir: &std::path::Path, random_ep
     }
     let per = (steps * n) as f64;
     let (sim_us, qmp_us) = (sim / per * 1e6, qmp / per * 1e6);
-    // Microseconds per environment step at each step of the episode.
-    let episodes = (steps as f64 / spec.episode_len as f64).max(1.0);
-    let at: Vec<f64> = by_step.iter().map(|t| t / episodes / n as f64 * 1e6).collect();
+    // Microseconds per environment step at each step of the episode that
+    // the bench reached (`--steps` need not be a whole number of episodes).
+    let at: Vec<f64> = by_step
+        .iter()
+        .filter(|(_, count)| *count > 0)
+        .map(|(t, count)| t / *count as f64 / n as f64 * 1e6)
+        .collect();
     let head = 10.min(at.len() / 2);
-    let steady = at[head..].iter().sum::<f64>() / (at.len() - head) as f64;
+    let steady = at[head..].iter().sum::<f64>() / (at.len() - head).max(1) as f64;
     let extra: f64 = at[..head].iter().map(|t| t - steady).sum();
     println!(
         "{}",
         serde_json::json!({
             "bench": "qmp", "task": task.name(), "envs": n, "random_eps": (eps as f64 * 1000.0).round() / 1000.0,
             "candidates_per_env": switch.sources.names.len() - 1,
-            "kernel": qmp_nets::amx::kernel().map_or("f32", qmp_nets::amx::Kernel::name),
+            "kernel": crate::train::switch_kernel_here(),
             "sim_us_per_env_step": (sim_us * 10.0).round() / 10.0,
             "switch_us_per_env_step": (qmp_us * 10.0).round() / 10.0,
             "switch_over_sim": (qmp_us / sim_us * 1000.0).round() / 1000.0,
             "switch_us_steady_per_env_step": (steady * 10.0).round() / 10.0,
-            "switch_us_first_steps_extra_per_episode": extra.round(),
+            "switch_us_first_steps_extra_per_env_episode": extra.round(),
         })
     );
     Ok(())

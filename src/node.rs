@@ -136,7 +136,8 @@ pub fn learner(args: LearnerCli) -> Result<()> {
     anyhow::ensure!(args.publish_every > 0, "--publish-every must be at least 1");
     let (run, target) = train::open_run(&args.train, false)?;
     let dir = run.dir().to_path_buf();
-    train::record_command(&dir)?;
+    // The switch runs in the actors, on their CPUs and QMP_AMX.
+    train::record_command(&dir, (run.state.method != "her").then_some("actors"))?;
     eprintln!(
         "learner: {} with {} into {} (cycles {}..={target}), run id `{}`",
         run.state.task,

@@ -211,15 +211,10 @@ pub fn open_run(args: &TrainArgs, acting: bool) -> Result<(Run, u64)> {
 pub fn train(args: TrainArgs) -> Result<()> {
     let (mut run, target) = open_run(&args, true)?;
     let dir = run.dir().to_path_buf();
-    record_command(&dir)?;
     // The switch's kernel changes a run's numbers (docs/qmp.md): say which.
-    let switch = match run.state.method.as_str() {
-        "her" => String::new(),
-        _ => format!(
-            ", switch {}",
-            qmp_nets::amx::kernel().map_or("f32", qmp_nets::amx::Kernel::name)
-        ),
-    };
+    let kernel = (run.state.method != "her").then(switch_kernel_here);
+    record_command(&dir, kernel)?;
+    let switch = kernel.map_or(String::new(), |k| format!(", switch {k}"));
     eprintln!(
         "training {} with {} into {} (cycles {}..={target}{switch})",
         run.state.task,
@@ -264,38 +259,50 @@ pub fn git_commit() -> Option<String> {
     Some(commit)
 }
 
-/// The switch kernel a run was made with: the last `switch=` field of its
-/// commands.txt, or for runs made before that field was recorded
-/// (2026-12-15), `amx-bf16` for those whose names say they ran after the
-/// bf16 switch became the default on AMX (`amx`, `pp150`, `chain2`;
-/// experiments/plan.txt) and `f32` for the rest.
+/// The switch kernel a run was made with, from the `switch=` field of each
+/// invocation in its commands.txt; an invocation from before that field was
+/// recorded (2026-12-15) counts as `amx-bf16` where the run's name says it
+/// ran after the bf16 switch became the default on AMX (`amx`, `pp150`,
+/// `chain2`; experiments/plan.txt), else `f32`. `mixed` where its
+/// invocations (a run resumed on another kernel) differ, `actors` for a
+/// distributed run.
 fn switch_kernel(dir: &Path, name: &str) -> &'static str {
     let commands = std::fs::read_to_string(dir.join("commands.txt")).unwrap_or_default();
-    let recorded = commands
-        .lines()
-        .filter_map(|l| l.split('\t').find_map(|f| f.strip_prefix("switch=")))
-        .next_back();
-    match recorded {
-        Some("amx-int8") => "amx-int8",
-        Some("amx-bf16") => "amx-bf16",
-        Some(_) => "f32",
-        None if name.split('-').any(|p| ["amx", "pp150", "chain2"].contains(&p)) => "amx-bf16",
-        None => "f32",
-    }
+    let before = if name.split('-').any(|p| ["amx", "pp150", "chain2"].contains(&p)) {
+        "amx-bf16"
+    } else {
+        "f32"
+    };
+    let mut kernels = commands.lines().filter(|l| !l.trim().is_empty()).map(|l| {
+        match l.split('\t').find_map(|f| f.strip_prefix("switch=")) {
+            Some("amx-int8") => "amx-int8",
+            Some("amx-bf16") => "amx-bf16",
+            Some("actors") => "actors",
+            Some(_) => "f32",
+            None => before,
+        }
+    });
+    let first = kernels.next().unwrap_or(before);
+    if kernels.all(|k| k == first) { first } else { "mixed" }
+}
+
+/// The kernel this process's switch runs on: `f32`, `amx-bf16` or `amx-int8`.
+pub fn switch_kernel_here() -> &'static str {
+    qmp_nets::amx::kernel().map_or("f32", qmp_nets::amx::Kernel::name)
 }
 
 /// Appends this invocation to DIR/commands.txt (commit, command line, and
-/// the kernel the behaviour policy's switch runs on: `switch=f32`,
-/// `switch=amx-bf16` or `switch=amx-int8`), so that a run's provenance
-/// travels with it.
-pub fn record_command(dir: &Path) -> Result<()> {
+/// where `switch` is given, the kernel the behaviour policy's switch runs
+/// on: `switch=f32`, `amx-bf16`, `amx-int8`, or `actors` for a distributed
+/// learner, whose actors choose), so that a run's provenance travels with it.
+pub fn record_command(dir: &Path, switch: Option<&str>) -> Result<()> {
     use std::io::Write;
     let path = dir.join("commands.txt");
     let line = format!(
-        "{}\t{}\tswitch={}\n",
+        "{}\t{}{}\n",
         git_commit().unwrap_or_else(|| "unknown-commit".into()),
         std::env::args().collect::<Vec<_>>().join(" "),
-        qmp_nets::amx::kernel().map_or("f32", qmp_nets::amx::Kernel::name)
+        switch.map_or(String::new(), |k| format!("\tswitch={k}"))
     );
     std::fs::OpenOptions::new()
         .create(true)
@@ -469,6 +476,7 @@ pub fn plot_runs(runs: &[PathBuf], out: &Path, title: &str) -> Result<()> {
             match switch_kernel(dir, &name) {
                 "amx-int8" => label += ", AMX int8 switch",
                 "amx-bf16" => label += ", AMX bf16 switch",
+                "mixed" => label += ", mixed switch kernels",
                 _ => {}
             }
         }
@@ -553,4 +561,36 @@ pub fn plot_runs(runs: &[PathBuf], out: &Path, title: &str) -> Result<()> {
     .write_png(out)?;
     eprintln!("wrote {}", out.display());
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The kernel a plot names comes from each invocation's `switch=` field,
+    /// from the run's name where it predates the field, and says so where a
+    /// run was resumed on another kernel.
+    #[test]
+    fn switch_kernel_reads_commands_and_names() {
+        let root = std::env::temp_dir().join(format!("qmp-switch-kernel-{}", std::process::id()));
+        let case = |name: &str, commands: &str| {
+            let dir = root.join(name);
+            std::fs::create_dir_all(&dir).unwrap();
+            std::fs::write(dir.join("commands.txt"), commands).unwrap();
+            switch_kernel(&dir, name)
+        };
+        assert_eq!(case("push-qmp-s0", "abc\tqmp train push\n"), "f32");
+        assert_eq!(case("push-qmp-amx-s0", "abc\tqmp train push\n"), "amx-bf16");
+        assert_eq!(case("pick-obstacle-qmp-pp150-s0", "abc\tqmp train\n"), "amx-bf16");
+        assert_eq!(
+            case("push-qmp-int8-s0", "abc\tqmp train\tswitch=amx-int8\n"),
+            "amx-int8"
+        );
+        let resumed = "abc\tqmp train push\ndef\tqmp train --resume\tswitch=amx-int8\n";
+        assert_eq!(case("push-qmp-s1", resumed), "mixed");
+        let same = "abc\tqmp train\tswitch=amx-bf16\ndef\tqmp train --resume\tswitch=amx-bf16\n";
+        assert_eq!(case("push-qmp-s2", same), "amx-bf16");
+        assert_eq!(case("push-qmp-s3", "abc\tqmp learner\tswitch=actors\n"), "actors");
+        std::fs::remove_dir_all(&root).unwrap();
+    }
 }

@@ -9,11 +9,12 @@
 //! and last layers in bf16 (`TDPBF16PS`, f32 sums); [`Kernel::Bf16`] keeps
 //! every layer in bf16. Bias, ReLU and tanh stay in f32. Results differ from
 //! the f32 pass by the rounding of each layer's inputs and weights (a few
-//! parts in a thousand per value), which is harmless for choosing among
-//! candidates but not meant for training or for measuring success.
+//! parts in a thousand of the largest value in each row or column), which is
+//! harmless for choosing among candidates but not meant for training or for
+//! measuring success.
 //! What it is not: a general GEMM, or used anywhere without AMX: [`forward`]
-//! answers `None` on CPUs (or kernels) without AMX, or when `QMP_AMX=0`, and
-//! the caller keeps its f32 path.
+//! answers `None` on CPUs (or operating-system kernels) without AMX, or when
+//! `QMP_AMX=0`, and the caller keeps its f32 path.
 
 use std::arch::asm;
 use std::arch::x86_64::*;
@@ -82,18 +83,31 @@ impl Kernel {
     }
 }
 
+/// Whether the CPU has AMX-INT8 (`TDPBUSD`).
+fn int8_available() -> bool {
+    std::arch::x86_64::__cpuid_count(7, 0).edx & (1 << 25) != 0
+}
+
 /// The kernel [`forward`] uses in this process; `None` without AMX (see
-/// [`available`]). `QMP_AMX=bf16` chooses [`Kernel::Bf16`]; otherwise
-/// [`Kernel::Int8`] where the CPU has AMX-INT8.
+/// [`available`]). `QMP_AMX=bf16` chooses [`Kernel::Bf16`]; unset, `1` or
+/// `int8` chooses [`Kernel::Int8`] where the CPU has AMX-INT8 (else bf16);
+/// another value is reported once on stderr and read as unset.
 pub fn kernel() -> Option<Kernel> {
     static K: OnceLock<Option<Kernel>> = OnceLock::new();
     *K.get_or_init(|| {
+        let var = std::env::var("QMP_AMX").ok();
+        if let Some(v) = var.as_deref().filter(|v| !["0", "1", "bf16", "int8"].contains(v)) {
+            eprintln!("QMP_AMX={v} is not one of 0, bf16 or int8: using the default kernel");
+        }
         if !available() {
             return None;
         }
-        let int8 = std::arch::x86_64::__cpuid_count(7, 0).edx & (1 << 25) != 0;
-        let bf16_only = std::env::var("QMP_AMX").is_ok_and(|v| v == "bf16");
-        Some(if int8 && !bf16_only { Kernel::Int8 } else { Kernel::Bf16 })
+        let bf16_only = var.as_deref() == Some("bf16");
+        Some(if int8_available() && !bf16_only {
+            Kernel::Int8
+        } else {
+            Kernel::Bf16
+        })
     })
 }
 
@@ -212,23 +226,28 @@ fn pack(mlp: &Mlp, kernel: Kernel) -> Result<Packed> {
         prev_n = n;
         // Hidden-to-hidden layers hold nearly all the weights; the first
         // layer sees raw (normalised) inputs and the last gives the output,
-        // which stay in bf16 for their precision.
-        let int8 = kernel == Kernel::Int8 && i > 0 && i < last;
-        let tile_k = if int8 { TILE_K_INT8 } else { TILE_K_BF16 };
-        let kp = round_up(k, tile_k);
+        // which stay in bf16 for their precision. Both packings write in the
+        // order of the packed tiles, so that the writes run sequentially and
+        // each read takes 16 adjacent weights of one row (the learner's
+        // weights change every episode: this runs often).
         let np = round_up(n, TILE_N);
-        let kb = kp / tile_k;
-        let mut w = Aligned::<u8>::zeroed(np / TILE_N * kb * TILE_BYTES);
-        // In the order of the packed tiles, so that the writes run
-        // sequentially and each read takes 16 adjacent weights of one row
-        // (the learner's weights change every episode: this runs often).
-        let scale = with_f32(&l.w, |src| {
-            if int8 {
-                pack_int8(src, k, n, kb, &mut w)
-            } else {
-                pack_bf16(src, k, n, kb, &mut w);
-                Vec::new()
+        let (int8, kp, w, scale) = with_f32(&l.w, |src| {
+            // A layer with a non-finite weight stays in bf16, which carries
+            // infinities and NaNs as f32 does (s8 weights cannot: an infinity
+            // would leave its column's scale, and its sums, undefined).
+            if kernel == Kernel::Int8 && i > 0 && i < last {
+                let max = column_max_of(src, n);
+                if max.iter().all(|m| m.is_finite()) {
+                    let kp = round_up(k, TILE_K_INT8);
+                    let mut w = Aligned::<u8>::zeroed(np / TILE_N * (kp / TILE_K_INT8) * TILE_BYTES);
+                    let scale = pack_int8(src, k, n, kp / TILE_K_INT8, &max, &mut w);
+                    return (true, kp, w, scale);
+                }
             }
+            let kp = round_up(k, TILE_K_BF16);
+            let mut w = Aligned::<u8>::zeroed(np / TILE_N * (kp / TILE_K_BF16) * TILE_BYTES);
+            pack_bf16(src, k, n, kp / TILE_K_BF16, &mut w);
+            (false, kp, w, Vec::new())
         })?;
         let mut b = with_f32(&l.b, <[f32]>::to_vec)?;
         b.resize(np, 0.0);
@@ -317,21 +336,23 @@ unsafe fn pair_row(even: &[f32], odd: Option<&[f32]>, dst: &mut [u8; 64]) {
 
 /// `src` (k x n, row-major) as s8 tiles: row `r` of a tile holds, for each
 /// of its 16 columns, input rows `4r` to `4r + 3` of its block (`TDPBUSD`).
-/// Each column is scaled to its largest magnitude (127); the scales are
-/// returned, NaN for a column with a non-finite weight (whose sums are then
-/// NaN, as in f32).
-fn pack_int8(src: &[f32], k: usize, n: usize, kb: usize, w: &mut [u8]) -> Vec<f32> {
-    let np = round_up(n, TILE_N);
-    let mut max = vec![0.0f32; np];
-    // SAFETY: AVX-512 F is available (`available`); `max` holds `np`.
-    unsafe { column_max(src, n, &mut max) };
-    let scale: Vec<f32> = max
-        .iter()
-        .map(|&m| if m.is_finite() { m / 127.0 } else { f32::NAN })
-        .collect();
+/// Each column is scaled to its largest magnitude (127, `max` from
+/// [`column_max_of`]); the scales are returned. The weights must be finite
+/// ([`pack`] keeps other layers in bf16); a column too small for its scale's
+/// inverse to be finite packs as zeros.
+fn pack_int8(src: &[f32], k: usize, n: usize, kb: usize, max: &[f32], w: &mut [u8]) -> Vec<f32> {
+    debug_assert!(
+        max.iter().all(|m| m.is_finite()),
+        "pack keeps non-finite weights in bf16"
+    );
     let inv: Vec<f32> = max
         .iter()
-        .map(|&m| if m.is_finite() && m > 0.0 { 127.0 / m } else { 0.0 })
+        .map(|&m| Some(127.0 / m).filter(|i| i.is_finite()).unwrap_or(0.0))
+        .collect();
+    let scale: Vec<f32> = max
+        .iter()
+        .zip(&inv)
+        .map(|(&m, &i)| if i > 0.0 { m / 127.0 } else { 0.0 })
         .collect();
     for_tile_rows::<4>(src, k, n, kb, w, |rows, c0, dst| {
         // SAFETY: AVX-512 F is available; each row holds the tile's real
@@ -339,6 +360,14 @@ fn pack_int8(src: &[f32], k: usize, n: usize, kb: usize, w: &mut [u8]) -> Vec<f3
         unsafe { quad_row(rows, &inv[c0..c0 + TILE_N], dst) };
     });
     scale
+}
+
+/// [`column_max`] into a new vector of `n` rounded up to 16 (zero past `n`).
+fn column_max_of(src: &[f32], n: usize) -> Vec<f32> {
+    let mut max = vec![0.0f32; round_up(n, TILE_N)];
+    // SAFETY: AVX-512 F is available (`available`); `max` holds `n` rounded up to 16.
+    unsafe { column_max(src, n, &mut max) };
+    max
 }
 
 /// For each column `c` of `src` (rows of `n`): the largest magnitude, or
@@ -400,37 +429,41 @@ unsafe fn quad_row(rows: [Option<&[f32]>; 4], inv: &[f32], dst: &mut [u8; 64]) {
 /// tensors as when it was packed (candle tensors are immutable: new weights
 /// are new tensors with new ids).
 fn packed(mlp: &Mlp, kernel: Kernel) -> Result<Arc<Packed>> {
-    type Cache = Mutex<Vec<((Kernel, Vec<TensorId>), Arc<Packed>)>>;
+    type Cache = Mutex<Vec<((Kernel, Activation, Vec<TensorId>), Arc<Packed>)>>;
     static CACHED: OnceLock<Cache> = OnceLock::new();
     let ids = || mlp.layers.iter().flat_map(|l| [l.w.id(), l.b.id()]);
     let cache = CACHED.get_or_init(|| Mutex::new(Vec::new()));
-    {
-        let mut c = cache.lock().expect("cache lock");
-        // Compared without building the key: a hit (every call but one per
-        // set of weights) allocates nothing.
-        if let Some(i) = c
+    // Compared without building the key: a hit (every call but one per set
+    // of weights) allocates nothing. Most recently used last.
+    let lookup = |c: &mut Vec<((Kernel, Activation, Vec<TensorId>), Arc<Packed>)>| {
+        let i = c
             .iter()
-            .position(|((k, key), _)| *k == kernel && key.iter().copied().eq(ids()))
-        {
-            // Most recently used last.
-            let hit = c.remove(i);
-            let p = hit.1.clone();
-            c.push(hit);
-            return Ok(p);
-        }
+            .position(|((k, out, key), _)| *k == kernel && *out == mlp.out && key.iter().copied().eq(ids()))?;
+        let hit = c.remove(i);
+        let p = hit.1.clone();
+        c.push(hit);
+        Some(p)
+    };
+    if let Some(p) = lookup(&mut cache.lock().expect("cache lock")) {
+        return Ok(p);
     }
     // Packed outside the lock: other threads' networks need not wait.
     let p = Arc::new(pack(mlp, kernel)?);
     let mut c = cache.lock().expect("cache lock");
+    // Another thread may have packed the same weights meanwhile.
+    if let Some(p) = lookup(&mut c) {
+        return Ok(p);
+    }
     if c.len() == CACHE {
         c.remove(0);
     }
-    c.push(((kernel, ids().collect()), p.clone()));
+    c.push(((kernel, mlp.out, ids().collect()), p.clone()));
     Ok(p)
 }
 
 /// The output of `mlp` for `rows` rows of `x` (row-major, `mlp`'s input
-/// width), computed on AMX with [`kernel`]; `None` without AMX (see [`available`]).
+/// width), computed on AMX with [`kernel`]; `None` without AMX (see
+/// [`available`]) or without rows.
 pub fn forward(mlp: &Mlp, x: &[f32], rows: usize) -> Result<Option<Vec<f32>>> {
     match kernel() {
         Some(k) if rows > 0 => forward_with(k, mlp, x, rows).map(Some),
@@ -441,6 +474,7 @@ pub fn forward(mlp: &Mlp, x: &[f32], rows: usize) -> Result<Option<Vec<f32>>> {
 /// [`forward`] with a given kernel; AMX must be [`available`].
 fn forward_with(kernel: Kernel, mlp: &Mlp, x: &[f32], rows: usize) -> Result<Vec<f32>> {
     assert!(available(), "AMX passes need AMX");
+    assert!(kernel != Kernel::Int8 || int8_available(), "int8 passes need AMX-INT8");
     let p = packed(mlp, kernel)?;
     if x.len() != rows * p.input {
         let msg = format!("{} inputs for {rows} rows of {}", x.len(), p.input);
@@ -559,9 +593,9 @@ unsafe fn run(p: &Packed, x: &[f32], rows: usize) -> Vec<f32> {
 /// column scale + b)` after an int8 one (whose sums are i32), then `h` as bf16, or as u8
 /// scaled to its largest value (255), zero past `np`. Returns the u8 scale
 /// (1 for bf16): NaN where `h` is not finite, which u8 cannot hold (the
-/// pass then answers NaN for the row, as the f32 pass gives a non-finite
-/// output where a hidden value is infinite). A NaN sum gives 0, as the f32
-/// pass's ReLU does.
+/// pass then answers NaN for the row, where the f32 pass's output is
+/// non-finite too, or with a tanh output may saturate to +-1). A NaN sum
+/// gives 0, as the f32 pass's ReLU does.
 ///
 /// # Safety
 /// AVX-512 F, BW and BF16 must be available; `sums` and `h` hold `l.np`
@@ -618,7 +652,14 @@ unsafe fn between(sums: &[f32], l: &PackedLayer, row_scale: f32, h: &mut [f32], 
             dst.fill(0);
             return f32::NAN;
         }
-        let inv = _mm512_set1_ps(if max > 0.0 { 255.0 / max } else { 0.0 });
+        // A row too small for the inverse of its scale to be finite (or all
+        // zero) is zero to within f32: it is encoded as zeros.
+        let inv = 255.0 / max;
+        if !inv.is_finite() {
+            dst.fill(0);
+            return 0.0;
+        }
+        let inv = _mm512_set1_ps(inv);
         for j in (0..np).step_by(16) {
             // 0 <= h * inv <= 255 (to rounding): unsigned saturation is exact.
             let q = _mm512_cvtps_epi32(_mm512_mul_ps(_mm512_loadu_ps(h.as_ptr().add(j)), inv));
@@ -807,7 +848,8 @@ macro_rules! tile_matmul {
                             }
                         }
                         let c0 = c.add(m * TILE_ROWS * l.np + n * TILE_N);
-                        let c1 = c.add((m + 1) * TILE_ROWS * l.np + n * TILE_N);
+                        // Only stored to with a second row tile, so only then inside `c`.
+                        let c1 = c.wrapping_add((m + 1) * TILE_ROWS * l.np + n * TILE_N);
                         let s = c_stride;
                         asm!("tilestored [{c0} + {s}*1], tmm0", c0 = in(reg) c0, s = in(reg) s, options(nostack));
                         if two_n {
@@ -1012,33 +1054,45 @@ mod tests {
         }
     }
 
-    /// A non-finite weight gives what the f32 pass gives: NaN sums, which
-    /// ReLU makes 0 in both, and non-finite outputs where a hidden value is
-    /// infinite (which u8 inputs cannot carry, so the int8 pass says so).
+    /// A non-finite weight never makes a score look finite where the f32
+    /// pass's is not: an int8 layer's weights would lose an infinity, so
+    /// such a layer is packed in bf16, and u8 inputs cannot carry one, so the
+    /// row says so.
     #[test]
     fn non_finite_weights_give_what_f32_gives() {
         if !available() {
             return;
         }
         let mut rng = ChaCha8Rng::seed_from_u64(5);
-        for bad in [f32::NAN, f32::INFINITY] {
-            for layer in 0..3 {
-                let mut mlp = Mlp::new(&[3, 32, 32, 1], Activation::Linear, &mut rng).unwrap();
-                let l = &mut mlp.layers[layer];
-                let (k, n) = (l.w.dims()[0], l.w.dims()[1]);
-                let mut w: Vec<f32> = l.w.flatten_all().unwrap().to_vec1().unwrap();
-                w[0] = bad;
-                l.w = from_vec(w, &[k, n]).unwrap();
-                let x = [0.5, -1.0, 2.0];
-                let exact = mlp.forward(&from_vec(x.to_vec(), &[1, 3]).unwrap()).unwrap();
-                let exact: f32 = exact.flatten_all().unwrap().to_vec1().unwrap()[0];
-                for kernel in kernels() {
-                    let fast = forward_with(kernel, &mlp, &x, 1).unwrap()[0];
-                    assert_eq!(
-                        fast.is_finite(),
-                        exact.is_finite(),
-                        "{kernel:?}, {bad} in layer {layer}: {fast} against {exact}"
-                    );
+        let base = Mlp::new(&[3, 32, 32, 32, 1], Activation::Linear, &mut rng).unwrap();
+        let x = [0.5, -1.0, 2.0];
+        for bad in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
+            for layer in 0..4 {
+                let (k, n) = (base.layers[layer].w.dims()[0], base.layers[layer].w.dims()[1]);
+                // One weight into the first output from each input in turn:
+                // active inputs carry an infinity on, inactive ones make NaN
+                // of it (0 * inf), which ReLU makes 0.
+                for r in 0..k {
+                    let mut mlp = base.clone();
+                    let l = &mut mlp.layers[layer];
+                    let mut w: Vec<f32> = l.w.flatten_all().unwrap().to_vec1().unwrap();
+                    w[r * n] = bad;
+                    l.w = from_vec(w, &[k, n]).unwrap();
+                    let exact = mlp.forward(&from_vec(x.to_vec(), &[1, 3]).unwrap()).unwrap();
+                    let exact: f32 = exact.flatten_all().unwrap().to_vec1().unwrap()[0];
+                    for kernel in kernels() {
+                        let fast = forward_with(kernel, &mlp, &x, 1).unwrap()[0];
+                        // A score that f32 finds not finite never looks
+                        // finite here (it could win the switch). The other
+                        // way round is allowed: where an infinite hidden
+                        // value meets weights of both signs, f32 makes NaNs
+                        // that its ReLU turns into 0, while the low-precision
+                        // passes may keep the NaN.
+                        assert!(
+                            exact.is_finite() || !fast.is_finite(),
+                            "{kernel:?}, {bad} in layer {layer} from input {r}: {fast} against {exact}"
+                        );
+                    }
                 }
             }
         }
