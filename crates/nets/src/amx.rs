@@ -83,9 +83,11 @@ impl Kernel {
     }
 }
 
-/// Whether the CPU has AMX-INT8 (`TDPBUSD`).
+/// Whether the CPU has AMX-INT8 (`TDPBUSD`). Asked once: `CPUID` traps to
+/// the hypervisor in a virtual machine (about 10 µs, as much as a pass).
 fn int8_available() -> bool {
-    std::arch::x86_64::__cpuid_count(7, 0).edx & (1 << 25) != 0
+    static OK: OnceLock<bool> = OnceLock::new();
+    *OK.get_or_init(|| std::arch::x86_64::__cpuid_count(7, 0).edx & (1 << 25) != 0)
 }
 
 /// The kernel [`forward`] uses in this process; `None` without AMX (see
@@ -429,13 +431,14 @@ unsafe fn quad_row(rows: [Option<&[f32]>; 4], inv: &[f32], dst: &mut [u8; 64]) {
 /// tensors as when it was packed (candle tensors are immutable: new weights
 /// are new tensors with new ids).
 fn packed(mlp: &Mlp, kernel: Kernel) -> Result<Arc<Packed>> {
-    type Cache = Mutex<Vec<((Kernel, Activation, Vec<TensorId>), Arc<Packed>)>>;
+    type Entry = ((Kernel, Activation, Vec<TensorId>), Arc<Packed>);
+    type Cache = Mutex<Vec<Entry>>;
     static CACHED: OnceLock<Cache> = OnceLock::new();
     let ids = || mlp.layers.iter().flat_map(|l| [l.w.id(), l.b.id()]);
     let cache = CACHED.get_or_init(|| Mutex::new(Vec::new()));
     // Compared without building the key: a hit (every call but one per set
     // of weights) allocates nothing. Most recently used last.
-    let lookup = |c: &mut Vec<((Kernel, Activation, Vec<TensorId>), Arc<Packed>)>| {
+    let lookup = |c: &mut Vec<Entry>| {
         let i = c
             .iter()
             .position(|((k, out, key), _)| *k == kernel && *out == mlp.out && key.iter().copied().eq(ids()))?;
