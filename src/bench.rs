@@ -415,7 +415,7 @@ fn qmp_cost(task: Task, n: usize, steps: usize, dir: &std::path::Path, random_ep
         serde_json::json!({
             "bench": "qmp", "task": task.name(), "envs": n, "random_eps": (eps as f64 * 1000.0).round() / 1000.0,
             "candidates_per_env": switch.sources.names.len() - 1,
-            "kernel": crate::train::switch_kernel_here(),
+            "kernel": qmp_nets::amx::kernel_name(),
             "sim_us_per_env_step": (sim_us * 10.0).round() / 10.0,
             "switch_us_per_env_step": (qmp_us * 10.0).round() / 10.0,
             "switch_over_sim": (qmp_us / sim_us * 1000.0).round() / 1000.0,

@@ -137,7 +137,8 @@ pub fn learner(args: LearnerCli) -> Result<()> {
     let (run, target) = train::open_run(&args.train, false)?;
     let dir = run.dir().to_path_buf();
     // The switch runs in the actors, on their CPUs and QMP_AMX.
-    train::record_command(&dir, (run.state.method != "her").then_some("actors"))?;
+    let her = run.method == qmp_learner::Method::Her;
+    train::record_command(&dir, (!her).then_some("actors"))?;
     eprintln!(
         "learner: {} with {} into {} (cycles {}..={target}), run id `{}`",
         run.state.task,

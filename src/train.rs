@@ -212,7 +212,7 @@ pub fn train(args: TrainArgs) -> Result<()> {
     let (mut run, target) = open_run(&args, true)?;
     let dir = run.dir().to_path_buf();
     // The switch's kernel changes a run's numbers (docs/qmp.md): say which.
-    let kernel = (run.state.method != "her").then(switch_kernel_here);
+    let kernel = (run.method != qmp_learner::Method::Her).then(qmp_nets::amx::kernel_name);
     record_command(&dir, kernel)?;
     let switch = kernel.map_or(String::new(), |k| format!(", switch {k}"));
     eprintln!(
@@ -274,21 +274,16 @@ fn switch_kernel(dir: &Path, name: &str) -> &'static str {
         "f32"
     };
     let mut kernels = commands.lines().filter(|l| !l.trim().is_empty()).map(|l| {
-        match l.split('\t').find_map(|f| f.strip_prefix("switch=")) {
-            Some("amx-int8") => "amx-int8",
-            Some("amx-bf16") => "amx-bf16",
-            Some("actors") => "actors",
-            Some(_) => "f32",
-            None => before,
-        }
+        let recorded = l.split('\t').find_map(|f| f.strip_prefix("switch="));
+        recorded.map_or(before, |k| {
+            ["amx-int8", "amx-bf16", "actors"]
+                .into_iter()
+                .find(|&known| known == k)
+                .unwrap_or("f32")
+        })
     });
     let first = kernels.next().unwrap_or(before);
     if kernels.all(|k| k == first) { first } else { "mixed" }
-}
-
-/// The kernel this process's switch runs on: `f32`, `amx-bf16` or `amx-int8`.
-pub fn switch_kernel_here() -> &'static str {
-    qmp_nets::amx::kernel().map_or("f32", qmp_nets::amx::Kernel::name)
 }
 
 /// Appends this invocation to DIR/commands.txt (commit, command line, and

@@ -90,6 +90,12 @@ fn int8_available() -> bool {
     *OK.get_or_init(|| std::arch::x86_64::__cpuid_count(7, 0).edx & (1 << 25) != 0)
 }
 
+/// [`kernel`]'s name, or `f32` without AMX: what benches print and runs
+/// record.
+pub fn kernel_name() -> &'static str {
+    kernel().map_or("f32", Kernel::name)
+}
+
 /// The kernel [`forward`] uses in this process; `None` without AMX (see
 /// [`available`]). `QMP_AMX=bf16` chooses [`Kernel::Bf16`]; unset, `1` or
 /// `int8` chooses [`Kernel::Int8`] where the CPU has AMX-INT8 (else bf16);
@@ -640,15 +646,12 @@ unsafe fn between(sums: &[f32], l: &PackedLayer, row_scale: f32, h: &mut [f32], 
             j += 16;
         }
         let (m0, m1) = (_mm512_max_ps(m[0], m[1]), _mm512_max_ps(m[2], m[3]));
-        let d = dst.as_mut_ptr();
         if !u8_out {
-            for j in (0..np).step_by(16) {
-                let b: __m256i = std::mem::transmute(_mm512_cvtneps_pbh(_mm512_loadu_ps(h.as_ptr().add(j))));
-                _mm256_storeu_si256(d.add(2 * j).cast(), b);
-            }
-            dst[2 * np..].fill(0);
+            // `dst` holds at least `2 np` bytes, a multiple of 64.
+            encode_bf16(h, dst);
             return 1.0;
         }
+        let d = dst.as_mut_ptr();
         // `h` holds no NaN (see above): it is finite unless its maximum is infinite.
         let max = _mm512_reduce_max_ps(_mm512_max_ps(m0, m1));
         if !max.is_finite() {
@@ -1039,7 +1042,9 @@ mod tests {
         let exact: Vec<f32> = exact.flatten_all().unwrap().to_vec1().unwrap();
         let argmax = |q: &[f32]| (0..q.len()).fold(0, |b, i| if q[i] > q[b] { i } else { b });
         for kernel in kernels() {
-            let (mut clear, mut same) = (0, 0);
+            // (clear, same) for a 5% margin, which is asserted, and for a 1%
+            // one, which is only reported (docs/qmp.md quotes both).
+            let (mut clear, mut same, mut close, mut close_same) = (0, 0, 0, 0);
             for s in 0..states {
                 let rows = &x[s * cands * 32..(s + 1) * cands * 32];
                 let fast = forward_with(kernel, &critic, rows, cands).unwrap();
@@ -1047,12 +1052,19 @@ mod tests {
                 let mut sorted = q.to_vec();
                 sorted.sort_by(|a, b| b.total_cmp(a));
                 let spread = sorted[0] - sorted[cands - 1];
+                let agrees = usize::from(argmax(&fast) == argmax(q));
                 if sorted[0] - sorted[1] > 0.05 * spread {
                     clear += 1;
-                    same += usize::from(argmax(&fast) == argmax(q));
+                    same += agrees;
+                }
+                if sorted[0] - sorted[1] > 0.01 * spread {
+                    close += 1;
+                    close_same += agrees;
                 }
             }
-            eprintln!("{kernel:?}: same pick in {same} of {clear} clear states");
+            eprintln!(
+                "{kernel:?}: same pick in {same} of {clear} states with a 5% margin, {close_same} of {close} with 1%"
+            );
             assert!(clear > states / 2 && same == clear, "{kernel:?}: {same} of {clear}");
         }
     }

@@ -39,6 +39,10 @@ pub mod amx {
     pub fn kernel() -> Option<Kernel> {
         None
     }
+    /// Always `f32`.
+    pub fn kernel_name() -> &'static str {
+        "f32"
+    }
 }
 pub mod mlp;
 pub mod normalizer;
