@@ -421,6 +421,7 @@ fn qmp_cost(task: Task, n: usize, steps: usize, dir: &std::path::Path, random_ep
             "switch_over_sim": (qmp_us / sim_us * 1000.0).round() / 1000.0,
             "switch_us_steady_per_env_step": (steady * 10.0).round() / 10.0,
             "switch_us_first_steps_extra_per_env_episode": extra.round(),
+            "switch_us_first_steps": at[..head].iter().map(|t| (t * 10.0).round() / 10.0).collect::<Vec<_>>(),
         })
     );
     Ok(())
