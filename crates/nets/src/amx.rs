@@ -141,7 +141,15 @@ impl Plain for f32 {}
 
 impl<T: Plain> Aligned<T> {
     fn zeroed(len: usize) -> Self {
-        let lines = vec![Line([0; 64]); (len * size_of::<T>()).div_ceil(64)];
+        let count = (len * size_of::<T>()).div_ceil(64);
+        let mut lines = Vec::<Line>::with_capacity(count);
+        // SAFETY: the capacity holds `count` lines, and all-zero bytes are
+        // a valid `Line` (a byte array). One memset, where `vec![line; n]`
+        // would copy the line `n` times (a tenth of packing a critic).
+        unsafe {
+            std::ptr::write_bytes(lines.as_mut_ptr(), 0, count);
+            lines.set_len(count);
+        }
         Aligned {
             lines,
             len,
@@ -244,11 +252,9 @@ fn pack(mlp: &Mlp, kernel: Kernel) -> Result<Packed> {
             // infinities and NaNs as f32 does (s8 weights cannot: an infinity
             // would leave its column's scale, and its sums, undefined).
             if kernel == Kernel::Int8 && i > 0 && i < last {
-                let max = column_max_of(src, n);
-                if max.iter().all(|m| m.is_finite()) {
-                    let kp = round_up(k, TILE_K_INT8);
-                    let mut w = Aligned::<u8>::zeroed(np / TILE_N * (kp / TILE_K_INT8) * TILE_BYTES);
-                    let scale = pack_int8(src, k, n, kp / TILE_K_INT8, &max, &mut w);
+                let kp = round_up(k, TILE_K_INT8);
+                let mut w = Aligned::<u8>::zeroed(np / TILE_N * (kp / TILE_K_INT8) * TILE_BYTES);
+                if let Some(scale) = pack_int8(src, k, n, kp / TILE_K_INT8, &mut w) {
                     return (true, kp, w, scale);
                 }
             }
@@ -278,7 +284,7 @@ fn pack(mlp: &Mlp, kernel: Kernel) -> Result<Packed> {
 
 /// Calls `f(rows, c0, dst)` for each 64-byte row of each tile of `w` (`kb`
 /// tiles per column block of 16 outputs, `n` outputs, `k` inputs, `per_row`
-/// input rows in one tile row: 2 for bf16, 4 for int8) that holds real
+/// input rows in one tile row: 2 for bf16) that holds real
 /// weights: `rows` are those input rows' weights for the tile's real columns
 /// from `c0` (`None` past `k`). Padding stays zero.
 fn for_tile_rows<'a, const PER_ROW: usize>(
@@ -344,93 +350,92 @@ unsafe fn pair_row(even: &[f32], odd: Option<&[f32]>, dst: &mut [u8; 64]) {
 
 /// `src` (k x n, row-major) as s8 tiles: row `r` of a tile holds, for each
 /// of its 16 columns, input rows `4r` to `4r + 3` of its block (`TDPBUSD`).
-/// Each column is scaled to its largest magnitude (127, `max` from
-/// [`column_max_of`]); the scales are returned. The weights must be finite
-/// ([`pack`] keeps other layers in bf16); a column too small for its scale's
-/// inverse to be finite packs as zeros.
-fn pack_int8(src: &[f32], k: usize, n: usize, kb: usize, max: &[f32], w: &mut [u8]) -> Vec<f32> {
-    debug_assert!(
-        max.iter().all(|m| m.is_finite()),
-        "pack keeps non-finite weights in bf16"
-    );
-    let inv: Vec<f32> = max
-        .iter()
-        .map(|&m| Some(127.0 / m).filter(|i| i.is_finite()).unwrap_or(0.0))
-        .collect();
-    let scale: Vec<f32> = max
-        .iter()
-        .zip(&inv)
-        .map(|(&m, &i)| if i > 0.0 { m / 127.0 } else { 0.0 })
-        .collect();
-    for_tile_rows::<4>(src, k, n, kb, w, |rows, c0, dst| {
-        // SAFETY: AVX-512 F is available; each row holds the tile's real
-        // columns (at most 16), `inv` 16 from `c0` (it has `np`), `dst` 64 bytes.
-        unsafe { quad_row(rows, &inv[c0..c0 + TILE_N], dst) };
-    });
-    scale
+/// Each column is scaled to its largest magnitude (127); the scales are
+/// returned, `n` rounded up to 16 of them. `None` where a weight is not
+/// finite ([`pack`] then keeps the layer in bf16: an infinity would leave its
+/// column's scale, and its sums, undefined). A column too small for its
+/// scale's inverse to be finite packs as zeros.
+fn pack_int8(src: &[f32], k: usize, n: usize, kb: usize, w: &mut [u8]) -> Option<Vec<f32>> {
+    assert!(src.len() == k * n && kb * TILE_K_INT8 >= k && w.len() >= n.div_ceil(TILE_N) * kb * TILE_BYTES);
+    let mut scale = vec![0.0; round_up(n, TILE_N)];
+    // SAFETY: AVX-512 F is available (`available`); the sizes were checked.
+    unsafe { quantize_int8(src, k, n, kb, &mut scale, w) }.then_some(scale)
 }
 
-/// [`column_max`] into a new vector of `n` rounded up to 16 (zero past `n`).
-fn column_max_of(src: &[f32], n: usize) -> Vec<f32> {
-    let mut max = vec![0.0f32; round_up(n, TILE_N)];
-    // SAFETY: AVX-512 F is available (`available`); `max` holds `n` rounded up to 16.
-    unsafe { column_max(src, n, &mut max) };
-    max
-}
-
-/// For each column `c` of `src` (rows of `n`): the largest magnitude, or
-/// infinity or NaN where a weight is not finite. (The magnitudes are
-/// compared as integers: for floats without sign, the bit patterns order as
-/// the values do, and those of infinity and NaN come above every finite one.)
+/// The body of [`pack_int8`], one block of 16 columns at a time: their
+/// maxima over all `k` rows, then their tiles, in the order of the packed
+/// tiles, while the block's weights are still in the first-level cache (the
+/// weights come cold from the DDPG update: they are read from memory once).
+/// Tile row `i` of tile (column block, k block) holds, for each column `c`,
+/// `round(w[r][c] * 127 / max[c])` for its four input rows `r` as bytes `4c..4c
+/// + 4` (zero past `k` and past `n`). False at the first non-finite weight.
 ///
 /// # Safety
-/// AVX-512 F must be available; `max` holds `n` rounded up to 16.
+/// AVX-512 F must be available; `src` holds k x n weights, `scale` n rounded
+/// up to 16, `w` (n / 16 rounded up) x `kb` tiles, and `kb` x 64 >= k.
 #[target_feature(enable = "avx512f")]
-unsafe fn column_max(src: &[f32], n: usize, max: &mut [f32]) {
-    debug_assert!(max.len() == round_up(n, 16));
-    // SAFETY: masked loads read the `n` weights of each row; the stores
-    // write 16 lanes inside `max`.
+unsafe fn quantize_int8(src: &[f32], k: usize, n: usize, kb: usize, scale: &mut [f32], w: &mut [u8]) -> bool {
+    // SAFETY: every load is masked to the `cols` real columns of a real
+    // input row (`r < k`); every store is one 64-byte row of a tile inside
+    // `w`, or 16 lanes on the stack.
     unsafe {
-        let magnitude = _mm512_set1_epi32(0x7fff_ffff);
-        for c0 in (0..n).step_by(16) {
-            let mask = (1u32 << (n - c0).min(16)).wrapping_sub(1) as __mmask16;
-            let mut m = _mm512_setzero_si512();
-            for row in src.chunks_exact(n) {
-                let w = _mm512_maskz_loadu_epi32(mask, row.as_ptr().add(c0).cast());
-                m = _mm512_max_epu32(m, _mm512_and_si512(w, magnitude));
+        let (byte, magnitude) = (_mm512_set1_epi32(0xff), _mm512_set1_epi32(0x7fff_ffff));
+        for c0 in (0..n).step_by(TILE_N) {
+            let mask = (1u32 << (n - c0).min(TILE_N)).wrapping_sub(1) as __mmask16;
+            let load = |r: usize| _mm512_maskz_loadu_ps(mask, src.as_ptr().add(r * n + c0));
+            // The magnitudes compared as integers: for floats without sign,
+            // the bit patterns order as the values do, and those of infinity
+            // and NaN come above every finite one. Four running maxima, so
+            // that the chain of maxima does not set the pace.
+            let mut m = [_mm512_setzero_si512(); 4];
+            for r in 0..k {
+                let x = _mm512_and_si512(_mm512_castps_si512(load(r)), magnitude);
+                m[r % 4] = _mm512_max_epu32(m[r % 4], x);
             }
-            _mm512_storeu_si512(max.as_mut_ptr().add(c0).cast(), m);
+            let m = _mm512_max_epu32(_mm512_max_epu32(m[0], m[1]), _mm512_max_epu32(m[2], m[3]));
+            let mut max = [0.0f32; TILE_N];
+            _mm512_storeu_ps(max.as_mut_ptr(), _mm512_castsi512_ps(m));
+            if !max.iter().all(|m| m.is_finite()) {
+                return false;
+            }
+            let mut inv = [0.0f32; TILE_N];
+            for (c, &m) in max.iter().enumerate() {
+                let i = 127.0 / m;
+                if i.is_finite() {
+                    inv[c] = i;
+                    scale[c0 + c] = m / 127.0;
+                }
+            }
+            let inv = _mm512_loadu_ps(inv.as_ptr());
+            // |w * inv| <= 127: the default rounding (to nearest even) fits a byte.
+            let quantize = |r: usize| _mm512_and_si512(_mm512_cvtps_epi32(_mm512_mul_ps(load(r), inv)), byte);
+            for kblock in 0..kb {
+                let tile = w.as_mut_ptr().add(((c0 / TILE_N) * kb + kblock) * TILE_BYTES);
+                for i in 0..TILE_ROWS {
+                    let r0 = kblock * TILE_K_INT8 + 4 * i;
+                    if r0 >= k {
+                        break;
+                    }
+                    let out = if r0 + 4 <= k {
+                        _mm512_or_si512(
+                            _mm512_or_si512(quantize(r0), _mm512_slli_epi32::<8>(quantize(r0 + 1))),
+                            _mm512_or_si512(
+                                _mm512_slli_epi32::<16>(quantize(r0 + 2)),
+                                _mm512_slli_epi32::<24>(quantize(r0 + 3)),
+                            ),
+                        )
+                    } else {
+                        (r0..k).fold(_mm512_setzero_si512(), |out, r| {
+                            let shift = _mm512_set1_epi32(8 * (r - r0) as i32);
+                            _mm512_or_si512(out, _mm512_sllv_epi32(quantize(r), shift))
+                        })
+                    };
+                    _mm512_storeu_si512(tile.add(i * 64).cast(), out);
+                }
+            }
         }
     }
-}
-
-/// One row of an s8 weight tile: for column `c`, bytes `4c..4c + 4` are
-/// `round(rows[j][c] * inv[c])` for `j = 0..4` (zero for `None` rows).
-///
-/// # Safety
-/// AVX-512 F must be [`available`]; the rows hold at most 16 weights, all as
-/// many, and `inv` 16.
-#[target_feature(enable = "avx512f")]
-unsafe fn quad_row(rows: [Option<&[f32]>; 4], inv: &[f32], dst: &mut [u8; 64]) {
-    let cols = rows[0].map_or(0, <[f32]>::len);
-    debug_assert!(cols <= 16 && inv.len() == 16);
-    let mask = (1u32 << cols).wrapping_sub(1) as __mmask16;
-    // SAFETY: masked loads read only the first `cols` weights of each row;
-    // `inv` holds 16; the store writes 64 bytes into `dst`.
-    unsafe {
-        let inv = _mm512_loadu_ps(inv.as_ptr());
-        let byte = _mm512_set1_epi32(0xff);
-        let mut out = _mm512_setzero_si512();
-        for (j, r) in rows.iter().enumerate() {
-            if let Some(r) = r {
-                // |w * inv| <= 127: the default rounding (to nearest even) fits a byte.
-                let q = _mm512_cvtps_epi32(_mm512_mul_ps(_mm512_maskz_loadu_ps(mask, r.as_ptr()), inv));
-                let q = _mm512_sllv_epi32(_mm512_and_si512(q, byte), _mm512_set1_epi32(8 * j as i32));
-                out = _mm512_or_si512(out, q);
-            }
-        }
-        _mm512_storeu_si512(dst.as_mut_ptr().cast(), out);
-    }
+    true
 }
 
 /// The packed form of `mlp`, from the cache when its weights are the same
@@ -883,7 +888,7 @@ tile_matmul!(matmul_int8, "tdpbusd");
 
 #[cfg(test)]
 mod tests {
-    use rand::SeedableRng;
+    use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
     use super::*;
@@ -1140,5 +1145,43 @@ mod tests {
         l.b = from_vec(vec![10.0], &[1]).unwrap();
         let after = forward(&mlp, &x, 1).unwrap().unwrap();
         assert!((after[0] - before[0] - 10.0).abs() < 1e-3, "{before:?} -> {after:?}");
+    }
+
+    #[test]
+    fn int8_tiles_hold_what_the_layout_says() {
+        if !available() {
+            return;
+        }
+        // Odd sizes: a partial k block, a partial tile row and partial column blocks.
+        let (k, n) = (70, 37);
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let mut src: Vec<f32> = (0..k * n).map(|_| rng.random_range(-1.0f32..1.0)).collect();
+        // A column of zeros packs as zeros with scale 0.
+        for r in 0..k {
+            src[r * n + 5] = 0.0;
+        }
+        let kb = round_up(k, TILE_K_INT8) / TILE_K_INT8;
+        let mut w = Aligned::<u8>::zeroed(n.div_ceil(TILE_N) * kb * TILE_BYTES);
+        let scale = pack_int8(&src, k, n, kb, &mut w).expect("finite weights");
+        assert_eq!(scale.len(), round_up(n, TILE_N));
+        let mut expect = vec![0u8; w.len()];
+        for c in 0..n {
+            let max = (0..k).map(|r| src[r * n + c].abs()).fold(0.0f32, f32::max);
+            assert_eq!(scale[c], if max > 0.0 { max / 127.0 } else { 0.0 }, "column {c}");
+            for r in 0..k {
+                let q = if max > 0.0 {
+                    (src[r * n + c] * (127.0 / max)).round_ties_even()
+                } else {
+                    0.0
+                };
+                let tile = (c / TILE_N) * kb + r / TILE_K_INT8;
+                expect[tile * TILE_BYTES + (r % TILE_K_INT8 / 4) * 64 + (c % TILE_N) * 4 + r % 4] = q as i8 as u8;
+            }
+        }
+        assert!(scale[n..].iter().all(|&s| s == 0.0));
+        assert!(expect == *w, "the packed tiles differ from the layout");
+        // A non-finite weight anywhere leaves the layer to bf16.
+        src[3 * n + 36] = f32::INFINITY;
+        assert!(pack_int8(&src, k, n, kb, &mut w).is_none());
     }
 }
