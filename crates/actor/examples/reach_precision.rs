@@ -2,17 +2,31 @@
 //!
 //! `cargo run --release -p qmp-actor --example reach_precision -- DIR [DIR ...]`
 //! runs 200 Reach episodes (seeds 1,000,000 on) with each exported policy's
-//! deterministic actor and prints, per policy, the mean first step within
-//! 5, 2 and 1 cm of the goal, the share of episodes that get there, and the
-//! mean distance over the last 10 steps. A diagnostic for primitives, not a test.
+//! deterministic actor (in f32) and prints, per policy, the share of
+//! episodes whose gripper comes within 5, 2 and 1 cm of the goal and the
+//! mean first step it does, and the mean distance over the last 10 steps.
+//! A diagnostic for primitives, not a test.
 use qmp_nets::SavedPolicy;
 use qmp_sim::{FetchEnv, Task, goal_distance};
 
 fn main() {
     let dirs: Vec<String> = std::env::args().skip(1).collect();
-    assert!(!dirs.is_empty(), "usage: reach_precision DIR [DIR ...]");
+    if dirs.is_empty() {
+        eprintln!("usage: reach_precision DIR [DIR ...] (exported reach policies, e.g. primitives/reach)");
+        std::process::exit(2);
+    }
     for dir in dirs {
-        let saved = SavedPolicy::load(std::path::Path::new(&dir)).expect("policy");
+        let saved = match SavedPolicy::load(std::path::Path::new(&dir)) {
+            Ok(s) if s.meta.task == "reach" => s,
+            Ok(s) => {
+                eprintln!("{dir}: a {} policy, not a reach one", s.meta.task);
+                std::process::exit(2);
+            }
+            Err(e) => {
+                eprintln!("{e}");
+                std::process::exit(2);
+            }
+        };
         let mut env = FetchEnv::new(Task::Reach);
         let len = env.spec().episode_len;
         let radii = [0.05f32, 0.02, 0.01];
@@ -43,15 +57,20 @@ fn main() {
                 }
             }
         }
-        let f = |k: usize| first[k] / hits[k].max(1) as f64;
+        let within: Vec<String> = (0..3)
+            .map(|k| match hits[k] {
+                0 => format!("{:.0} cm never", radii[k] * 100.0),
+                h => format!(
+                    "{:.0} cm in {:.0}% (first at step {:.1})",
+                    radii[k] * 100.0,
+                    h as f64 / n as f64 * 100.0,
+                    first[k] / h as f64
+                ),
+            })
+            .collect();
         println!(
-            "{dir}: within 5 cm {:.0}% at step {:.1}, 2 cm {:.0}% at {:.1}, 1 cm {:.0}% at {:.1}; last-10-step distance {:.2} cm",
-            hits[0] as f64 / n as f64 * 100.0,
-            f(0),
-            hits[1] as f64 / n as f64 * 100.0,
-            f(1),
-            hits[2] as f64 / n as f64 * 100.0,
-            f(2),
+            "{dir}: within {}; mean distance over the last 10 steps {:.2} cm",
+            within.join(", "),
             tail / n as f64 * 100.0
         );
     }
