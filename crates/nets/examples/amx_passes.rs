@@ -3,7 +3,8 @@
 //! rows), the target actor (1 row) and the critic (8 rows, and 16 and 32 for
 //! four environments and more), as for one push environment; and packing a
 //! critic whose weights just changed, plus its pass, as happens once per
-//! episode.
+//! episode; and what a distributed actor does with a weights message
+//! (decoding and packing, `rows` 0).
 //!
 //! `cargo run --release -p qmp-nets --example amx_passes` uses the default
 //! kernel (int8 hidden layers where the CPU has AMX-INT8); prefix
@@ -70,6 +71,32 @@ fn main() {
         best = best.min(t.elapsed().as_secs_f64() * 1e6);
     }
     report("critic, new weights (pack + pass)", 8, best);
+    // What a distributed actor does with each weights message: decode the
+    // online policy (actor, critic, normaliser) and the target actor, then
+    // pack the target actor and the critic for the switch. Push-sized
+    // networks: the shipped pick-and-place policy has push's widths.
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../primitives/pick-and-place");
+    let saved = qmp_nets::SavedPolicy::load(&dir).expect("primitives/pick-and-place");
+    let (online, target) = (saved.to_bytes().expect("bytes"), {
+        let mut t = saved.clone();
+        t.policy.critic = None;
+        t.meta.has_critic = false;
+        t.to_bytes().expect("bytes")
+    });
+    let mut best = f64::MAX;
+    for _ in 0..30 {
+        let t = Instant::now();
+        let p = qmp_nets::SavedPolicy::from_bytes(&online, "policy").expect("decode");
+        let a = qmp_nets::SavedPolicy::from_bytes(&target, "target").expect("decode");
+        qmp_nets::amx::prepare(&a.policy.actor).expect("pack");
+        qmp_nets::amx::prepare(p.policy.critic.as_ref().expect("critic")).expect("pack");
+        best = best.min(t.elapsed().as_secs_f64() * 1e6);
+    }
+    report(
+        "weights message: decode both files, pack target actor and critic",
+        0,
+        best,
+    );
 }
 
 #[cfg(not(all(target_arch = "x86_64", target_os = "linux")))]
