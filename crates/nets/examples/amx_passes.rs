@@ -3,8 +3,8 @@
 //! rows), the target actor (1 row) and the critic (8 rows, and 16 and 32 for
 //! four environments and more), as for one push environment; and packing a
 //! critic whose weights just changed, plus its pass, as happens once per
-//! episode; and what a distributed actor does with a weights message
-//! (decoding and packing, `rows` 0).
+//! episode; and what a distributed actor does when it adopts a weights
+//! message (decoding, then the first passes, which pack; `rows` 0).
 //!
 //! `cargo run --release -p qmp-nets --example amx_passes` uses the default
 //! kernel (int8 hidden layers where the CPU has AMX-INT8); prefix
@@ -71,10 +71,11 @@ fn main() {
         best = best.min(t.elapsed().as_secs_f64() * 1e6);
     }
     report("critic, new weights (pack + pass)", 8, best);
-    // What a distributed actor does with each weights message: decode the
-    // online policy (actor, critic, normaliser) and the target actor, then
-    // pack the target actor and the critic for the switch. Push-sized
-    // networks: the shipped pick-and-place policy has push's widths.
+    // What a distributed actor does when it adopts a weights message: decode
+    // the online policy (actor, critic, normaliser) and the target actor,
+    // then the switch's first passes pack the target actor and the critic
+    // (inputs built outside the timing). Push-sized networks: the shipped
+    // pick-and-place policy has push's widths.
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../primitives/pick-and-place");
     let saved = qmp_nets::SavedPolicy::load(&dir).expect("primitives/pick-and-place");
     let (online, target) = (saved.to_bytes().expect("bytes"), {
@@ -83,17 +84,20 @@ fn main() {
         t.meta.has_critic = false;
         t.to_bytes().expect("bytes")
     });
+    let xa = inputs(&saved.policy.actor, 1);
+    let xc = inputs(saved.policy.critic.as_ref().expect("critic"), 8);
     let mut best = f64::MAX;
     for _ in 0..30 {
         let t = Instant::now();
         let p = qmp_nets::SavedPolicy::from_bytes(&online, "policy").expect("decode");
         let a = qmp_nets::SavedPolicy::from_bytes(&target, "target").expect("decode");
-        qmp_nets::amx::prepare(&a.policy.actor).expect("pack");
-        qmp_nets::amx::prepare(p.policy.critic.as_ref().expect("critic")).expect("pack");
+        let critic = p.policy.critic.as_ref().expect("critic");
+        qmp_nets::amx::forward(&a.policy.actor, &xa, 1).expect("pass");
+        qmp_nets::amx::forward(critic, &xc, 8).expect("pass");
         best = best.min(t.elapsed().as_secs_f64() * 1e6);
     }
     report(
-        "weights message: decode both files, pack target actor and critic",
+        "weights message: decode both files, first actor and critic passes (packing)",
         0,
         best,
     );

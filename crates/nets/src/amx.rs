@@ -364,8 +364,8 @@ fn pack_int8(src: &[f32], k: usize, n: usize, kb: usize, w: &mut [u8]) -> Option
 
 /// The body of [`pack_int8`], one block of 16 columns at a time: their
 /// maxima over all `k` rows, then their tiles, in the order of the packed
-/// tiles, while the block's weights are still in the first-level cache (the
-/// weights come cold from the DDPG update: they are read from memory once).
+/// tiles, so that the second read of a block's weights follows the first
+/// at once (they come cold from the DDPG update).
 /// Tile row `i` of tile (column block, k block) holds, for each column `c`,
 /// `round(w[r][c] * 127 / max[c])` for its four input rows `r` as bytes `4c..4c
 /// + 4` (zero past `k` and past `n`). False at the first non-finite weight.
@@ -463,8 +463,6 @@ fn packed(mlp: &Mlp, kernel: Kernel) -> Result<Arc<Packed>> {
     }
     // Packed outside the lock: other threads' networks need not wait.
     let p = Arc::new(pack(mlp, kernel)?);
-    #[cfg(test)]
-    PACKED_HERE.with(|n| n.set(n.get() + 1));
     let mut c = cache.lock().expect("cache lock");
     // Another thread may have packed the same weights meanwhile.
     if let Some(p) = lookup(&mut c) {
@@ -475,22 +473,6 @@ fn packed(mlp: &Mlp, kernel: Kernel) -> Result<Arc<Packed>> {
     }
     c.push(((kernel, mlp.out, ids().collect()), p.clone()));
     Ok(p)
-}
-
-/// Packs `mlp` for [`forward`] now, where AMX is used (a no-op elsewhere),
-/// so that its first pass finds it packed: for a thread that receives new
-/// weights while another steps the environments with them.
-pub fn prepare(mlp: &Mlp) -> Result<()> {
-    if let Some(k) = kernel() {
-        packed(mlp, k)?;
-    }
-    Ok(())
-}
-
-#[cfg(test)]
-thread_local! {
-    /// Networks this thread packed (tests: which thread paid for packing).
-    static PACKED_HERE: std::cell::Cell<u64> = const { std::cell::Cell::new(0) };
 }
 
 /// The output of `mlp` for `rows` rows of `x` (row-major, `mlp`'s input
@@ -1167,7 +1149,8 @@ mod tests {
 
     #[test]
     fn int8_tiles_hold_what_the_layout_says() {
-        if !available() {
+        // Packing needs AVX-512 F only, not the tile unit.
+        if !is_x86_feature_detected!("avx512f") {
             return;
         }
         // Odd sizes: a partial k block, a partial tile row and partial column blocks.
@@ -1201,29 +1184,5 @@ mod tests {
         // A non-finite weight anywhere leaves the layer to bf16.
         src[3 * n + 36] = f32::INFINITY;
         assert!(pack_int8(&src, k, n, kb, &mut w).is_none());
-    }
-
-    #[test]
-    fn prepared_networks_are_not_packed_again_by_the_thread_that_runs_them() {
-        if !available() {
-            return;
-        }
-        let mut rng = ChaCha8Rng::seed_from_u64(10);
-        let mlp = Mlp::new(&[6, 64, 64, 2], Activation::Tanh, &mut rng).unwrap();
-        let x = [0.1, -0.2, 0.3, 0.4, -0.5, 0.6];
-        let other = mlp.clone();
-        std::thread::spawn(move || prepare(&other).unwrap()).join().unwrap();
-        let before = PACKED_HERE.with(|n| n.get());
-        let y = forward(&mlp, &x, 1).unwrap().unwrap();
-        assert_eq!(
-            PACKED_HERE.with(|n| n.get()),
-            before,
-            "packed again on the running thread"
-        );
-        // Without `prepare`, the first pass packs (the counter does count).
-        let fresh = Mlp::new(&[6, 64, 64, 2], Activation::Tanh, &mut rng).unwrap();
-        forward(&fresh, &x, 1).unwrap().unwrap();
-        assert_eq!(PACKED_HERE.with(|n| n.get()), before + 1);
-        assert_eq!(y.len(), 2);
     }
 }

@@ -22,10 +22,6 @@ pub mod amx {
     pub fn available() -> bool {
         false
     }
-    /// Nothing to pack here.
-    pub fn prepare(_: &crate::Mlp) -> crate::Result<()> {
-        Ok(())
-    }
     /// Always `None`: callers keep their f32 path.
     pub fn forward(_: &crate::Mlp, _: &[f32], _: usize) -> crate::Result<Option<Vec<f32>>> {
         Ok(None)

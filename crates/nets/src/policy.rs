@@ -115,18 +115,6 @@ impl Policy {
         }
     }
 
-    /// Packs the actor and critic for [`Policy::act_fast`] and
-    /// [`Policy::q_values_fast`] now, where they run on AMX (else nothing),
-    /// so that their first passes do not pay for it: for a thread that
-    /// receives new weights while another acts with the old ones.
-    pub fn prepare_fast(&self) -> Result<()> {
-        crate::amx::prepare(&self.actor)?;
-        if let Some(c) = &self.critic {
-            crate::amx::prepare(c)?;
-        }
-        Ok(())
-    }
-
     /// [`Policy::q_values`] for scoring candidates: on AMX tiles where the
     /// CPU has it, else exactly `q_values`.
     pub fn q_values_fast(&self, obs: &[f32], goals: &[f32], actions: &[f32]) -> Result<Option<Vec<f32>>> {

@@ -127,7 +127,7 @@ impl PrimitiveRunner for RemotePrimitives {
 /// What the network callbacks hand the loop.
 #[derive(Default)]
 struct Mailbox {
-    weights: Mutex<Option<Ready>>,
+    weights: Mutex<Option<Weights>>,
     /// The latest status, when it came, and how many statuses came so far.
     status: Mutex<Option<(LearnerStatus, Instant, u64)>>,
     stop: Mutex<Option<String>>,
@@ -153,52 +153,19 @@ fn usage(e: impl std::fmt::Display) -> NodeError {
     NodeError::Usage(e.to_string())
 }
 
-/// Weights as the learner sent them, decoded into networks (and, for the
-/// Q-switch, packed for its passes) on the thread that received them, so
-/// that adopting them costs the stepping loop next to nothing (decoding and
-/// packing a push learner's networks takes about 0.3 ms).
-struct Ready {
-    learner: u64,
-    version: u64,
-    warmup: bool,
-    run: RunInfo,
-    /// The online policy and the target one (target actor, online critic),
-    /// or why the weights could not be read.
-    nets: std::result::Result<(Policy, Policy), String>,
-}
-
-fn prepare(w: Weights) -> Ready {
-    let qmp = Method::from_name(&w.run.method) == Some(Method::Qmp);
-    let nets = (|| {
-        let online = SavedPolicy::from_bytes(&w.policy, "weights.policy")
-            .map_err(|e| e.to_string())?
-            .policy;
-        let target_actor = SavedPolicy::from_bytes(&w.target_actor, "weights.target_actor")
-            .map_err(|e| e.to_string())?
-            .policy;
-        let target = Policy {
-            actor: target_actor.actor,
-            critic: online.critic.clone(),
-            norm: online.norm.clone(),
-        };
-        if qmp {
-            // The switch's passes use the target actor and the online critic.
-            target.prepare_fast().map_err(|e| e.to_string())?;
-        }
-        Ok((online, target))
-    })();
-    Ready {
-        learner: w.learner,
-        version: w.version,
-        warmup: w.warmup,
-        run: w.run,
-        nets,
-    }
-}
-
 /// Builds or refreshes what the actor acts with from `w`.
-fn adopt(w: Ready, old: Option<Acting>, runner: &Arc<RemotePrimitives>) -> Result<Acting> {
-    let (online, target) = w.nets.map_err(usage)?;
+fn adopt(w: Weights, old: Option<Acting>, runner: &Arc<RemotePrimitives>) -> Result<Acting> {
+    let online = SavedPolicy::from_bytes(&w.policy, "weights.policy")
+        .map_err(usage)?
+        .policy;
+    let target_actor = SavedPolicy::from_bytes(&w.target_actor, "weights.target_actor")
+        .map_err(usage)?
+        .policy;
+    let target = Policy {
+        actor: target_actor.actor,
+        critic: online.critic.clone(),
+        norm: online.norm.clone(),
+    };
     if let Some(old) = old.filter(|o| o.info == w.run) {
         return Ok(Acting {
             learner: w.learner,
@@ -277,8 +244,7 @@ pub fn run(args: &ActorArgs, stop: Arc<AtomicBool>) -> Result<ActorMetrics> {
         .declare_subscriber(keys.weights())
         .callback(move |s| {
             if let Some(w) = decode_counted::<Weights>(&s.payload().to_bytes(), "weights", &b) {
-                let ready = prepare(w);
-                *m.weights.lock().expect("not poisoned") = Some(ready);
+                *m.weights.lock().expect("not poisoned") = Some(w);
             }
         })
         .wait()?;
@@ -367,7 +333,7 @@ pub fn run(args: &ActorArgs, stop: Arc<AtomicBool>) -> Result<ActorMetrics> {
                         if let Ok(s) = r.result()
                             && let Some(w) = decode_counted::<Weights>(&s.payload().to_bytes(), "weights", &bad)
                         {
-                            *mail.weights.lock().expect("not poisoned") = Some(prepare(w));
+                            *mail.weights.lock().expect("not poisoned") = Some(w);
                         }
                     }
                 }
