@@ -57,7 +57,8 @@ pub enum Bench {
     /// the switch's steady cost (from the eleventh step of each episode on)
     /// and what its first ten steps cost beyond that, per environment and
     /// episode (new weights, cold caches; the lock-step batch pays it once
-    /// for all its environments), and the kernel the switch ran on
+    /// for all its environments), the switch's time per environment step at
+    /// each of those ten steps (`switch_us_first_steps`), and the kernel the switch ran on
     /// (`amx-int8` where the CPU has AMX-INT8, `amx-bf16` with
     /// `QMP_AMX=bf16`, else `f32`; `QMP_AMX=0` forces f32).
     Qmp {
