@@ -12,40 +12,16 @@ use std::path::Path;
 use anyhow::{Context, Result, bail};
 use qmp_learner::checkpoint::{TrainState, for_each_episode};
 use qmp_proto::Episode;
-use qmp_sim::task::BLOCK_REST_Z;
-
-/// Heights above the resting block's centre that count as lifted.
-const LOW: f32 = 0.02;
-const HIGH: f32 = 0.05;
-/// Horizontal travel that counts as having moved the block.
-const MOVED: f32 = 0.01;
-
-/// What one episode did with the block.
-#[derive(Clone, Copy, Default, Debug, PartialEq)]
-struct Lift {
-    moved: bool,
-    rose_low: bool,
-    rose_high: bool,
-    up_at_end: bool,
-    steps_up: usize,
-}
+use qmp_sim::lift::Lift;
 
 /// The block is the achieved goal of every task that has one.
 fn lift(ep: &Episode) -> Lift {
     let g = ep.goal_dim;
     let at = |t: usize| &ep.achieved[t * g..t * g + 3];
-    let start = at(0);
     let mut out = Lift::default();
     for t in 1..=ep.len {
-        let p = at(t);
-        let (dx, dy) = (p[0] - start[0], p[1] - start[1]);
-        out.moved |= (dx * dx + dy * dy).sqrt() >= MOVED;
-        let up = p[2] - BLOCK_REST_Z;
-        out.rose_low |= up >= LOW;
-        out.rose_high |= up >= HIGH;
-        out.steps_up += usize::from(up >= LOW);
+        out.step(at(0), at(t));
     }
-    out.up_at_end = at(ep.len)[2] - BLOCK_REST_Z >= LOW;
     out
 }
 
@@ -94,6 +70,8 @@ pub fn run(dir: &Path) -> Result<()> {
 
 #[cfg(test)]
 mod tests {
+    use qmp_sim::task::BLOCK_REST_Z;
+
     use super::*;
 
     fn episode(zs: &[f32], x_shift: f32) -> Episode {

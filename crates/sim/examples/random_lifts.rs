@@ -9,7 +9,7 @@
 //! with a seed drawn from the run's generator and takes 50 actions drawn
 //! uniform in [-1, 1]^4, whose x, y and z components are then multiplied by
 //! `--scale` (the finger component is left as drawn). The counts are those of
-//! `qmp episodes` (src/episodes.rs): "moved" = the block centre came 1 cm
+//! `qmp episodes` (both use `qmp_sim::lift`): "moved" = the block centre came 1 cm
 //! (horizontally) from where the first observation had it, at some step after
 //! it; "rose 2 cm" / "rose 5 cm" = at some step after the first observation
 //! it was that far above its resting height `BLOCK_REST_Z`; "up at end" = still
@@ -56,17 +56,13 @@
 
 use std::time::Instant;
 
+use qmp_sim::lift::{LOW, Lift};
 use qmp_sim::task::{ACTION_SCALE, BLOCK_REST_Z, STEP_DT, TABLE_TOP_Z};
 use qmp_sim::{FetchEnv, Task};
 use rand::{Rng, RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rapier3d::glamx::{EulerRot, Quat, Vec3};
 
-/// Heights above the resting block's centre that count as lifted (as in `qmp episodes`).
-const LOW: f32 = 0.02;
-const HIGH: f32 = 0.05;
-/// Horizontal travel that counts as having moved the block.
-const MOVED: f32 = 0.01;
 /// Free space: the block at least this far from the grip point ...
 const FREE_BLOCK_DIST: f32 = 0.12;
 /// ... and the grip point at least this high above the table top.
@@ -376,8 +372,7 @@ fn main() {
         let mut o = env.reset(rng.next_u64()).observation;
         let start = [o[3], o[4], o[5]];
         first_block_z.get_or_insert(start[2]);
-        let (mut moved, mut rose_low, mut rose_high) = (false, false, false);
-        let mut up = 0.0;
+        let mut lift = Lift::default();
         let mut follow = Follow::default();
         for _ in 0..len {
             let mut a: [f32; 4] = std::array::from_fn(|_| rng.random_range(-1.0..=1.0));
@@ -399,30 +394,26 @@ fn main() {
                 }
             }
             o = next;
-            let (dx, dy) = (o[3] - start[0], o[4] - start[1]);
-            moved |= (dx * dx + dy * dy).sqrt() >= MOVED;
-            up = o[5] - BLOCK_REST_Z;
-            rose_low |= up >= LOW;
-            rose_high |= up >= HIGH;
-            c.steps_up += u64::from(up >= LOW);
+            lift.step(&start, &o[3..6]);
             if classify {
-                follow.step(&o, up);
+                follow.step(&o, o[5] - BLOCK_REST_Z);
             }
         }
         if let Some((rise, vz, peak_vz)) = follow.rise {
             let k = &mut kinds[rise as usize];
             k.count += 1;
-            k.rose_high += u64::from(rose_high);
+            k.rose_high += u64::from(lift.rose_high);
             k.vz.push(vz);
             k.peak_vz.push(peak_vz);
-            if rise == Rise::Held && !rose_high {
+            if rise == Rise::Held && !lift.rose_high {
                 ends[follow.end.unwrap_or(End::EpisodeEnded) as usize] += 1;
             }
         }
-        c.moved += u64::from(moved);
-        c.rose_low += u64::from(rose_low);
-        c.rose_high += u64::from(rose_high);
-        c.up_at_end += u64::from(up >= LOW);
+        c.moved += u64::from(lift.moved);
+        c.rose_low += u64::from(lift.rose_low);
+        c.rose_high += u64::from(lift.rose_high);
+        c.up_at_end += u64::from(lift.up_at_end);
+        c.steps_up += lift.steps_up as u64;
     }
     let dt = t0.elapsed().as_secs_f64();
 

@@ -7,6 +7,7 @@
 
 pub mod env;
 pub mod expert;
+pub mod lift;
 pub mod rollout;
 pub mod sampling;
 pub mod scene;
