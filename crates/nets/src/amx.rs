@@ -282,44 +282,27 @@ fn pack(mlp: &Mlp, kernel: Kernel) -> Result<Packed> {
     })
 }
 
-/// Calls `f(rows, c0, dst)` for each 64-byte row of each tile of `w` (`kb`
-/// tiles per column block of 16 outputs, `n` outputs, `k` inputs, `per_row`
-/// input rows in one tile row: 2 for bf16) that holds real
-/// weights: `rows` are those input rows' weights for the tile's real columns
-/// from `c0` (`None` past `k`). Padding stays zero.
-fn for_tile_rows<'a, const PER_ROW: usize>(
-    src: &'a [f32],
-    k: usize,
-    n: usize,
-    kb: usize,
-    w: &mut [u8],
-    mut f: impl FnMut([Option<&'a [f32]>; PER_ROW], usize, &mut [u8; 64]),
-) {
-    let tile_k = TILE_ROWS * PER_ROW;
+/// `src` (k x n, row-major) as bf16 tiles: row `r` of a tile holds input
+/// rows `2r` and `2r + 1` of its block, pair-interleaved (`TDPBF16PS`);
+/// written in the order of the packed tiles (`kb` per column block of 16
+/// outputs). Padding stays zero.
+fn pack_bf16(src: &[f32], k: usize, n: usize, kb: usize, w: &mut [u8]) {
     for (t, tile) in w.chunks_exact_mut(TILE_BYTES).enumerate() {
         let (nblock, kblock) = (t / kb, t % kb);
         let c0 = nblock * TILE_N;
         let cols = n.saturating_sub(c0).min(TILE_N);
         for (i, dst) in tile.chunks_exact_mut(64).enumerate() {
-            let r0 = kblock * tile_k + i * PER_ROW;
+            let r0 = kblock * TILE_K_BF16 + 2 * i;
             if cols == 0 || r0 >= k {
                 continue;
             }
-            let rows = std::array::from_fn(|j| (r0 + j < k).then(|| &src[(r0 + j) * n + c0..][..cols]));
-            f(rows, c0, dst.try_into().expect("64 bytes per tile row"));
+            let even = &src[r0 * n + c0..][..cols];
+            let odd = (r0 + 1 < k).then(|| &src[(r0 + 1) * n + c0..][..cols]);
+            // SAFETY: `available` checked AVX-512 F, BW and BF16; `even` and
+            // `odd` hold the tile's real columns (at most 16), `dst` 64 bytes.
+            unsafe { pair_row(even, odd, dst.try_into().expect("64 bytes per tile row")) };
         }
     }
-}
-
-/// `src` (k x n, row-major) as bf16 tiles: row `r` of a tile holds input
-/// rows `2r` and `2r + 1` of its block, pair-interleaved (`TDPBF16PS`).
-fn pack_bf16(src: &[f32], k: usize, n: usize, kb: usize, w: &mut [u8]) {
-    for_tile_rows::<2>(src, k, n, kb, w, |[even, odd], _, dst| {
-        let even = even.expect("a tile row starts at a real input row");
-        // SAFETY: `available` checked AVX-512 F, BW and BF16; `even` and
-        // `odd` hold the tile's real columns (at most 16), `dst` 64 bytes.
-        unsafe { pair_row(even, odd, dst) };
-    });
 }
 
 /// One row of a bf16 weight tile: bf16 pairs `(even[c], odd[c])` (zero
