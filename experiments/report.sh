@@ -2,6 +2,7 @@
 # Redraws the results figures from the committed progress tables and prints
 # the per-run tables that docs/results.md quotes:
 #   docs/img/results-<task>.png   all methods of a task, mean over seeds with min-max band
+#   docs/img/results-push-uniform.png   push's shipped configuration only
 # Usage: experiments/report.sh [task...]   (default: the four tasks of issue 6)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -18,4 +19,12 @@ for task in "${tasks[@]}"; do
   echo "## $task"
   "$qmp" plot "${runs[@]}" --out "docs/img/results-$task.png" --title "$task: test success (mean over seeds, band = min-max)"
   echo
+  # Push's shipped configuration since 2026-12-15 (uniform episode
+  # sampling), both methods on their own plot.
+  if [ "$task" = push ] && compgen -G "docs/runs/push-*-unif-s*" >/dev/null; then
+    echo "## push, uniform replay (the shipped configuration)"
+    "$qmp" plot docs/runs/push-*-unif-s* --out docs/img/results-push-uniform.png \
+      --title "push, uniform replay: test success (mean over seeds, band = min-max)"
+    echo
+  fi
 done

@@ -7,7 +7,7 @@ use indicatif::ProgressBar;
 use qmp_actor::{Behaviour, evaluate};
 use qmp_learner::checkpoint::{ProgressRow, TrainState};
 use qmp_learner::trainer::{Observer, Phase, Run, TrainOptions};
-use qmp_learner::{Config, Ddpg};
+use qmp_learner::{Config, Ddpg, Prioritization};
 use qmp_nets::{Policy, SavedPolicy};
 use qmp_sim::{Task, VecEnv};
 use rand::SeedableRng;
@@ -176,12 +176,14 @@ pub fn open_run(args: &TrainArgs, acting: bool) -> Result<(Run, u64)> {
                 .task
                 .context("name a task (e.g. `qmp train push`), or continue a run with --resume DIR")?;
             let base_name = format!("configs/{task}.toml (built in)");
-            let config = Config::load_over(task_config(task), &base_name, args.config.as_deref(), &args.set)?;
+            let load =
+                |method| Config::load_over(task_config(task), &base_name, args.config.as_deref(), method, &args.set);
             let method: qmp_learner::trainer::Method = match args.method {
                 Some(m) => m.into(),
-                None if config.qmp.primitives.is_empty() => qmp_learner::trainer::Method::Her,
+                None if load(None)?.qmp.primitives.is_empty() => qmp_learner::trainer::Method::Her,
                 None => qmp_learner::trainer::Method::Qmp,
             };
+            let config = load(Some(method.name()))?;
             let out = args
                 .out
                 .clone()
@@ -464,8 +466,16 @@ pub fn plot_runs(runs: &[PathBuf], out: &Path, title: &str) -> Result<()> {
         // Runs with the HER paper's exploration aid, runs with an AMX
         // switch (docs/qmp.md) and runs with the current primitive chain are
         // their own series.
-        if config.is_some_and(|c| c.grasped_starts > 0.0) {
+        if config.as_ref().is_some_and(|c| c.grasped_starts > 0.0) {
             label += ", grasped starts";
+        }
+        // Push switched to uniform episode sampling on 2026-12-15
+        // (configs/push.toml); a run's sampling is its own series.
+        if config
+            .as_ref()
+            .is_some_and(|c| c.prioritization == Prioritization::Uniform)
+        {
+            label += ", uniform replay";
         }
         if ["qmp", "curriculum"].contains(&method.as_str()) {
             match switch_kernel(dir, &name) {
@@ -561,6 +571,25 @@ pub fn plot_runs(runs: &[PathBuf], out: &Path, title: &str) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Every shipped configuration loads for every method; on push QMP-HER
+    /// samples replay uniformly and HER by energy (configs/push.toml).
+    #[test]
+    fn shipped_configs_load_per_method() {
+        use qmp_learner::{Method, Prioritization};
+        for task in Task::ALL {
+            for m in Method::ALL {
+                let c = Config::load_over(task_config(task), task.name(), None, Some(m.name()), &[]);
+                let c = c.unwrap_or_else(|e| panic!("{task} {}: {e}", m.name()));
+                let want = if task == Task::Push && m == Method::Qmp {
+                    Prioritization::Uniform
+                } else {
+                    Prioritization::Energy
+                };
+                assert_eq!(c.prioritization, want, "{task} {}", m.name());
+            }
+        }
+    }
 
     /// The kernel a plot names comes from each invocation's `switch=` field,
     /// from the run's name where it predates the field, and says so where a

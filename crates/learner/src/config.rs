@@ -7,6 +7,8 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
+use crate::trainer::Method;
+
 /// How episodes are drawn from replay.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -132,27 +134,39 @@ pub enum ConfigError {
 impl Config {
     /// Reads `file` (if any), applies `overrides` (`key=value`, TOML values), validates.
     pub fn load(file: Option<&Path>, overrides: &[String]) -> Result<Config, ConfigError> {
-        Self::load_over("", "defaults", file, overrides)
+        Self::load_over("", "defaults", file, None, overrides)
     }
 
     /// As [`Config::load`], but without `file` the TOML text `base` (named
     /// `base_name` in errors) is read instead: a task's shipped configuration.
+    /// With `method`, the keys of the file's `[method.<method>]` table (if
+    /// any) replace the top-level ones, before `overrides`; the tables of
+    /// other methods are checked and left out.
     pub fn load_over(
         base: &str,
         base_name: &str,
         file: Option<&Path>,
+        method: Option<&str>,
         overrides: &[String],
     ) -> Result<Config, ConfigError> {
-        let mut table = match file {
+        let (mut table, source) = match file {
             Some(path) => {
                 let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
                     path: path.display().to_string(),
                     cause: source,
                 })?;
-                parse_table(&text, &path.display().to_string())?
+                (
+                    parse_table(&text, &path.display().to_string())?,
+                    path.display().to_string(),
+                )
             }
-            None => parse_table(base, base_name)?,
+            None => (parse_table(base, base_name)?, base_name.to_string()),
         };
+        for (name, keys) in method_tables(&mut table, &source)? {
+            if method == Some(name.as_str()) {
+                table.extend(keys);
+            }
+        }
         for o in overrides {
             let (key, value) = o.split_once('=').ok_or_else(|| ConfigError::Parse {
                 origin: format!("--set {o}"),
@@ -272,6 +286,45 @@ impl Config {
     }
 }
 
+/// Takes the `[method.<name>]` tables out of `table`, refusing unknown
+/// methods and keys that are not hyperparameters.
+fn method_tables(table: &mut toml::Table, origin: &str) -> Result<Vec<(String, toml::Table)>, ConfigError> {
+    let parse_error = |message: String| ConfigError::Parse {
+        origin: origin.to_string(),
+        message,
+    };
+    let Some(value) = table.remove("method") else {
+        return Ok(Vec::new());
+    };
+    let toml::Value::Table(methods) = value else {
+        return Err(parse_error(format!(
+            "`method` must be tables of keys per method, e.g. [method.qmp], not {value}"
+        )));
+    };
+    let mut out = Vec::new();
+    for (name, keys) in methods {
+        let names = Method::ALL.map(Method::name);
+        if !names.contains(&name.as_str()) {
+            return Err(parse_error(format!(
+                "[method.{name}]: no such method (one of {})",
+                names.join(", ")
+            )));
+        }
+        let toml::Value::Table(keys) = keys else {
+            return Err(parse_error(format!(
+                "[method.{name}] must be a table of keys, not {keys}"
+            )));
+        };
+        // Unknown keys and mistyped values are refused even for the methods
+        // not run now, so that a typo shows at once.
+        keys.clone()
+            .try_into::<Config>()
+            .map_err(|e: toml::de::Error| parse_error(format!("[method.{name}]: {}", e.message())))?;
+        out.push((name, keys));
+    }
+    Ok(out)
+}
+
 fn parse_table(text: &str, origin: &str) -> Result<toml::Table, ConfigError> {
     text.parse::<toml::Table>().map_err(|e| ConfigError::Parse {
         origin: origin.to_string(),
@@ -314,6 +367,33 @@ mod tests {
         let c = Config::load(None, &["prioritization=energy".into()]).unwrap();
         assert_eq!(c.prioritization, Prioritization::Energy);
         std::fs::remove_file(path).unwrap();
+    }
+
+    #[test]
+    fn method_tables_apply_to_their_method_only_and_before_overrides() {
+        let base = "batch_size = 64\n[method.qmp]\nprioritization = \"uniform\"\nbatch_size = 32\n";
+        let load = |method, set: &[&str]| {
+            let set: Vec<String> = set.iter().map(|s| s.to_string()).collect();
+            Config::load_over(base, "test", None, method, &set).unwrap()
+        };
+        let c = load(Some("qmp"), &[]);
+        assert_eq!((c.prioritization, c.batch_size), (Prioritization::Uniform, 32));
+        let c = load(Some("her"), &[]);
+        assert_eq!((c.prioritization, c.batch_size), (Prioritization::Energy, 64));
+        assert_eq!(load(None, &[]).batch_size, 64);
+        let c = load(Some("qmp"), &["prioritization=energy"]);
+        assert_eq!((c.prioritization, c.batch_size), (Prioritization::Energy, 32));
+        let bad = |text: &str| {
+            Config::load_over(text, "test", None, Some("her"), &[])
+                .unwrap_err()
+                .to_string()
+        };
+        let e = bad("[method.qmpp]\nbatch_size = 1\n");
+        assert!(e.contains("qmpp") && e.contains("no such method"), "{e}");
+        let e = bad("[method.qmp]\nbatchsize = 1\n");
+        assert!(e.contains("[method.qmp]") && e.contains("batchsize"), "{e}");
+        let e = bad("method = 3\n");
+        assert!(e.contains("[method.qmp]"), "{e}");
     }
 
     #[test]
