@@ -5,8 +5,9 @@
 //! spans and rectangles) over an RGB buffer, an embedded 5x7 bitmap font and
 //! the `png` encoder, so charts need no font or plotting dependency.
 //! What it is not: a general plotting library. Size, palette, layout and
-//! legend placement are fixed (inside the plot for up to two series, below
-//! it for more); there are no log axes, markers or annotations.
+//! legend placement are fixed (inside the plot for up to two series with
+//! short labels, below it otherwise); there are no log axes, markers or
+//! annotations.
 
 use std::fs::File;
 use std::io::BufWriter;
@@ -153,10 +154,20 @@ impl Chart {
         LEGEND_ROW_H * self.series.len() as i32 + 10
     }
 
+    /// Legend box width.
+    fn legend_w(&self) -> i32 {
+        self.series.iter().map(|s| text_width(&s.label)).max().unwrap_or(0) + 54
+    }
+
     /// Extra image height for a legend below the plot (more than two series,
-    /// whose box inside the plot would cover the curves).
+    /// or labels wider than half the image: a box inside the plot would
+    /// cover the curves).
     fn legend_below(&self) -> i32 {
-        if self.series.len() > 2 { self.legend_h() + 12 } else { 0 }
+        if self.series.len() > 2 || self.legend_w() > WIDTH / 2 {
+            self.legend_h() + 12
+        } else {
+            0
+        }
     }
 
     /// Legend box: in the lower right of the plot area, where rising curves
@@ -166,8 +177,7 @@ impl Chart {
             return;
         }
         let row_h = LEGEND_ROW_H;
-        let label_w = self.series.iter().map(|s| text_width(&s.label)).max().unwrap_or(0);
-        let (w, h) = (label_w + 54, self.legend_h());
+        let (w, h) = (self.legend_w(), self.legend_h());
         let (x0, y0) = if self.legend_below() > 0 {
             (f.left.min(WIDTH - 4 - w).max(4), HEIGHT)
         } else {
@@ -598,6 +608,12 @@ mod tests {
         };
         assert_eq!(edge(&chart.draw()), 0);
         assert!(edge(&sample().draw()) > 100);
+        // Two series whose label would make the box wider than half the
+        // image go below too.
+        let mut wide = sample();
+        wide.series[0].label = "x".repeat(60);
+        assert!(wide.legend_below() > 0);
+        assert_eq!(edge(&wide.draw()), 0);
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
