@@ -497,6 +497,11 @@ pub fn plot_runs(runs: &[PathBuf], out: &Path, title: &str) -> Result<()> {
         } else if reuses_pick_and_place {
             label += ", earlier primitives";
         }
+        // The push trial with a Reach primitive trained for 20 cycles
+        // (docs/results.md, "Push") is not the shipped primitive's series.
+        if name.split('-').any(|p| p == "reachc20") {
+            label += ", 20-cycle Reach";
+        }
         let curve = read_success(dir)?;
         let first = |t: f64| {
             curve
