@@ -609,11 +609,18 @@ mod tests {
         assert_eq!(edge(&chart.draw()), 0);
         assert!(edge(&sample().draw()) > 100);
         // Two series whose label would make the box wider than half the
-        // image go below too.
+        // image go below too; one character less and the box stays inside.
+        let fits = (1..200)
+            .take_while(|&n| text_width(&"x".repeat(n)) + 54 <= WIDTH / 2)
+            .last()
+            .unwrap();
         let mut wide = sample();
-        wide.series[0].label = "x".repeat(60);
+        wide.series[0].label = "x".repeat(fits + 1);
         assert!(wide.legend_below() > 0);
         assert_eq!(edge(&wide.draw()), 0);
+        wide.series[0].label = "x".repeat(fits);
+        assert_eq!(wide.legend_below(), 0);
+        assert!(edge(&wide.draw()) > 100);
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

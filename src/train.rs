@@ -469,7 +469,7 @@ pub fn plot_runs(runs: &[PathBuf], out: &Path, title: &str) -> Result<()> {
         if config.as_ref().is_some_and(|c| c.grasped_starts > 0.0) {
             label += ", grasped starts";
         }
-        // Push switched to uniform episode sampling on 2026-12-15
+        // QMP-HER on push samples replay uniformly since 2026-12-15
         // (configs/push.toml); a run's sampling is its own series.
         if config
             .as_ref()
@@ -576,6 +576,39 @@ pub fn plot_runs(runs: &[PathBuf], out: &Path, title: &str) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// `qmp train push` (and `qmp learner push`) resolve the method's table
+    /// of the shipped config: the default method (QMP-HER) samples replay
+    /// uniformly, HER by energy, and `--set` wins over the table.
+    #[test]
+    fn a_run_takes_its_methods_keys() {
+        use qmp_learner::Prioritization;
+        let root = std::env::temp_dir().join(format!("qmp-method-keys-{}", std::process::id()));
+        let open = |name: &str, method: Option<Method>, set: &[&str]| {
+            let args = TrainArgs {
+                task: Some(Task::Push),
+                method,
+                config: None,
+                set: set.iter().map(|s| s.to_string()).collect(),
+                cycles: Some(0),
+                seed: 0,
+                out: Some(root.join(name)),
+                resume: None,
+                primitives: Vec::new(),
+                primitives_dir: PathBuf::from("primitives"),
+            };
+            let (run, _) = open_run(&args, false).unwrap();
+            let saved = std::fs::read_to_string(root.join(name).join("config.toml")).unwrap();
+            assert!(!saved.contains("[method"), "{saved}");
+            (run.method, run.learner.config.prioritization)
+        };
+        use qmp_learner::Method as M;
+        assert_eq!(open("default", None, &[]), (M::Qmp, Prioritization::Uniform));
+        assert_eq!(open("her", Some(Method::Her), &[]), (M::Her, Prioritization::Energy));
+        let set = ["prioritization=energy"];
+        assert_eq!(open("set", Some(Method::Qmp), &set), (M::Qmp, Prioritization::Energy));
+        std::fs::remove_dir_all(&root).unwrap();
+    }
 
     /// Every shipped configuration loads for every method; on push QMP-HER
     /// samples replay uniformly and HER by energy (configs/push.toml).

@@ -162,35 +162,34 @@ impl Config {
             }
             None => (parse_table(base, base_name)?, base_name.to_string()),
         };
-        for (name, keys) in method_tables(&mut table, &source)? {
-            if method == Some(name.as_str()) {
-                table.extend(keys);
-            }
+        let methods = method_tables(&mut table, &source)?;
+        // Every method's configuration is built and checked, so that a
+        // mistake in a table of a method not run now shows at once.
+        for (name, keys) in &methods {
+            let mut merged = table.clone();
+            merged.extend(keys.clone());
+            from_table(merged, &format!("{source}, [method.{name}]"))?;
+        }
+        if let Some((_, keys)) = methods.into_iter().find(|(name, _)| method == Some(name.as_str())) {
+            table.extend(keys);
         }
         for o in overrides {
             let (key, value) = o.split_once('=').ok_or_else(|| ConfigError::Parse {
                 origin: format!("--set {o}"),
                 message: "expected key=value, e.g. --set batch_size=64".into(),
             })?;
+            if key.trim() == "method" {
+                return Err(ConfigError::Parse {
+                    origin: format!("--set {o}"),
+                    message: "the method is chosen with --method, not --set".into(),
+                });
+            }
             let parsed = parse_table(&format!("v = {value}"), &format!("--set {o}"))
                 .or_else(|_| parse_table(&format!("v = \"{value}\""), &format!("--set {o}")))?;
             table.insert(key.trim().to_string(), parsed["v"].clone());
         }
         let origin = file.map_or(format!("{base_name} or --set"), |p| p.display().to_string());
-        let config: Config = table.clone().try_into().map_err(|e: toml::de::Error| {
-            // serde names unknown keys but not the key of a mistyped value: find it.
-            let key = table.iter().find(|(k, v)| {
-                let single = toml::Table::from_iter([((*k).clone(), (*v).clone())]);
-                single.try_into::<Config>().is_err()
-            });
-            let message = match key {
-                Some((k, v)) => format!("key `{k}` = {v}: {}", e.message()),
-                None => e.message().to_string(),
-            };
-            ConfigError::Parse { origin, message }
-        })?;
-        config.validate()?;
-        Ok(config)
+        from_table(table, &origin)
     }
 
     /// Checks every value against its range.
@@ -286,8 +285,30 @@ impl Config {
     }
 }
 
+/// The configuration a TOML table holds, validated; errors name the key.
+fn from_table(table: toml::Table, origin: &str) -> Result<Config, ConfigError> {
+    let config: Config = table.clone().try_into().map_err(|e: toml::de::Error| {
+        // serde names unknown keys but not the key of a mistyped value: find it.
+        let key = table.iter().find(|(k, v)| {
+            let single = toml::Table::from_iter([((*k).clone(), (*v).clone())]);
+            single.try_into::<Config>().is_err()
+        });
+        let message = match key {
+            Some((k, v)) => format!("key `{k}` = {v}: {}", e.message()),
+            None => e.message().to_string(),
+        };
+        ConfigError::Parse {
+            origin: origin.to_string(),
+            message,
+        }
+    })?;
+    config.validate()?;
+    Ok(config)
+}
+
 /// Takes the `[method.<name>]` tables out of `table`, refusing unknown
-/// methods and keys that are not hyperparameters.
+/// methods and the QMP set-up, which all methods share (a method's `qmp`
+/// key would replace the whole table).
 fn method_tables(table: &mut toml::Table, origin: &str) -> Result<Vec<(String, toml::Table)>, ConfigError> {
     let parse_error = |message: String| ConfigError::Parse {
         origin: origin.to_string(),
@@ -315,11 +336,11 @@ fn method_tables(table: &mut toml::Table, origin: &str) -> Result<Vec<(String, t
                 "[method.{name}] must be a table of keys, not {keys}"
             )));
         };
-        // Unknown keys and mistyped values are refused even for the methods
-        // not run now, so that a typo shows at once.
-        keys.clone()
-            .try_into::<Config>()
-            .map_err(|e: toml::de::Error| parse_error(format!("[method.{name}]: {}", e.message())))?;
+        if keys.contains_key("qmp") {
+            return Err(parse_error(format!(
+                "[method.{name}]: the [qmp] set-up is shared by all methods and cannot be set per method"
+            )));
+        }
         out.push((name, keys));
     }
     Ok(out)
@@ -394,6 +415,18 @@ mod tests {
         assert!(e.contains("[method.qmp]") && e.contains("batchsize"), "{e}");
         let e = bad("method = 3\n");
         assert!(e.contains("[method.qmp]"), "{e}");
+        // A mistyped or impossible value in a table of a method not run
+        // now is refused, naming the key.
+        let e = bad("[method.qmp]\nbatch_size = \"x\"\n");
+        assert!(e.contains("[method.qmp]") && e.contains("`batch_size`"), "{e}");
+        let e = bad("[method.qmp]\ngamma = 1.5\n");
+        assert!(e.contains("`gamma`") && e.contains("[0, 1)"), "{e}");
+        let e = bad("[method.qmp.qmp]\nactor_in_warmup = true\n");
+        assert!(e.contains("shared by all methods"), "{e}");
+        let e = Config::load_over("", "test", None, None, &["method=qmp".into()])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("--method"), "{e}");
     }
 
     #[test]
