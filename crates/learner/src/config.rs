@@ -409,20 +409,20 @@ mod tests {
                 .unwrap_err()
                 .to_string()
         };
-        let e = bad("[method.qmpp]\nbatch_size = 1\n");
-        assert!(e.contains("qmpp") && e.contains("no such method"), "{e}");
-        let e = bad("[method.qmp]\nbatchsize = 1\n");
-        assert!(e.contains("[method.qmp]") && e.contains("batchsize"), "{e}");
-        let e = bad("method = 3\n");
-        assert!(e.contains("[method.qmp]"), "{e}");
-        // A mistyped or impossible value in a table of a method not run
-        // now is refused, naming the key.
-        let e = bad("[method.qmp]\nbatch_size = \"x\"\n");
-        assert!(e.contains("[method.qmp]") && e.contains("`batch_size`"), "{e}");
-        let e = bad("[method.qmp]\ngamma = 1.5\n");
-        assert!(e.contains("`gamma`") && e.contains("[0, 1)"), "{e}");
-        let e = bad("[method.qmp.qmp]\nactor_in_warmup = true\n");
-        assert!(e.contains("shared by all methods"), "{e}");
+        // Unknown methods and keys, and mistyped or impossible values, even
+        // in a table of a method not run now, are refused, naming them.
+        let cases: [(&str, &[&str]); 6] = [
+            ("[method.qmpp]\nbatch_size = 1\n", &["qmpp", "no such method"]),
+            ("[method.qmp]\nbatchsize = 1\n", &["[method.qmp]", "batchsize"]),
+            ("method = 3\n", &["[method.qmp]"]),
+            ("[method.qmp]\nbatch_size = \"x\"\n", &["[method.qmp]", "`batch_size`"]),
+            ("[method.qmp]\ngamma = 1.5\n", &["`gamma`", "[0, 1)"]),
+            ("[method.qmp.qmp]\nactor_in_warmup = true\n", &["shared by all methods"]),
+        ];
+        for (text, wants) in cases {
+            let e = bad(text);
+            assert!(wants.iter().all(|w| e.contains(w)), "{text}: {e}");
+        }
         let e = Config::load_over("", "test", None, None, &["method=qmp".into()])
             .unwrap_err()
             .to_string();
