@@ -243,9 +243,7 @@ fn random_batch(task: Task, batch: usize, rng: &mut ChaCha8Rng) -> qmp_learner::
 fn cycle_seconds(task: Task, threads: usize, method: qmp_learner::trainer::Method) -> Result<()> {
     let dir = std::env::temp_dir().join(format!("qmp-bench-cycle-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let base = format!("configs/{task}.toml (built in)");
-    let mut config =
-        qmp_learner::Config::load_over(crate::train::task_config(task), &base, None, Some(method.name()), &[])?;
+    let mut config = crate::train::load_config(task, None, Some(method), &[])?;
     config.threads = threads;
     let opts = qmp_learner::trainer::TrainOptions {
         task,
@@ -359,8 +357,7 @@ fn memory(task: Task, episodes: usize) -> Result<()> {
 
 fn qmp_cost(task: Task, n: usize, steps: usize, dir: &std::path::Path, random_eps: Option<f32>) -> Result<()> {
     anyhow::ensure!(n > 0 && steps > 0, "--envs and --steps must be > 0");
-    let config =
-        qmp_learner::Config::load_over(crate::train::task_config(task), "task config", None, Some("qmp"), &[])?;
+    let config = crate::train::load_config(task, None, Some(qmp_learner::Method::Qmp), &[])?;
     let eps = random_eps.unwrap_or(config.random_eps);
     anyhow::ensure!((0.0..=1.0).contains(&eps), "--random-eps must be in [0, 1], got {eps}");
     let switch = qmp_actor::QmpSwitch::load(&config.qmp, task, dir, &[], eps)?;

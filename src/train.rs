@@ -36,7 +36,7 @@ impl From<Method> for qmp_learner::trainer::Method {
 }
 
 /// The shipped configuration of a task (`configs/<task>.toml`, built in).
-pub fn task_config(task: Task) -> &'static str {
+fn task_config(task: Task) -> &'static str {
     match task {
         Task::Reach => include_str!("../configs/reach.toml"),
         Task::Push => include_str!("../configs/push.toml"),
@@ -44,6 +44,18 @@ pub fn task_config(task: Task) -> &'static str {
         Task::PickObstacle => include_str!("../configs/pick-obstacle.toml"),
         Task::PickAndThrow => include_str!("../configs/pick-and-throw.toml"),
     }
+}
+
+/// A task's configuration for `method`: `file`, or else the task's shipped
+/// one, with the method's `[method.<name>]` keys, then `set`.
+pub fn load_config(
+    task: Task,
+    file: Option<&Path>,
+    method: Option<qmp_learner::Method>,
+    set: &[String],
+) -> Result<Config, qmp_learner::ConfigError> {
+    let base_name = format!("configs/{task}.toml (built in)");
+    Config::load_over(task_config(task), &base_name, file, method, set)
 }
 
 /// Progress bar and per-cycle outputs.
@@ -175,15 +187,13 @@ pub fn open_run(args: &TrainArgs, acting: bool) -> Result<(Run, u64)> {
             let task = args
                 .task
                 .context("name a task (e.g. `qmp train push`), or continue a run with --resume DIR")?;
-            let base_name = format!("configs/{task}.toml (built in)");
-            let load =
-                |method| Config::load_over(task_config(task), &base_name, args.config.as_deref(), method, &args.set);
+            let load = |method| load_config(task, args.config.as_deref(), method, &args.set);
             let method: qmp_learner::trainer::Method = match args.method {
                 Some(m) => m.into(),
                 None if load(None)?.qmp.primitives.is_empty() => qmp_learner::trainer::Method::Her,
                 None => qmp_learner::trainer::Method::Qmp,
             };
-            let config = load(Some(method.name()))?;
+            let config = load(Some(method))?;
             let out = args
                 .out
                 .clone()
@@ -617,7 +627,7 @@ mod tests {
         use qmp_learner::{Method, Prioritization};
         for task in Task::ALL {
             for m in Method::ALL {
-                let c = Config::load_over(task_config(task), task.name(), None, Some(m.name()), &[]);
+                let c = load_config(task, None, Some(m), &[]);
                 let c = c.unwrap_or_else(|e| panic!("{task} {}: {e}", m.name()));
                 let want = if task == Task::Push && m == Method::Qmp {
                     Prioritization::Uniform

@@ -146,7 +146,7 @@ impl Config {
         base: &str,
         base_name: &str,
         file: Option<&Path>,
-        method: Option<&str>,
+        method: Option<Method>,
         overrides: &[String],
     ) -> Result<Config, ConfigError> {
         let (mut table, source) = match file {
@@ -170,7 +170,10 @@ impl Config {
             merged.extend(keys.clone());
             from_table(merged, &format!("{source}, [method.{name}]"))?;
         }
-        if let Some((_, keys)) = methods.into_iter().find(|(name, _)| method == Some(name.as_str())) {
+        if let Some((_, keys)) = methods
+            .into_iter()
+            .find(|(name, _)| method.map(Method::name) == Some(name.as_str()))
+        {
             table.extend(keys);
         }
         for o in overrides {
@@ -322,9 +325,9 @@ fn method_tables(table: &mut toml::Table, origin: &str) -> Result<Vec<(String, t
             "`method` must be tables of keys per method, e.g. [method.qmp], not {value}"
         )));
     };
+    let names = Method::ALL.map(Method::name);
     let mut out = Vec::new();
     for (name, keys) in methods {
-        let names = Method::ALL.map(Method::name);
         if !names.contains(&name.as_str()) {
             return Err(parse_error(format!(
                 "[method.{name}]: no such method (one of {})",
@@ -397,15 +400,15 @@ mod tests {
             let set: Vec<String> = set.iter().map(|s| s.to_string()).collect();
             Config::load_over(base, "test", None, method, &set).unwrap()
         };
-        let c = load(Some("qmp"), &[]);
+        let c = load(Some(Method::Qmp), &[]);
         assert_eq!((c.prioritization, c.batch_size), (Prioritization::Uniform, 32));
-        let c = load(Some("her"), &[]);
+        let c = load(Some(Method::Her), &[]);
         assert_eq!((c.prioritization, c.batch_size), (Prioritization::Energy, 64));
         assert_eq!(load(None, &[]).batch_size, 64);
-        let c = load(Some("qmp"), &["prioritization=energy"]);
+        let c = load(Some(Method::Qmp), &["prioritization=energy"]);
         assert_eq!((c.prioritization, c.batch_size), (Prioritization::Energy, 32));
         let bad = |text: &str| {
-            Config::load_over(text, "test", None, Some("her"), &[])
+            Config::load_over(text, "test", None, Some(Method::Her), &[])
                 .unwrap_err()
                 .to_string()
         };
