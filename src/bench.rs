@@ -52,8 +52,17 @@ pub enum Bench {
     /// and, separately, the Q-switch (all primitive candidates plus the actor's,
     /// scored in one critic pass). As in training, the learner's critic and
     /// target actor change after every episode (one untimed DDPG update), so
-    /// the switch's time includes preparing new weights. Prints
-    /// {"bench":"qmp",..} with microseconds per environment step for each,
+    /// the switch's time includes preparing new weights. After each episode
+    /// the same episode runs again, from the same seeds with the same
+    /// actions but without the switch, and its simulator steps are timed
+    /// too: the switch also slows the simulator down, by the caches its
+    /// networks take. Prints {"bench":"qmp",..} with microseconds per
+    /// environment step for the simulator with the switch, for the switch,
+    /// and for the simulator alone (`sim_alone_us_per_env_step`), the
+    /// switch's time over the simulator's in the same steps
+    /// (`switch_over_sim`) and what the switch adds to an environment step
+    /// alone (`added_over_sim_alone`: simulator plus switch, over the
+    /// simulator alone, minus 1),
     /// the switch's steady cost (from the eleventh step of each episode on)
     /// and what its first ten steps cost beyond that, per environment and
     /// episode (new weights, cold caches; the lock-step batch pays it once
@@ -367,39 +376,62 @@ fn qmp_cost(task: Task, n: usize, steps: usize, dir: &std::path::Path, random_ep
     let mut learner = agent.target_policy();
     let updates = random_batch(task, 64, &mut rng);
     let mut envs = qmp_sim::VecEnv::new(task, n);
-    let mut obs = envs.reset_all(&(0..n as u64).collect::<Vec<_>>());
-    let (mut sim, mut qmp) = (0.0f64, 0.0f64);
+    let len = spec.episode_len;
+    let (mut sim, mut qmp, mut alone) = (0.0f64, 0.0f64, 0.0f64);
     // The switch's time by step within the episode: the first steps after
     // new weights pay for preparing them and for the caches the update
     // left cold.
-    let mut by_step = vec![(0.0f64, 0u64); spec.episode_len];
-    for t in 0..steps {
-        let o: Vec<f32> = obs.iter().flat_map(|g| g.observation.iter().copied()).collect();
-        let g: Vec<f32> = obs.iter().flat_map(|g| g.desired_goal).collect();
-        let start = Instant::now();
-        let (actions, _) = switch.choose(&learner, &o, &g, false, &mut rng)?;
-        let dt = start.elapsed().as_secs_f64();
-        qmp += dt;
-        by_step[t % spec.episode_len].0 += dt;
-        by_step[t % spec.episode_len].1 += 1;
-        let batch: Vec<[f32; 4]> = actions.chunks_exact(4).map(|a| [a[0], a[1], a[2], a[3]]).collect();
-        let start = Instant::now();
-        let steps_out = envs.step(&batch)?;
-        sim += start.elapsed().as_secs_f64();
-        obs = if (t + 1) % spec.episode_len == 0 {
-            // As in training, the learner's critic and target actor change
-            // between episodes (untimed), and the switch's first pass with
-            // them pays for preparing them again (AMX packs their weights).
-            agent.update(&updates)?;
-            agent.update_targets()?;
-            learner = agent.target_policy();
-            envs.reset_all(&(0..n as u64).map(|i| i + t as u64).collect::<Vec<_>>())
-        } else {
-            steps_out.into_iter().map(|s| s.obs).collect()
-        };
+    let mut by_step = vec![(0.0f64, 0u64); len];
+    let mut actions_of_episode: Vec<Vec<[f32; 4]>> = Vec::with_capacity(len);
+    let bar = crate::progress(steps as u64, &format!("switch, {n} env"));
+    let mut t = 0;
+    for episode in 0u64.. {
+        if t == steps {
+            break;
+        }
+        let seeds: Vec<u64> = (0..n as u64).map(|i| episode * n as u64 + i).collect();
+        let mut obs = envs.reset_all(&seeds);
+        actions_of_episode.clear();
+        let steps_here = len.min(steps - t);
+        for step in 0..steps_here {
+            let o: Vec<f32> = obs.iter().flat_map(|g| g.observation.iter().copied()).collect();
+            let g: Vec<f32> = obs.iter().flat_map(|g| g.desired_goal).collect();
+            let start = Instant::now();
+            let (actions, _) = switch.choose(&learner, &o, &g, false, &mut rng)?;
+            let dt = start.elapsed().as_secs_f64();
+            qmp += dt;
+            by_step[step].0 += dt;
+            by_step[step].1 += 1;
+            let batch: Vec<[f32; 4]> = actions.chunks_exact(4).map(|a| [a[0], a[1], a[2], a[3]]).collect();
+            let start = Instant::now();
+            let out = envs.step(&batch)?;
+            sim += start.elapsed().as_secs_f64();
+            obs = out.into_iter().map(|s| s.obs).collect();
+            actions_of_episode.push(batch);
+        }
+        t += steps_here;
+        bar.set_position(t as u64);
+        // The same episode again, from the same seeds with the same actions
+        // but no switch, after an update as a switched episode is (untimed,
+        // as is the one below): the simulator's time alone, for what the
+        // switch costs it in the caches it takes.
+        agent.update(&updates)?;
+        envs.reset_all(&seeds);
+        for batch in &actions_of_episode {
+            let start = Instant::now();
+            envs.step(batch)?;
+            alone += start.elapsed().as_secs_f64();
+        }
+        // As in training, the learner's critic and target actor change
+        // between episodes, and the switch's first pass with them pays for
+        // preparing them again (AMX packs their weights).
+        agent.update(&updates)?;
+        agent.update_targets()?;
+        learner = agent.target_policy();
     }
+    bar.finish_and_clear();
     let per = (steps * n) as f64;
-    let (sim_us, qmp_us) = (sim / per * 1e6, qmp / per * 1e6);
+    let (sim_us, qmp_us, alone_us) = (sim / per * 1e6, qmp / per * 1e6, alone / per * 1e6);
     // Microseconds per environment step at each step of the episode that
     // the bench reached (`--steps` need not be a whole number of episodes).
     let at: Vec<f64> = by_step
@@ -419,6 +451,8 @@ fn qmp_cost(task: Task, n: usize, steps: usize, dir: &std::path::Path, random_ep
             "sim_us_per_env_step": (sim_us * 10.0).round() / 10.0,
             "switch_us_per_env_step": (qmp_us * 10.0).round() / 10.0,
             "switch_over_sim": (qmp_us / sim_us * 1000.0).round() / 1000.0,
+            "sim_alone_us_per_env_step": (alone_us * 10.0).round() / 10.0,
+            "added_over_sim_alone": ((sim_us + qmp_us - alone_us) / alone_us * 1000.0).round() / 1000.0,
             "switch_us_steady_per_env_step": (steady * 10.0).round() / 10.0,
             "switch_us_first_steps_extra_per_env_episode": extra.round(),
             "switch_us_first_steps": at[..head].iter().map(|t| (t * 10.0).round() / 10.0).collect::<Vec<_>>(),
