@@ -393,15 +393,15 @@ fn qmp_cost(task: Task, n: usize, steps: usize, dir: &std::path::Path, random_ep
         let mut obs = envs.reset_all(&seeds);
         actions_of_episode.clear();
         let steps_here = len.min(steps - t);
-        for step in 0..steps_here {
+        for at in by_step.iter_mut().take(steps_here) {
             let o: Vec<f32> = obs.iter().flat_map(|g| g.observation.iter().copied()).collect();
             let g: Vec<f32> = obs.iter().flat_map(|g| g.desired_goal).collect();
             let start = Instant::now();
             let (actions, _) = switch.choose(&learner, &o, &g, false, &mut rng)?;
             let dt = start.elapsed().as_secs_f64();
             qmp += dt;
-            by_step[step].0 += dt;
-            by_step[step].1 += 1;
+            at.0 += dt;
+            at.1 += 1;
             let batch: Vec<[f32; 4]> = actions.chunks_exact(4).map(|a| [a[0], a[1], a[2], a[3]]).collect();
             let start = Instant::now();
             let out = envs.step(&batch)?;
