@@ -88,6 +88,11 @@ pub enum Bench {
         /// at every step.
         #[arg(long)]
         random_eps: Option<f32>,
+        /// `her` times HER's behaviour policy in the switch's place (the
+        /// learner's actor in f32, every step, plus noise), for comparison:
+        /// the `switch_*` fields are then its time.
+        #[arg(long, value_enum, default_value = "qmp")]
+        behaviour: BenchBehaviour,
     },
     /// The distributed roles as processes on loopback: env steps/s with
     /// 1, 2 and 4 actors, candidate query latency, learner updates/s and
@@ -173,9 +178,10 @@ pub fn run(what: Bench) -> Result<()> {
             steps,
             primitives_dir,
             random_eps,
+            behaviour,
         } => {
             for n in envs {
-                qmp_cost(task, n, steps, &primitives_dir, random_eps)?;
+                qmp_cost(task, n, steps, &primitives_dir, random_eps, behaviour)?;
             }
             Ok(())
         }
@@ -364,12 +370,33 @@ fn memory(task: Task, episodes: usize) -> Result<()> {
     Ok(())
 }
 
-fn qmp_cost(task: Task, n: usize, steps: usize, dir: &std::path::Path, random_eps: Option<f32>) -> Result<()> {
+/// What `qmp bench qmp` times next to the simulator.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub(crate) enum BenchBehaviour {
+    /// QMP's Q-switch.
+    Qmp,
+    /// HER's noisy actor.
+    Her,
+}
+
+fn qmp_cost(
+    task: Task,
+    n: usize,
+    steps: usize,
+    dir: &std::path::Path,
+    random_eps: Option<f32>,
+    behaviour: BenchBehaviour,
+) -> Result<()> {
     anyhow::ensure!(n > 0 && steps > 0, "--envs and --steps must be > 0");
     let config = crate::train::load_config(task, None, Some(qmp_learner::Method::Qmp), &[])?;
     let eps = random_eps.unwrap_or(config.random_eps);
     anyhow::ensure!((0.0..=1.0).contains(&eps), "--random-eps must be in [0, 1], got {eps}");
     let switch = qmp_actor::QmpSwitch::load(&config.qmp, task, dir, &[], eps)?;
+    let explore = qmp_actor::Exploration {
+        random_eps: eps,
+        noise_eps: config.noise_eps,
+    };
+    let her = behaviour == BenchBehaviour::Her;
     let spec = task.spec();
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let mut agent = qmp_learner::Ddpg::new(spec.obs_dim, spec.goal_dim, spec.action_dim, &config, &mut rng)?;
@@ -397,7 +424,11 @@ fn qmp_cost(task: Task, n: usize, steps: usize, dir: &std::path::Path, random_ep
             let o: Vec<f32> = obs.iter().flat_map(|g| g.observation.iter().copied()).collect();
             let g: Vec<f32> = obs.iter().flat_map(|g| g.desired_goal).collect();
             let start = Instant::now();
-            let (actions, _) = switch.choose(&learner, &o, &g, false, &mut rng)?;
+            let (actions, _) = if her {
+                qmp_actor::Behaviour::Explore(&learner, explore).actions(0, &o, &g, spec.action_dim, &mut rng)?
+            } else {
+                switch.choose(&learner, &o, &g, false, &mut rng)?
+            };
             let dt = start.elapsed().as_secs_f64();
             qmp += dt;
             at.0 += dt;
@@ -445,9 +476,9 @@ fn qmp_cost(task: Task, n: usize, steps: usize, dir: &std::path::Path, random_ep
     println!(
         "{}",
         serde_json::json!({
-            "bench": "qmp", "task": task.name(), "envs": n, "random_eps": (eps as f64 * 1000.0).round() / 1000.0,
-            "candidates_per_env": switch.sources.names.len() - 1,
-            "kernel": qmp_nets::amx::kernel_name(),
+            "bench": "qmp", "task": task.name(), "envs": n, "behaviour": if her { "her" } else { "qmp" }, "random_eps": (eps as f64 * 1000.0).round() / 1000.0,
+            "candidates_per_env": if her { 1 } else { switch.sources.names.len() - 1 },
+            "kernel": if her { "f32" } else { qmp_nets::amx::kernel_name() },
             "sim_us_per_env_step": (sim_us * 10.0).round() / 10.0,
             "switch_us_per_env_step": (qmp_us * 10.0).round() / 10.0,
             "switch_over_sim": (qmp_us / sim_us * 1000.0).round() / 1000.0,
