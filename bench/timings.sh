@@ -15,11 +15,13 @@ out=${1:-bench/timings-$(hostname -s)-$(date +%F).log}
   echo "# $(date -u +%FT%TZ) $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2-) x $(nproc), commit $(git describe --always --dirty)"
   "$qmp" bench sim --steps 50000
   "$qmp" bench learner
-  # The switch on each kernel, three times (the default is int8 on AMX).
+  # The switch on each kernel, three times (the default is int8 on AMX),
+  # and HER's noisy actor in its place.
   for _ in 1 2 3; do
     "$qmp" bench qmp --task push
     QMP_AMX=bf16 "$qmp" bench qmp --task push
     QMP_AMX=0 "$qmp" bench qmp --task push
+    "$qmp" bench qmp --task push --behaviour her
   done
   "$qmp" bench qmp --task push --envs 32 --random-eps 0
   for tm in "pick-obstacle qmp" "pick-obstacle her" "pick-obstacle curriculum" \
