@@ -51,18 +51,18 @@ pub enum Bench {
     /// Steps --envs environments in lock-step; per step, times the simulator
     /// and, separately, the Q-switch (all primitive candidates plus the actor's,
     /// scored in one critic pass). As in training, the learner's critic and
-    /// target actor change after every episode (one untimed DDPG update), so
+    /// target actor change before every episode (an untimed DDPG update), so
     /// the switch's time includes preparing new weights. After each episode
     /// the same episode runs again, from the same seeds with the same
-    /// actions but without the switch, and its simulator steps are timed
-    /// too: the switch also slows the simulator down, by the caches its
-    /// networks take. Prints {"bench":"qmp",..} with microseconds per
-    /// environment step for the simulator with the switch, for the switch,
-    /// and for the simulator alone (`sim_alone_us_per_env_step`), the
-    /// switch's time over the simulator's in the same steps
-    /// (`switch_over_sim`) and what the switch adds to an environment step
-    /// alone (`added_over_sim_alone`: simulator plus switch, over the
-    /// simulator alone, minus 1),
+    /// actions but without the switch (after an update too), and its
+    /// simulator steps are timed as well: the simulator runs slower with the
+    /// switch between its steps (docs/qmp.md). Prints {"bench":"qmp",..}
+    /// with microseconds per environment step for the simulator with the
+    /// switch, for the switch, and for the simulator alone
+    /// (`sim_alone_us_per_env_step`), the switch's time over the
+    /// simulator's in the same steps (`switch_over_sim`) and what the
+    /// switch adds to a step (`added_over_sim_alone`: simulator plus switch,
+    /// over the same steps replayed without it, minus 1),
     /// the switch's steady cost (from the eleventh step of each episode on)
     /// and what its first ten steps cost beyond that, per environment and
     /// episode (new weights, cold caches; the lock-step batch pays it once
@@ -88,9 +88,12 @@ pub enum Bench {
         /// at every step.
         #[arg(long)]
         random_eps: Option<f32>,
-        /// `her` times HER's behaviour policy in the switch's place (the
-        /// learner's actor in f32, every step, plus noise), for comparison:
-        /// the `switch_*` fields are then its time.
+        /// `her` times HER's behaviour policy in the switch's place, for
+        /// comparison: the learner's actor in f32 for every environment at
+        /// every step, plus noise, with --random-eps of the actions replaced
+        /// by uniform random ones afterwards. The `switch_*` fields are then
+        /// its time, `candidates_per_env` is 1 and `kernel` is `f32`
+        /// (`QMP_AMX` does not apply).
         #[arg(long, value_enum, default_value = "qmp")]
         behaviour: BenchBehaviour,
     },
@@ -400,7 +403,7 @@ fn qmp_cost(
     let spec = task.spec();
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let mut agent = qmp_learner::Ddpg::new(spec.obs_dim, spec.goal_dim, spec.action_dim, &config, &mut rng)?;
-    let mut learner = agent.target_policy();
+    let mut learner;
     let updates = random_batch(task, 64, &mut rng);
     let mut envs = qmp_sim::VecEnv::new(task, n);
     let len = spec.episode_len;
@@ -420,6 +423,12 @@ fn qmp_cost(
         let mut obs = envs.reset_all(&seeds);
         actions_of_episode.clear();
         let steps_here = len.min(steps - t);
+        // As in training, the learner's critic and target actor change
+        // between episodes (untimed), and the switch's first pass with them
+        // pays for preparing them again (AMX packs their weights).
+        agent.update(&updates)?;
+        agent.update_targets()?;
+        learner = agent.target_policy();
         for at in by_step.iter_mut().take(steps_here) {
             let o: Vec<f32> = obs.iter().flat_map(|g| g.observation.iter().copied()).collect();
             let g: Vec<f32> = obs.iter().flat_map(|g| g.desired_goal).collect();
@@ -443,22 +452,21 @@ fn qmp_cost(
         t += steps_here;
         bar.set_position(t as u64);
         // The same episode again, from the same seeds with the same actions
-        // but no switch, after an update as a switched episode is (untimed,
-        // as is the one below): the simulator's time alone, for what the
-        // switch costs it in the caches it takes.
-        agent.update(&updates)?;
-        envs.reset_all(&seeds);
-        for batch in &actions_of_episode {
-            let start = Instant::now();
-            envs.step(batch)?;
-            alone += start.elapsed().as_secs_f64();
-        }
-        // As in training, the learner's critic and target actor change
-        // between episodes, and the switch's first pass with them pays for
-        // preparing them again (AMX packs their weights).
+        // but no switch, after the same untimed updates: the simulator's time
+        // alone, for what running the switch between its steps costs it.
         agent.update(&updates)?;
         agent.update_targets()?;
-        learner = agent.target_policy();
+        let mut again = envs.reset_all(&seeds);
+        for batch in &actions_of_episode {
+            let start = Instant::now();
+            let out = envs.step(batch)?;
+            alone += start.elapsed().as_secs_f64();
+            again = out.into_iter().map(|s| s.obs).collect();
+        }
+        let same = |a: &[qmp_sim::GoalObs], b: &[qmp_sim::GoalObs]| {
+            a.iter().zip(b).all(|(a, b)| a.observation == b.observation)
+        };
+        anyhow::ensure!(same(&obs, &again), "the replayed episode left the recorded one");
     }
     bar.finish_and_clear();
     let per = (steps * n) as f64;
@@ -485,7 +493,7 @@ fn qmp_cost(
             "sim_alone_us_per_env_step": (alone_us * 10.0).round() / 10.0,
             "added_over_sim_alone": ((sim_us + qmp_us - alone_us) / alone_us * 1000.0).round() / 1000.0,
             "switch_us_steady_per_env_step": (steady * 10.0).round() / 10.0,
-            "switch_us_first_steps_extra_per_env_episode": extra.round(),
+            "switch_us_first_steps_extra_per_env_episode": extra.round() + 0.0,
             "switch_us_first_steps": at[..head].iter().map(|t| (t * 10.0).round() / 10.0).collect::<Vec<_>>(),
         })
     );
