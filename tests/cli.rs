@@ -38,6 +38,49 @@ fn bench_sim_prints_steps_per_sec() {
 }
 
 #[test]
+fn bench_qmp_times_the_same_steps_alone() {
+    // 120 steps of 2 environments: two whole episodes and a part of one,
+    // each replayed without the switch (the bench fails if a replay does
+    // not end where its episode did).
+    for behaviour in ["qmp", "her"] {
+        let args = [
+            "bench",
+            "qmp",
+            "--envs",
+            "2",
+            "--steps",
+            "120",
+            "--behaviour",
+            behaviour,
+        ];
+        let out = qmp(&args);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let v = last_json(&out);
+        assert_eq!(v["behaviour"], behaviour);
+        assert_eq!(v["envs"], 2);
+        let f = |k: &str| v[k].as_f64().unwrap_or_else(|| panic!("{k} missing: {v}"));
+        let (sim, alone, switch) = (
+            f("sim_us_per_env_step"),
+            f("sim_alone_us_per_env_step"),
+            f("switch_us_per_env_step"),
+        );
+        assert!(sim > 0.0 && alone > 0.0 && switch > 0.0, "{v}");
+        // Both ratios from the printed (rounded) times, within their rounding.
+        assert!(
+            (f("added_over_sim_alone") - ((sim + switch) / alone - 1.0)).abs() < 0.01,
+            "{v}"
+        );
+        assert!((f("switch_over_sim") - switch / sim).abs() < 0.01, "{v}");
+        if behaviour == "her" {
+            assert_eq!(v["candidates_per_env"], 1);
+            assert_eq!(v["kernel"], "f32");
+        } else {
+            assert_eq!(v["candidates_per_env"], 8);
+        }
+    }
+}
+
+#[test]
 fn render_writes_gif_and_png() {
     let dir = std::env::temp_dir().join(format!("qmp-cli-render-{}", std::process::id()));
     for name in ["ep.gif", "nested/ep.png"] {
