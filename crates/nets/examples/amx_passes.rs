@@ -3,7 +3,8 @@
 //! rows), the target actor (1 row) and the critic (8 rows, and 16 and 32 for
 //! four environments and more), as for one push environment; and packing a
 //! critic whose weights just changed, plus its pass, as happens once per
-//! episode; and what a distributed actor does when it adopts a weights
+//! episode (with the new weights in cache, and pushed out of it as an
+//! update does); and what a distributed actor does when it adopts a weights
 //! message (decoding, then the first passes, which pack; `rows` 0).
 //!
 //! `cargo run --release -p qmp-nets --example amx_passes` uses the default
@@ -71,6 +72,29 @@ fn main() {
         best = best.min(t.elapsed().as_secs_f64() * 1e6);
     }
     report("critic, new weights (pack + pass)", 8, best);
+    // As after a DDPG update, whose buffers push the new weights out of
+    // this core's caches: the copies made, then 16 MB read, then the pass
+    // (median of 400; the best hides how often memory is slow).
+    let mut junk = vec![1u64; 16 << 20 >> 3];
+    let mut times = Vec::with_capacity(400);
+    for _ in 0..400 {
+        let mut fresh = critic.clone();
+        for l in &mut fresh.layers {
+            l.w = l.w.affine(1.0, 0.0).expect("copy");
+        }
+        for i in (0..junk.len()).step_by(8) {
+            junk[i] = junk[i].wrapping_add(1);
+        }
+        let t = Instant::now();
+        std::hint::black_box(qmp_nets::amx::forward(&fresh, &x, 8).expect("pass"));
+        times.push(t.elapsed().as_secs_f64() * 1e6);
+    }
+    times.sort_by(f64::total_cmp);
+    report(
+        "critic, new weights out of cache (pack + pass, median)",
+        8,
+        times[times.len() / 2],
+    );
     // What a distributed actor does when it adopts a weights message: decode
     // the online policy (actor, critic, normaliser) and the target actor,
     // then the switch's first passes pack the target actor and the critic

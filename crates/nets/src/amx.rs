@@ -345,75 +345,97 @@ fn pack_int8(src: &[f32], k: usize, n: usize, kb: usize, w: &mut [u8]) -> Option
     unsafe { quantize_int8(src, k, n, kb, &mut scale, w) }.then_some(scale)
 }
 
-/// The body of [`pack_int8`], one block of 16 columns at a time: their
-/// maxima over all `k` rows, then their tiles, in the order of the packed
-/// tiles, so that the second read of a block's weights follows the first
-/// at once (they come cold from the DDPG update).
-/// Tile row `i` of tile (column block, k block) holds, for each column `c`,
-/// `round(w[r][c] * 127 / max[c])` for its four input rows `r` as bytes `4c..4c
-/// + 4` (zero past `k` and past `n`). False at the first non-finite weight.
+/// The body of [`pack_int8`]: first every column's largest magnitude, eight
+/// blocks of 16 columns at a time in one pass over the rows in memory order
+/// (the weights come cold from the DDPG update; a sequential read is what
+/// the prefetchers stream best, and it leaves them in cache), then the
+/// tiles of four column blocks at a time, k block by k block, so that each
+/// input row's four 64-byte pieces are read together. Tile row `i` of tile (column
+/// block, k block) holds, for each column `c`, `round(w[r][c] * 127 /
+/// max[c])` for its four input rows `r` as bytes `4c..4c + 4` (zero past
+/// `k` and past `n`). False at the first non-finite weight.
 ///
 /// # Safety
 /// AVX-512 F must be available; `src` holds k x n weights, `scale` n rounded
 /// up to 16, `w` (n / 16 rounded up) x `kb` tiles, and `kb` x 64 >= k.
 #[target_feature(enable = "avx512f")]
 unsafe fn quantize_int8(src: &[f32], k: usize, n: usize, kb: usize, scale: &mut [f32], w: &mut [u8]) -> bool {
-    // SAFETY: every load is masked to the `cols` real columns of a real
-    // input row (`r < k`); every store is one 64-byte row of a tile inside
-    // `w`, or 16 lanes on the stack.
+    /// Column blocks whose maxima one pass over the rows keeps in registers.
+    const SWEEP: usize = 8;
+    let nb = n.div_ceil(TILE_N);
+    let mask_of = |c0: usize| (1u32 << n.saturating_sub(c0).min(TILE_N)).wrapping_sub(1) as __mmask16;
+    // SAFETY: every load is masked to the real columns of a real input row
+    // (`r < k`; no lanes at all past `n`); every store is one 64-byte row of
+    // a tile inside `w`, or 16 lanes of `max` or on the stack.
     unsafe {
         let (byte, magnitude) = (_mm512_set1_epi32(0xff), _mm512_set1_epi32(0x7fff_ffff));
-        for c0 in (0..n).step_by(TILE_N) {
-            let mask = (1u32 << (n - c0).min(TILE_N)).wrapping_sub(1) as __mmask16;
-            let load = |r: usize| _mm512_maskz_loadu_ps(mask, src.as_ptr().add(r * n + c0));
-            // The magnitudes compared as integers: for floats without sign,
-            // the bit patterns order as the values do, and those of infinity
-            // and NaN come above every finite one. Four running maxima, so
-            // that the chain of maxima does not set the pace.
-            let mut m = [_mm512_setzero_si512(); 4];
+        let load = |r: usize, c0: usize| _mm512_maskz_loadu_ps(mask_of(c0), src.as_ptr().add(r * n + c0.min(n)));
+        // The magnitudes compared as integers: for floats without sign, the
+        // bit patterns order as the values do, and those of infinity and NaN
+        // come above every finite one.
+        let mut max = vec![0.0f32; nb.div_ceil(SWEEP) * SWEEP * TILE_N];
+        for b0 in (0..nb).step_by(SWEEP) {
+            let masks: [__mmask16; SWEEP] = std::array::from_fn(|j| mask_of((b0 + j) * TILE_N));
+            let mut m = [_mm512_setzero_si512(); SWEEP];
             for r in 0..k {
-                let x = _mm512_and_si512(_mm512_castps_si512(load(r)), magnitude);
-                m[r % 4] = _mm512_max_epu32(m[r % 4], x);
-            }
-            let m = _mm512_max_epu32(_mm512_max_epu32(m[0], m[1]), _mm512_max_epu32(m[2], m[3]));
-            let mut max = [0.0f32; TILE_N];
-            _mm512_storeu_ps(max.as_mut_ptr(), _mm512_castsi512_ps(m));
-            if !max.iter().all(|m| m.is_finite()) {
-                return false;
-            }
-            let mut inv = [0.0f32; TILE_N];
-            for (c, &m) in max.iter().enumerate() {
-                let i = 127.0 / m;
-                if i.is_finite() {
-                    inv[c] = i;
-                    scale[c0 + c] = m / 127.0;
+                let row = src.as_ptr().add(r * n);
+                for j in 0..SWEEP {
+                    let c0 = ((b0 + j) * TILE_N).min(n);
+                    let x = _mm512_castps_si512(_mm512_maskz_loadu_ps(masks[j], row.add(c0)));
+                    m[j] = _mm512_max_epu32(m[j], _mm512_and_si512(x, magnitude));
                 }
             }
-            let inv = _mm512_loadu_ps(inv.as_ptr());
-            // |w * inv| <= 127: the default rounding (to nearest even) fits a byte.
-            let quantize = |r: usize| _mm512_and_si512(_mm512_cvtps_epi32(_mm512_mul_ps(load(r), inv)), byte);
+            for (j, m) in m.iter().enumerate() {
+                _mm512_storeu_ps(max.as_mut_ptr().add((b0 + j) * TILE_N), _mm512_castsi512_ps(*m));
+            }
+        }
+        if !max[..n].iter().all(|m| m.is_finite()) {
+            return false;
+        }
+        // The scales, and their inverses for quantizing (zero for a column
+        // too small for its inverse to be finite: it packs as zeros).
+        let mut inv = vec![0.0f32; max.len()];
+        for (c, &m) in max[..n].iter().enumerate() {
+            let i = 127.0 / m;
+            if i.is_finite() {
+                inv[c] = i;
+                scale[c] = m / 127.0;
+            }
+        }
+        // Then the tiles of four column blocks at a time: each input row's
+        // four 64-byte pieces are read together, once.
+        const PASS: usize = 4;
+        for b0 in (0..nb).step_by(PASS) {
+            let blocks = (nb - b0).min(PASS);
+            let invs: [__m512; PASS] = std::array::from_fn(|j| _mm512_loadu_ps(inv.as_ptr().add((b0 + j) * TILE_N)));
             for kblock in 0..kb {
-                let tile = w.as_mut_ptr().add(((c0 / TILE_N) * kb + kblock) * TILE_BYTES);
                 for i in 0..TILE_ROWS {
                     let r0 = kblock * TILE_K_INT8 + 4 * i;
                     if r0 >= k {
                         break;
                     }
-                    let out = if r0 + 4 <= k {
-                        _mm512_or_si512(
-                            _mm512_or_si512(quantize(r0), _mm512_slli_epi32::<8>(quantize(r0 + 1))),
+                    for (j, inv) in invs.iter().enumerate().take(blocks) {
+                        let c0 = (b0 + j) * TILE_N;
+                        // |w * inv| <= 127: the default rounding (to nearest even) fits a byte.
+                        let quantize =
+                            |r: usize| _mm512_and_si512(_mm512_cvtps_epi32(_mm512_mul_ps(load(r, c0), *inv)), byte);
+                        let out = if r0 + 4 <= k {
                             _mm512_or_si512(
-                                _mm512_slli_epi32::<16>(quantize(r0 + 2)),
-                                _mm512_slli_epi32::<24>(quantize(r0 + 3)),
-                            ),
-                        )
-                    } else {
-                        (r0..k).fold(_mm512_setzero_si512(), |out, r| {
-                            let shift = _mm512_set1_epi32(8 * (r - r0) as i32);
-                            _mm512_or_si512(out, _mm512_sllv_epi32(quantize(r), shift))
-                        })
-                    };
-                    _mm512_storeu_si512(tile.add(i * 64).cast(), out);
+                                _mm512_or_si512(quantize(r0), _mm512_slli_epi32::<8>(quantize(r0 + 1))),
+                                _mm512_or_si512(
+                                    _mm512_slli_epi32::<16>(quantize(r0 + 2)),
+                                    _mm512_slli_epi32::<24>(quantize(r0 + 3)),
+                                ),
+                            )
+                        } else {
+                            (r0..k).fold(_mm512_setzero_si512(), |out, r| {
+                                let shift = _mm512_set1_epi32(8 * (r - r0) as i32);
+                                _mm512_or_si512(out, _mm512_sllv_epi32(quantize(r), shift))
+                            })
+                        };
+                        let tile = w.as_mut_ptr().add(((b0 + j) * kb + kblock) * TILE_BYTES);
+                        _mm512_storeu_si512(tile.add(i * 64).cast(), out);
+                    }
                 }
             }
         }
@@ -1136,8 +1158,16 @@ mod tests {
         if !is_x86_feature_detected!("avx512f") {
             return;
         }
-        // Odd sizes: a partial k block, a partial tile row and partial column blocks.
-        let (k, n) = (70, 37);
+        // Odd sizes (a partial k block, a partial tile row and partial column
+        // blocks), the hidden layers' size, and more column blocks than one
+        // pass over the rows takes, not a whole number of such passes.
+        for (k, n) in [(70, 37), (256, 256), (64, 200)] {
+            tiles_of(k, n);
+        }
+    }
+
+    /// [`int8_tiles_hold_what_the_layout_says`] for one size.
+    fn tiles_of(k: usize, n: usize) {
         let mut rng = ChaCha8Rng::seed_from_u64(9);
         let mut src: Vec<f32> = (0..k * n).map(|_| rng.random_range(-1.0f32..1.0)).collect();
         // A column of zeros packs as zeros with scale 0.
@@ -1163,9 +1193,9 @@ mod tests {
             }
         }
         assert!(scale[n..].iter().all(|&s| s == 0.0));
-        assert!(expect == *w, "the packed tiles differ from the layout");
+        assert!(expect == *w, "{k} x {n}: the packed tiles differ from the layout");
         // A non-finite weight anywhere leaves the layer to bf16.
-        src[3 * n + 36] = f32::INFINITY;
+        src[3 * n + n - 1] = f32::INFINITY;
         assert!(pack_int8(&src, k, n, kb, &mut w).is_none());
     }
 }
