@@ -242,10 +242,10 @@ fn pack(mlp: &Mlp, kernel: Kernel) -> Result<Packed> {
         prev_n = n;
         // Hidden-to-hidden layers hold nearly all the weights; the first
         // layer sees raw (normalised) inputs and the last gives the output,
-        // which stay in bf16 for their precision. Both packings write in the
-        // order of the packed tiles, so that the writes run sequentially and
-        // each read takes 16 adjacent weights of one row (the learner's
-        // weights change every episode: this runs often).
+        // which stay in bf16 for their precision. The bf16 packing writes in
+        // the order of the packed tiles, the int8 packing four tiles at a
+        // time; each read takes 16 adjacent weights of one row (the
+        // learner's weights change every episode: this runs often).
         let np = round_up(n, TILE_N);
         let (int8, kp, w, scale) = with_f32(&l.w, |src| {
             // A layer with a non-finite weight stays in bf16, which carries
@@ -345,15 +345,17 @@ fn pack_int8(src: &[f32], k: usize, n: usize, kb: usize, w: &mut [u8]) -> Option
     unsafe { quantize_int8(src, k, n, kb, &mut scale, w) }.then_some(scale)
 }
 
-/// The body of [`pack_int8`]: first every column's largest magnitude, eight
-/// blocks of 16 columns at a time in one pass over the rows in memory order
-/// (the weights come cold from the DDPG update; a sequential read is what
-/// the prefetchers stream best, and it leaves them in cache), then the
-/// tiles of four column blocks at a time, k block by k block, so that each
-/// input row's four 64-byte pieces are read together. Tile row `i` of tile (column
+/// The body of [`pack_int8`]: first every column's largest magnitude, in one
+/// pass over the rows for each eight blocks of 16 columns (512 bytes of
+/// every row; two passes for the 256-wide hidden layers), so that the
+/// weights, which come cold from the DDPG update, are read in long runs the
+/// prefetchers stream well and are left in cache; then the tiles of four
+/// column blocks at a time, k block by k block, so that each input row's
+/// four 64-byte pieces are read together. Tile row `i` of tile (column
 /// block, k block) holds, for each column `c`, `round(w[r][c] * 127 /
 /// max[c])` for its four input rows `r` as bytes `4c..4c + 4` (zero past
-/// `k` and past `n`). False at the first non-finite weight.
+/// `k` and past `n`: those bytes are not written, and `w` comes zeroed).
+/// False if a weight is not finite, found before any tile is written.
 ///
 /// # Safety
 /// AVX-512 F must be available; `src` holds k x n weights, `scale` n rounded
@@ -364,9 +366,12 @@ unsafe fn quantize_int8(src: &[f32], k: usize, n: usize, kb: usize, scale: &mut 
     const SWEEP: usize = 8;
     let nb = n.div_ceil(TILE_N);
     let mask_of = |c0: usize| (1u32 << n.saturating_sub(c0).min(TILE_N)).wrapping_sub(1) as __mmask16;
-    // SAFETY: every load is masked to the real columns of a real input row
-    // (`r < k`; no lanes at all past `n`); every store is one 64-byte row of
-    // a tile inside `w`, or 16 lanes of `max` or on the stack.
+    // SAFETY: every load from `src` is masked to the real columns of a real
+    // input row (`r < k`; no lanes at all for a block past `n`, whose
+    // address is then at most one past the end); `max` and `inv` hold whole
+    // groups of eight blocks, so the 16-lane loads and stores of theirs for
+    // the blocks of a group stay inside them; every store to `w` is one
+    // 64-byte row of a tile of a real block inside it.
     unsafe {
         let (byte, magnitude) = (_mm512_set1_epi32(0xff), _mm512_set1_epi32(0x7fff_ffff));
         let load = |r: usize, c0: usize| _mm512_maskz_loadu_ps(mask_of(c0), src.as_ptr().add(r * n + c0.min(n)));
