@@ -493,6 +493,7 @@ fn qmp_cost(
             "sim_alone_us_per_env_step": (alone_us * 10.0).round() / 10.0,
             "added_over_sim_alone": ((sim_us + qmp_us - alone_us) / alone_us * 1000.0).round() / 1000.0,
             "switch_us_steady_per_env_step": (steady * 10.0).round() / 10.0,
+            // `+ 0.0` prints a rounded -0 (no first steps beyond the steady ones) as 0.
             "switch_us_first_steps_extra_per_env_episode": extra.round() + 0.0,
             "switch_us_first_steps": at[..head].iter().map(|t| (t * 10.0).round() / 10.0).collect::<Vec<_>>(),
         })

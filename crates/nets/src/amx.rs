@@ -380,14 +380,17 @@ unsafe fn quantize_int8(src: &[f32], k: usize, n: usize, kb: usize, scale: &mut 
         // come above every finite one.
         let mut max = vec![0.0f32; nb.div_ceil(SWEEP) * SWEEP * TILE_N];
         for b0 in (0..nb).step_by(SWEEP) {
-            let masks: [__mmask16; SWEEP] = std::array::from_fn(|j| mask_of((b0 + j) * TILE_N));
+            // Each block's mask and offset in a row, found once per group.
+            let cols: [(__mmask16, usize); SWEEP] = std::array::from_fn(|j| {
+                let c0 = (b0 + j) * TILE_N;
+                (mask_of(c0), c0.min(n))
+            });
             let mut m = [_mm512_setzero_si512(); SWEEP];
             for r in 0..k {
                 let row = src.as_ptr().add(r * n);
-                for j in 0..SWEEP {
-                    let c0 = ((b0 + j) * TILE_N).min(n);
-                    let x = _mm512_castps_si512(_mm512_maskz_loadu_ps(masks[j], row.add(c0)));
-                    m[j] = _mm512_max_epu32(m[j], _mm512_and_si512(x, magnitude));
+                for (m, &(mask, c0)) in m.iter_mut().zip(&cols) {
+                    let x = _mm512_castps_si512(_mm512_maskz_loadu_ps(mask, row.add(c0)));
+                    *m = _mm512_max_epu32(*m, _mm512_and_si512(x, magnitude));
                 }
             }
             for (j, m) in m.iter().enumerate() {
