@@ -1,0 +1,352 @@
+//! Does wide vector or tile work slow the scalar code that follows it?
+//!
+//! The switch runs between simulator steps, and the simulator (plain x86-64
+//! code) is slower with it there. This example tells whether the core itself
+//! runs slower after each kind of work. It alternates a burst of one kind of
+//! work (about 10 µs by default, as long as a switch) with a fixed scalar
+//! workload (a chain of dependent adds, about as long as a simulator step,
+//! whose time is proportional to the core's clock period), and reports the
+//! workload's time after each kind against its time after a scalar spin.
+//! Then it times 2 µs pieces of the chain by the time since the last burst,
+//! to show how long a slowdown lasts. The kinds are interleaved, so the
+//! machine's neighbours move them all alike.
+//!
+//! `cargo run --release -p qmp-nets --example core_speed [-- --burst-us N]`
+//!
+//! x86-64 only; the AVX-512 and AMX bursts are skipped where the CPU or the
+//! kernel does not allow them.
+
+use std::arch::asm;
+use std::hint::black_box;
+use std::time::{Duration, Instant};
+
+/// A chain of `4 * n` dependent adds: `4 * n` cycles on any x86-64 core.
+fn chain(n: u64) {
+    let mut x = 0u64;
+    let mut n = n;
+    // SAFETY: registers only.
+    unsafe {
+        asm!(
+            "2:",
+            "add {x}, 1",
+            "add {x}, 1",
+            "add {x}, 1",
+            "add {x}, 1",
+            "dec {n}",
+            "jnz 2b",
+            x = inout(reg) x,
+            n = inout(reg) n,
+            options(nostack, nomem),
+        );
+    }
+    black_box((x, n));
+}
+
+/// A chain of `4 * n` dependent 128-bit float adds (SSE, as the simulator
+/// is built): its time is proportional to the clock period too.
+fn sse_chain(n: u64) {
+    let mut n = n;
+    // SAFETY: registers only; SSE is baseline x86-64.
+    unsafe {
+        asm!(
+            "xorps xmm1, xmm1",
+            "2:",
+            "addps xmm0, xmm1",
+            "addps xmm0, xmm1",
+            "addps xmm0, xmm1",
+            "addps xmm0, xmm1",
+            "dec {n}",
+            "jnz 2b",
+            n = inout(reg) n,
+            out("xmm0") _, out("xmm1") _,
+            options(nostack, nomem),
+        );
+    }
+    black_box(n);
+}
+
+/// One kind of work between the scalar workloads.
+#[derive(Clone, Copy)]
+struct Burst {
+    name: &'static str,
+    /// The CPU features it needs, as `is_x86_feature_detected!` names them.
+    needs: &'static [&'static str],
+    /// Runs `n` rounds of the work.
+    run: fn(u64),
+}
+
+/// A function running `n` rounds of eight independent `$op`s on `$r`
+/// registers (`$r`0-7 accumulate from `$r`8 and `$r`9, which hold zeros).
+macro_rules! op_loop {
+    ($name:ident, $feat:literal, $zero:literal, $op:literal, $r:literal) => {
+        fn $name(n: u64) {
+            #[target_feature(enable = $feat)]
+            unsafe fn inner(n: u64) {
+                let mut n = n;
+                // SAFETY: vector registers only; main checked the feature.
+                unsafe {
+                    asm!(
+                        concat!($zero, " ", $r, "8, ", $r, "8, ", $r, "8"),
+                        concat!($zero, " ", $r, "9, ", $r, "9, ", $r, "9"),
+                        "2:",
+                        concat!($op, " ", $r, "0, ", $r, "8, ", $r, "9"),
+                        concat!($op, " ", $r, "1, ", $r, "8, ", $r, "9"),
+                        concat!($op, " ", $r, "2, ", $r, "8, ", $r, "9"),
+                        concat!($op, " ", $r, "3, ", $r, "8, ", $r, "9"),
+                        concat!($op, " ", $r, "4, ", $r, "8, ", $r, "9"),
+                        concat!($op, " ", $r, "5, ", $r, "8, ", $r, "9"),
+                        concat!($op, " ", $r, "6, ", $r, "8, ", $r, "9"),
+                        concat!($op, " ", $r, "7, ", $r, "8, ", $r, "9"),
+                        "dec {n}",
+                        "jnz 2b",
+                        n = inout(reg) n,
+                        out("xmm0") _, out("xmm1") _, out("xmm2") _, out("xmm3") _,
+                        out("xmm4") _, out("xmm5") _, out("xmm6") _, out("xmm7") _,
+                        out("xmm8") _, out("xmm9") _,
+                        options(nostack, nomem),
+                    );
+                }
+                black_box(n);
+            }
+            // SAFETY: main offers this burst only where the CPU has the feature.
+            unsafe { inner(n) }
+        }
+    };
+}
+
+op_loop!(fma_ymm, "avx2,fma", "vpxor", "vfmadd231ps", "ymm");
+op_loop!(fma_zmm, "avx512f", "vpxord", "vfmadd231ps", "zmm");
+op_loop!(mul_zmm, "avx512f", "vpxord", "vmulps", "zmm");
+op_loop!(add_zmm, "avx512f", "vpxord", "vaddps", "zmm");
+op_loop!(int_add_zmm, "avx512f", "vpxord", "vpaddd", "zmm");
+op_loop!(madd_u8_zmm, "avx512f,avx512bw", "vpxord", "vpmaddubsw", "zmm");
+op_loop!(vnni_zmm, "avx512f,avx512vnni", "vpxord", "vpdpbusd", "zmm");
+op_loop!(vnni_ymm, "avx2,avxvnni", "vpxor", "{{vex}} vpdpbusd", "ymm");
+op_loop!(bf16_zmm, "avx512f,avx512bf16", "vpxord", "vdpbf16ps", "zmm");
+
+fn spin(n: u64) {
+    chain(n)
+}
+
+fn amx_burst(n: u64) {
+    // SAFETY: main offers this burst only where AMX is allowed.
+    unsafe { amx(n) }
+}
+
+/// One round of tile products, then a scalar spin.
+fn amx_once(n: u64) {
+    // SAFETY: main offers this burst only where AMX is allowed.
+    unsafe { amx(1) };
+    chain(n)
+}
+
+/// `n` rounds of four independent int8 tile products on zeroed 16 x 64 tiles.
+unsafe fn amx(n: u64) {
+    let mut config = [0u8; 64];
+    config[0] = 1;
+    for t in 0..8 {
+        config[16 + 2 * t..18 + 2 * t].copy_from_slice(&64u16.to_le_bytes());
+        config[48 + t] = 16;
+    }
+    let mut n = n;
+    // SAFETY: AMX is allowed (checked in main); a valid palette-1 configuration.
+    unsafe {
+        asm!(
+            "ldtilecfg [{c}]",
+            "tilezero tmm4",
+            "tilezero tmm5",
+            "2:",
+            "tdpbusd tmm0, tmm4, tmm5",
+            "tdpbusd tmm1, tmm4, tmm5",
+            "tdpbusd tmm2, tmm4, tmm5",
+            "tdpbusd tmm3, tmm4, tmm5",
+            "dec {n}",
+            "jnz 2b",
+            "tilerelease",
+            c = in(reg) config.as_ptr(),
+            n = inout(reg) n,
+            options(nostack),
+        );
+    }
+    black_box(n);
+}
+
+fn amx_allowed() -> bool {
+    let leaf7 = std::arch::x86_64::__cpuid_count(7, 0);
+    if leaf7.edx & (1 << 25) == 0 {
+        return false;
+    }
+    const ARCH_REQ_XCOMP_PERM: libc::c_long = 0x1023;
+    const XFEATURE_XTILEDATA: libc::c_long = 18;
+    // SAFETY: a plain syscall with integer arguments.
+    unsafe { libc::syscall(libc::SYS_arch_prctl, ARCH_REQ_XCOMP_PERM, XFEATURE_XTILEDATA) == 0 }
+}
+
+/// Rounds of `b` that take about `target`.
+fn calibrate(run: fn(u64), target: Duration) -> u64 {
+    let mut n = 1000u64;
+    loop {
+        run(n / 10);
+        let t = Instant::now();
+        run(n);
+        let e = t.elapsed();
+        if e > Duration::from_micros(200) {
+            return ((n as f64) * target.as_secs_f64() / e.as_secs_f64()).max(1.0) as u64;
+        }
+        n *= 2;
+    }
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+fn main() {
+    let has = |f: &str| match f {
+        "avx2" => std::arch::is_x86_feature_detected!("avx2"),
+        "fma" => std::arch::is_x86_feature_detected!("fma"),
+        "avx512f" => std::arch::is_x86_feature_detected!("avx512f"),
+        "avx512bw" => std::arch::is_x86_feature_detected!("avx512bw"),
+        "avx512vnni" => std::arch::is_x86_feature_detected!("avx512vnni"),
+        "avxvnni" => std::arch::is_x86_feature_detected!("avxvnni"),
+        "avx512bf16" => std::arch::is_x86_feature_detected!("avx512bf16"),
+        _ => unreachable!(),
+    };
+    let b = |name, needs, run| Burst { name, needs, run };
+    let mut kinds: Vec<Burst> = [
+        b("scalar spin", &[], spin),
+        b("FMA ymm", &["avx2", "fma"], fma_ymm),
+        b("FMA zmm", &["avx512f"], fma_zmm),
+        b("MUL zmm", &["avx512f"], mul_zmm),
+        b("ADD zmm", &["avx512f"], add_zmm),
+        b("integer ADD zmm", &["avx512f"], int_add_zmm),
+        b("PMADDUBSW zmm", &["avx512f", "avx512bw"], madd_u8_zmm),
+        b("VNNI PDPBUSD zmm", &["avx512f", "avx512vnni"], vnni_zmm),
+        b("AVX-VNNI PDPBUSD ymm", &["avx2", "avxvnni"], vnni_ymm),
+        b("DPBF16PS zmm", &["avx512f", "avx512bf16"], bf16_zmm),
+    ]
+    .into_iter()
+    .filter(|k| k.needs.iter().all(|f| has(f)))
+    .collect();
+    if amx_allowed() {
+        kinds.push(b("AMX int8 tile products", &[], amx_burst));
+        kinds.push(b("4 AMX products, then spin", &[], amx_once));
+    }
+    let usage = || -> ! {
+        eprintln!(
+            "usage: core_speed [--burst-us N] [--work int|sse]  (N: whole µs, default 10; the workload: integer adds (default) or SSE float adds)"
+        );
+        std::process::exit(2)
+    };
+    let (mut burst_us, mut workload): (u64, fn(u64)) = (10, chain);
+    let mut work_name = "integer adds";
+    let mut args = std::env::args().skip(1);
+    while let Some(a) = args.next() {
+        match (a.as_str(), args.next()) {
+            ("--burst-us", Some(v)) => burst_us = v.parse().unwrap_or_else(|_| usage()),
+            ("--work", Some(v)) if v == "int" => (workload, work_name) = (chain, "integer adds"),
+            ("--work", Some(v)) if v == "sse" => (workload, work_name) = (sse_chain, "SSE float adds"),
+            _ => usage(),
+        }
+    }
+    let burst_len = Duration::from_micros(burst_us);
+    println!("bursts of about {burst_us} µs, a workload of about 40 µs of dependent {work_name}");
+    let rounds: Vec<u64> = kinds.iter().map(|&b| calibrate(b.run, burst_len)).collect();
+    // The scalar workload: about 40 µs, a simulator step.
+    let work = calibrate(workload, Duration::from_micros(40));
+
+    // Alternation, kinds interleaved: burst, workload, burst, workload...
+    let (blocks, per_block) = (40, 200);
+    let mut times: Vec<Vec<f64>> = vec![Vec::new(); kinds.len()];
+    let mut burst_times: Vec<Vec<f64>> = vec![Vec::new(); kinds.len()];
+    for _ in 0..blocks {
+        for (k, &b) in kinds.iter().enumerate() {
+            let (mut w, mut bt) = (0.0, 0.0);
+            for _ in 0..per_block {
+                let t = Instant::now();
+                (b.run)(rounds[k]);
+                let m = Instant::now();
+                workload(work);
+                let e = Instant::now();
+                bt += (m - t).as_secs_f64();
+                w += (e - m).as_secs_f64();
+            }
+            times[k].push(w / per_block as f64 * 1e6);
+            burst_times[k].push(bt / per_block as f64 * 1e6);
+        }
+    }
+    let base = median(&mut times[0].clone());
+    println!("scalar workload after each kind of burst (median of {blocks} blocks of {per_block}):");
+    for (k, &b) in kinds.iter().enumerate() {
+        let (lo, hi) = {
+            let mut v = times[k].clone();
+            v.sort_by(f64::total_cmp);
+            (v[blocks / 10], v[blocks - 1 - blocks / 10])
+        };
+        let m = median(&mut times[k]);
+        println!(
+            "  {:28} burst {:5.1} us, workload {:5.1} us (p10-p90 {:5.1}-{:5.1}), {:+5.1}% against the spin",
+            b.name,
+            median(&mut burst_times[k]),
+            m,
+            lo,
+            hi,
+            (m / base - 1.0) * 100.0
+        );
+    }
+
+    // Recovery: 200 rounds of burst and workload, one more burst, then the
+    // scalar chain timed in 2 µs pieces for 1 ms; kinds interleaved.
+    let piece = calibrate(workload, Duration::from_micros(2));
+    let edges = [
+        0.0, 10.0, 20.0, 30.0, 40.0, 50.0, 60.0, 70.0, 80.0, 100.0, 150.0, 300.0, 1000.0,
+    ];
+    let trials = 30;
+    let mut bins: Vec<Vec<Vec<f64>>> = vec![vec![Vec::new(); edges.len() - 1]; kinds.len()];
+    for _ in 0..trials {
+        for (k, &b) in kinds.iter().enumerate() {
+            for _ in 0..200 {
+                (b.run)(rounds[k]);
+                workload(work);
+            }
+            (b.run)(rounds[k]);
+            let start = Instant::now();
+            loop {
+                let t = Instant::now();
+                workload(piece);
+                let e = Instant::now();
+                let since = (t - start).as_secs_f64() * 1e6;
+                if since >= edges[edges.len() - 1] {
+                    break;
+                }
+                let i = edges.iter().rposition(|&x| x <= since).unwrap_or(0);
+                bins[k][i].push((e - t).as_secs_f64() * 1e6);
+            }
+        }
+    }
+    let medians: Vec<Vec<f64>> = bins
+        .iter_mut()
+        .map(|b| {
+            b.iter_mut()
+                .map(|v| if v.is_empty() { f64::NAN } else { median(v) })
+                .collect()
+        })
+        .collect();
+    println!(
+        "a 2 us scalar piece, by µs since the last burst: % slower than after the spin (median over {trials} trials)"
+    );
+    let head: Vec<String> = edges
+        .windows(2)
+        .map(|w| format!("{:>7}", format!("{}-{}", w[0], w[1])))
+        .collect();
+    println!("  {:28} {}", "", head.join(""));
+    for (k, &b) in kinds.iter().enumerate() {
+        let cells: Vec<String> = medians[k]
+            .iter()
+            .zip(&medians[0])
+            .map(|(m, s)| format!("{:>+7.1}", (m / s - 1.0) * 100.0))
+            .collect();
+        println!("  {:28} {}", b.name, cells.join(""));
+    }
+}
