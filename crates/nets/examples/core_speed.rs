@@ -20,7 +20,9 @@ use std::arch::asm;
 use std::hint::black_box;
 use std::time::{Duration, Instant};
 
-/// A chain of `4 * n` dependent adds: `4 * n` cycles on any x86-64 core.
+/// A chain of `4 * n` dependent adds. It runs in a fixed number of cycles
+/// (not one add a cycle: recent cores resolve some at rename), so its time
+/// is proportional to the clock period.
 fn chain(n: u64) {
     let mut x = 0u64;
     let mut n = n;
