@@ -75,10 +75,13 @@ struct Burst {
     needs: &'static [&'static str],
     /// Runs `n` rounds of the work.
     run: fn(u64),
+    /// Multiply-adds a round (0 where it runs none, or none worth counting).
+    macs: f64,
 }
 
-/// A function running `n` rounds of eight independent `$op`s on `$r`
-/// registers (`$r`0-7 accumulate from `$r`8 and `$r`9, which hold zeros).
+/// A function running `n` rounds of twelve independent `$op`s on `$r`
+/// registers (`$r`0-11 accumulate from `$r`12 and `$r`13, which hold
+/// zeros; twelve chains cover the products' latency on two ports).
 macro_rules! op_loop {
     ($name:ident, $feat:literal, $zero:literal, $op:literal, $r:literal) => {
         fn $name(n: u64) {
@@ -88,23 +91,28 @@ macro_rules! op_loop {
                 // SAFETY: vector registers only; main checked the feature.
                 unsafe {
                     asm!(
-                        concat!($zero, " ", $r, "8, ", $r, "8, ", $r, "8"),
-                        concat!($zero, " ", $r, "9, ", $r, "9, ", $r, "9"),
+                        concat!($zero, " ", $r, "12, ", $r, "12, ", $r, "12"),
+                        concat!($zero, " ", $r, "13, ", $r, "13, ", $r, "13"),
                         "2:",
-                        concat!($op, " ", $r, "0, ", $r, "8, ", $r, "9"),
-                        concat!($op, " ", $r, "1, ", $r, "8, ", $r, "9"),
-                        concat!($op, " ", $r, "2, ", $r, "8, ", $r, "9"),
-                        concat!($op, " ", $r, "3, ", $r, "8, ", $r, "9"),
-                        concat!($op, " ", $r, "4, ", $r, "8, ", $r, "9"),
-                        concat!($op, " ", $r, "5, ", $r, "8, ", $r, "9"),
-                        concat!($op, " ", $r, "6, ", $r, "8, ", $r, "9"),
-                        concat!($op, " ", $r, "7, ", $r, "8, ", $r, "9"),
+                        concat!($op, " ", $r, "0, ", $r, "12, ", $r, "13"),
+                        concat!($op, " ", $r, "1, ", $r, "12, ", $r, "13"),
+                        concat!($op, " ", $r, "2, ", $r, "12, ", $r, "13"),
+                        concat!($op, " ", $r, "3, ", $r, "12, ", $r, "13"),
+                        concat!($op, " ", $r, "4, ", $r, "12, ", $r, "13"),
+                        concat!($op, " ", $r, "5, ", $r, "12, ", $r, "13"),
+                        concat!($op, " ", $r, "6, ", $r, "12, ", $r, "13"),
+                        concat!($op, " ", $r, "7, ", $r, "12, ", $r, "13"),
+                        concat!($op, " ", $r, "8, ", $r, "12, ", $r, "13"),
+                        concat!($op, " ", $r, "9, ", $r, "12, ", $r, "13"),
+                        concat!($op, " ", $r, "10, ", $r, "12, ", $r, "13"),
+                        concat!($op, " ", $r, "11, ", $r, "12, ", $r, "13"),
                         "dec {n}",
                         "jnz 2b",
                         n = inout(reg) n,
                         out("xmm0") _, out("xmm1") _, out("xmm2") _, out("xmm3") _,
                         out("xmm4") _, out("xmm5") _, out("xmm6") _, out("xmm7") _,
-                        out("xmm8") _, out("xmm9") _,
+                        out("xmm8") _, out("xmm9") _, out("xmm10") _, out("xmm11") _,
+                        out("xmm12") _, out("xmm13") _,
                         options(nostack, nomem),
                     );
                 }
@@ -215,25 +223,25 @@ fn main() {
         "avx512bf16" => std::arch::is_x86_feature_detected!("avx512bf16"),
         _ => unreachable!(),
     };
-    let b = |name, needs, run| Burst { name, needs, run };
+    let b = |name, needs, run, macs| Burst { name, needs, run, macs };
     let mut kinds: Vec<Burst> = [
-        b("scalar spin", &[], spin),
-        b("FMA ymm", &["avx2", "fma"], fma_ymm),
-        b("FMA zmm", &["avx512f"], fma_zmm),
-        b("MUL zmm", &["avx512f"], mul_zmm),
-        b("ADD zmm", &["avx512f"], add_zmm),
-        b("integer ADD zmm", &["avx512f"], int_add_zmm),
-        b("PMADDUBSW zmm", &["avx512f", "avx512bw"], madd_u8_zmm),
-        b("VNNI PDPBUSD zmm", &["avx512f", "avx512vnni"], vnni_zmm),
-        b("AVX-VNNI PDPBUSD ymm", &["avx2", "avxvnni"], vnni_ymm),
-        b("DPBF16PS zmm", &["avx512f", "avx512bf16"], bf16_zmm),
+        b("scalar spin", &[], spin, 0.0),
+        b("FMA ymm", &["avx2", "fma"], fma_ymm, 12.0 * 8.0),
+        b("FMA zmm", &["avx512f"], fma_zmm, 12.0 * 16.0),
+        b("MUL zmm", &["avx512f"], mul_zmm, 0.0),
+        b("ADD zmm", &["avx512f"], add_zmm, 0.0),
+        b("integer ADD zmm", &["avx512f"], int_add_zmm, 0.0),
+        b("PMADDUBSW zmm", &["avx512f", "avx512bw"], madd_u8_zmm, 12.0 * 64.0),
+        b("VNNI PDPBUSD zmm", &["avx512f", "avx512vnni"], vnni_zmm, 12.0 * 64.0),
+        b("AVX-VNNI PDPBUSD ymm", &["avx2", "avxvnni"], vnni_ymm, 12.0 * 32.0),
+        b("DPBF16PS zmm", &["avx512f", "avx512bf16"], bf16_zmm, 12.0 * 32.0),
     ]
     .into_iter()
     .filter(|k| k.needs.iter().all(|f| has(f)))
     .collect();
     if amx_allowed() {
-        kinds.push(b("AMX int8 tile products", &[], amx_burst));
-        kinds.push(b("4 AMX products, then spin", &[], amx_once));
+        kinds.push(b("AMX int8 tile products", &[], amx_burst, 4.0 * 16.0 * 16.0 * 64.0));
+        kinds.push(b("4 AMX products, then spin", &[], amx_once, 0.0));
     }
     let usage = || -> ! {
         eprintln!(
@@ -287,10 +295,15 @@ fn main() {
             (v[blocks / 10], v[blocks - 1 - blocks / 10])
         };
         let m = median(&mut times[k]);
+        let burst = median(&mut burst_times[k]);
+        let rate = match b.macs * rounds[k] as f64 / burst / 1e3 {
+            0.0 => String::new(),
+            r => format!(", {r:6.1} G multiply-adds/s"),
+        };
         println!(
-            "  {:28} burst {:5.1} us, workload {:5.1} us (p10-p90 {:5.1}-{:5.1}), {:+5.1}% against the spin",
+            "  {:28} burst {:5.1} us, workload {:5.1} us (p10-p90 {:5.1}-{:5.1}), {:+5.1}% against the spin{rate}",
             b.name,
-            median(&mut burst_times[k]),
+            burst,
             m,
             lo,
             hi,
