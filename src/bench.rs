@@ -403,7 +403,6 @@ fn qmp_cost(
     let spec = task.spec();
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let mut agent = qmp_learner::Ddpg::new(spec.obs_dim, spec.goal_dim, spec.action_dim, &config, &mut rng)?;
-    let mut learner;
     let updates = random_batch(task, 64, &mut rng);
     let mut envs = qmp_sim::VecEnv::new(task, n);
     let len = spec.episode_len;
@@ -428,10 +427,9 @@ fn qmp_cost(
         // pays for preparing them again (AMX packs their weights).
         agent.update(&updates)?;
         agent.update_targets()?;
-        learner = agent.target_policy();
+        let learner = agent.target_policy();
         for at in by_step.iter_mut().take(steps_here) {
-            let o: Vec<f32> = obs.iter().flat_map(|g| g.observation.iter().copied()).collect();
-            let g: Vec<f32> = obs.iter().flat_map(|g| g.desired_goal).collect();
+            let (o, g) = qmp_actor::collect::rows(&obs);
             let start = Instant::now();
             let (actions, _) = if her {
                 qmp_actor::Behaviour::Explore(&learner, explore).actions(0, &o, &g, spec.action_dim, &mut rng)?

@@ -15,7 +15,9 @@ pub struct EpisodeResult {
     pub success: bool,
 }
 
-fn rows(obs: &[GoalObs]) -> (Vec<f32>, Vec<f32>) {
+/// The observations and desired goals of a batch as the two row-major
+/// inputs a behaviour takes.
+pub fn rows(obs: &[GoalObs]) -> (Vec<f32>, Vec<f32>) {
     let o = obs.iter().flat_map(|g| g.observation.iter().copied()).collect();
     let g = obs.iter().flat_map(|g| g.desired_goal).collect();
     (o, g)

@@ -149,18 +149,16 @@ impl Config {
         method: Option<Method>,
         overrides: &[String],
     ) -> Result<Config, ConfigError> {
-        let (mut table, source) = match file {
+        let source = file.map_or(base_name.to_string(), |p| p.display().to_string());
+        let mut table = match file {
             Some(path) => {
-                let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
-                    path: path.display().to_string(),
-                    cause: source,
+                let text = std::fs::read_to_string(path).map_err(|cause| ConfigError::Read {
+                    path: source.clone(),
+                    cause,
                 })?;
-                (
-                    parse_table(&text, &path.display().to_string())?,
-                    path.display().to_string(),
-                )
+                parse_table(&text, &source)?
             }
-            None => (parse_table(base, base_name)?, base_name.to_string()),
+            None => parse_table(base, base_name)?,
         };
         let methods = method_tables(&mut table, &source)?;
         // Every method's configuration is built and checked, so that a
@@ -191,7 +189,11 @@ impl Config {
                 .or_else(|_| parse_table(&format!("v = \"{value}\""), &format!("--set {o}")))?;
             table.insert(key.trim().to_string(), parsed["v"].clone());
         }
-        let origin = file.map_or(format!("{base_name} or --set"), |p| p.display().to_string());
+        let origin = if file.is_some() {
+            source
+        } else {
+            format!("{base_name} or --set")
+        };
         from_table(table, &origin)
     }
 

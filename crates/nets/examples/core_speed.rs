@@ -183,10 +183,6 @@ mod imp {
     op_loop!(vnni_ymm, "avx2,avxvnni", "vpxor", "{{vex}} vpdpbusd", "ymm");
     op_loop!(bf16_zmm, "avx512f,avx512bf16", "vpxord", "vdpbf16ps", "zmm");
 
-    fn spin(n: u64) {
-        chain(n)
-    }
-
     /// One round of tile products, then a scalar spin.
     ///
     /// # Safety
@@ -279,7 +275,7 @@ mod imp {
     pub fn main() {
         let b = Burst::new;
         let kinds: Vec<Burst> = [
-            b("scalar spin", &[], spin, 0.0),
+            b("scalar spin", &[], chain, 0.0),
             b("FMA ymm", &["avx2", "fma"], fma_ymm, 12.0 * 8.0),
             b("FMA zmm", &["avx512f"], fma_zmm, 12.0 * 16.0),
             b("MUL zmm", &["avx512f"], mul_zmm, 0.0),
@@ -343,12 +339,9 @@ mod imp {
         let base = median(&mut times[0].clone());
         println!("scalar workload after each kind of burst (median of {blocks} blocks of {per_block}):");
         for (k, &b) in kinds.iter().enumerate() {
-            let (lo, hi) = {
-                let mut v = times[k].clone();
-                v.sort_by(f64::total_cmp);
-                (v[blocks / 10], v[blocks - 1 - blocks / 10])
-            };
             let m = median(&mut times[k]);
+            // `median` left them sorted.
+            let (lo, hi) = (times[k][blocks / 10], times[k][blocks - 1 - blocks / 10]);
             let burst = median(&mut burst_times[k]);
             let rate = match b.macs * rounds[k] as f64 / burst / 1e3 {
                 0.0 => String::new(),

@@ -365,7 +365,13 @@ unsafe fn quantize_int8(src: &[f32], k: usize, n: usize, kb: usize, scale: &mut 
     /// Column blocks whose maxima one pass over the rows keeps in registers.
     const SWEEP: usize = 8;
     let nb = n.div_ceil(TILE_N);
-    let mask_of = |c0: usize| (1u32 << n.saturating_sub(c0).min(TILE_N)).wrapping_sub(1) as __mmask16;
+    // A column block's mask of real columns and its offset in a row (at most
+    // `n`: a block past `n` has no real columns).
+    let block = |b: usize| {
+        let c0 = b * TILE_N;
+        let mask = (1u32 << n.saturating_sub(c0).min(TILE_N)).wrapping_sub(1) as __mmask16;
+        (mask, c0.min(n))
+    };
     // SAFETY: every load from `src` is masked to the real columns of a real
     // input row (`r < k`; no lanes at all for a block past `n`, whose
     // address is then at most one past the end); `max` and `inv` hold whole
@@ -374,17 +380,13 @@ unsafe fn quantize_int8(src: &[f32], k: usize, n: usize, kb: usize, scale: &mut 
     // 64-byte row of a tile of a real block inside it.
     unsafe {
         let (byte, magnitude) = (_mm512_set1_epi32(0xff), _mm512_set1_epi32(0x7fff_ffff));
-        let load = |r: usize, c0: usize| _mm512_maskz_loadu_ps(mask_of(c0), src.as_ptr().add(r * n + c0.min(n)));
         // The magnitudes compared as integers: for floats without sign, the
         // bit patterns order as the values do, and those of infinity and NaN
         // come above every finite one.
         let mut max = vec![0.0f32; nb.div_ceil(SWEEP) * SWEEP * TILE_N];
         for b0 in (0..nb).step_by(SWEEP) {
             // Each block's mask and offset in a row, found once per group.
-            let cols: [(__mmask16, usize); SWEEP] = std::array::from_fn(|j| {
-                let c0 = (b0 + j) * TILE_N;
-                (mask_of(c0), c0.min(n))
-            });
+            let cols: [(__mmask16, usize); SWEEP] = std::array::from_fn(|j| block(b0 + j));
             let mut m = [_mm512_setzero_si512(); SWEEP];
             for r in 0..k {
                 let row = src.as_ptr().add(r * n);
@@ -416,17 +418,18 @@ unsafe fn quantize_int8(src: &[f32], k: usize, n: usize, kb: usize, scale: &mut 
         for b0 in (0..nb).step_by(PASS) {
             let blocks = (nb - b0).min(PASS);
             let invs: [__m512; PASS] = std::array::from_fn(|j| _mm512_loadu_ps(inv.as_ptr().add((b0 + j) * TILE_N)));
+            let cols: [(__mmask16, usize); PASS] = std::array::from_fn(|j| block(b0 + j));
             for kblock in 0..kb {
                 for i in 0..TILE_ROWS {
                     let r0 = kblock * TILE_K_INT8 + 4 * i;
                     if r0 >= k {
                         break;
                     }
-                    for (j, inv) in invs.iter().enumerate().take(blocks) {
-                        let c0 = (b0 + j) * TILE_N;
+                    for (j, (inv, &(mask, c0))) in invs.iter().zip(&cols).enumerate().take(blocks) {
+                        let load = |r: usize| _mm512_maskz_loadu_ps(mask, src.as_ptr().add(r * n + c0));
                         // |w * inv| <= 127: the default rounding (to nearest even) fits a byte.
                         let quantize =
-                            |r: usize| _mm512_and_si512(_mm512_cvtps_epi32(_mm512_mul_ps(load(r, c0), *inv)), byte);
+                            |r: usize| _mm512_and_si512(_mm512_cvtps_epi32(_mm512_mul_ps(load(r), *inv)), byte);
                         let out = if r0 + 4 <= k {
                             _mm512_or_si512(
                                 _mm512_or_si512(quantize(r0), _mm512_slli_epi32::<8>(quantize(r0 + 1))),
