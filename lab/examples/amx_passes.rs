@@ -7,7 +7,7 @@
 //! update does); and what a distributed actor does when it adopts a weights
 //! message (decoding, then the first passes, which pack; `rows` 0).
 //!
-//! `cargo run --release -p qmp-nets --example amx_passes` uses the default
+//! `cargo run --release --manifest-path lab/Cargo.toml --example amx_passes` uses the default
 //! kernel (int8 hidden layers where the CPU has AMX-INT8); prefix
 //! `QMP_AMX=bf16` for the bf16 kernel. Prints one JSON line per pass, in
 //! microseconds: the best of 30 rounds of 500 passes, since the machines
@@ -100,7 +100,7 @@ fn main() {
     // then the switch's first passes pack the target actor and the critic
     // (inputs built outside the timing). Push-sized networks: the shipped
     // pick-and-place policy has push's widths.
-    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../primitives/pick-and-place");
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../primitives/pick-and-place");
     let saved = qmp_nets::SavedPolicy::load(&dir).expect("primitives/pick-and-place");
     let (online, target) = (saved.to_bytes().expect("bytes"), {
         let mut t = saved.clone();

@@ -2,7 +2,7 @@
 //! line and when they straddle two: the measurement behind `amx.rs` keeping
 //! its packed weights and scratch 64-byte aligned.
 //!
-//! `cargo run --release -p qmp-nets --example amx_tile_loads` prints one line
+//! `cargo run --release --manifest-path lab/Cargo.toml --example amx_tile_loads` prints one line
 //! per buffer size and alignment, in nanoseconds per 1 KB tile (a tile load
 //! and a `TDPBF16PS` that uses it). Needs a CPU with AMX (Linux, x86-64).
 

@@ -1,7 +1,7 @@
 //! How far off-centre a scripted grasp of the block may be and still lift it,
 //! in our PickAndPlace: our side of the grasp-tolerance comparison with MuJoCo
 //! (are chance grasps rarer, or do they hold less, here? docs/results.md, "Why
-//! the lift comes late"). The MuJoCo side is `bench/mujoco_grasp_tolerance.py`;
+//! the lift comes late"). The MuJoCo side is `lab/scripts/mujoco_grasp_tolerance.py`;
 //! both run the same probe and print the same fields.
 //!
 //! The probe, per seed and offset, using only actions (`a[0..3] * 0.05` m moves
@@ -31,7 +31,7 @@
 //! step for x actions 0.25-1 and z = 1, pad gap while closing), since the two
 //! simulators move the gripper different distances per unit of action.
 //!
-//! Run: `cargo run --release -p qmp-sim --example grasp_tolerance [-- --seeds 3 --max-cm 3 --step-cm 0.5]` (`-- --help` lists the flags)
+//! Run: `cargo run --release --manifest-path lab/Cargo.toml --example grasp_tolerance [-- --seeds 3 --max-cm 3 --step-cm 0.5]` (`-- --help` lists the flags)
 //! (seeds 0..N-1 per cell). Prints one JSON line (an ASCII map of the grids
 //! goes to stderr). `-- --trace SEED ALONG_CM ACROSS_CM DZ_CM` instead prints
 //! every step of one probe (variant flags: `--close-steps N`,

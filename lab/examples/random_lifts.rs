@@ -20,13 +20,13 @@
 //! and after the step, target not clipped by the workspace), next to how far the
 //! action asked it to move.
 //!
-//! Run: `cargo run --release -p qmp-sim --example random_lifts -- --episodes N --scale S --seed K [--classify]`
+//! Run: `cargo run --release --manifest-path lab/Cargo.toml --example random_lifts -- --episodes N --scale S --seed K [--classify]`
 //! (defaults 2000, 1, 0). Prints one JSON line (two with `--classify`).
 //!
 //! At `--scale 1` these are the episodes of HER's random warm-up, so its shares
 //! compare with the cycle-0 row of `qmp episodes DIR` after `qmp train
 //! pick-and-place --method her --cycles 1 --set warmup_steps=100000 --out DIR`
-//! (2,000 random episodes, other seeds) and with `bench/mujoco_lift_rates.py`
+//! (2,000 random episodes, other seeds) and with `lab/scripts/mujoco_lift_rates.py`
 //! (MuJoCo's FetchPickAndPlace; it measures rises from the first observation's
 //! block height, which is the resting height there).
 //!

@@ -1,6 +1,6 @@
 //! How fast and how close a reach policy brings the gripper to its goal.
 //!
-//! `cargo run --release -p qmp-actor --example reach_precision -- DIR [DIR ...]`
+//! `cargo run --release --manifest-path lab/Cargo.toml --example reach_precision -- DIR [DIR ...]`
 //! runs 200 Reach episodes (seeds 1,000,000 on) with each exported policy's
 //! deterministic actor (in f32) and prints, per policy, the share of
 //! episodes whose gripper comes within 5, 2 and 1 cm of the goal and the

@@ -11,7 +11,7 @@
 //! to show how long a slowdown lasts. The kinds are interleaved, so the
 //! machine's neighbours move them all alike.
 //!
-//! `cargo run --release -p qmp-nets --example core_speed -- [--burst-us N] [--work int|sse]`
+//! `cargo run --release --manifest-path lab/Cargo.toml --example core_speed -- [--burst-us N] [--work int|sse]`
 //!
 //! `--burst-us` sets the bursts' length (default 10 µs), `--work sse` makes
 //! the scalar workload a chain of SSE float adds instead of integer adds.
