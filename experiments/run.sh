@@ -2,8 +2,8 @@
 # Reproduces the runs of issue 6 (the paper's four experiments) from scratch,
 # or continues them: each run lives in runs/NAME (not committed) and resumes
 # from its last checkpoint when one exists, so the script can be stopped and
-# restarted at any point. After each run, its progress.csv, config.toml and
-# commands.txt are copied to docs/runs/NAME/ (committed).
+# restarted at any point. After each run, its progress.csv, config.toml,
+# commands.txt and run.json are copied to docs/runs/NAME/ (committed).
 #
 #   experiments/run.sh NAME...      runs from experiments/plan.txt
 #   experiments/run.sh all          every run in the plan, in order
@@ -39,4 +39,11 @@ for want in "${names[@]}"; do
   fi
   mkdir -p "docs/runs/$name"
   cp "runs/$name/progress.csv" "runs/$name/config.toml" "runs/$name/commands.txt" "docs/runs/$name/"
+  # A binary that writes no run record of its own: rebuild it from the
+  # tables, as for the runs made before records existed.
+  if [ -f "runs/$name/run.json" ]; then
+    cp "runs/$name/run.json" "docs/runs/$name/"
+  else
+    python3 lab/scripts/write_run_records.py "docs/runs/$name"
+  fi
 done
