@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Every timing the docs quote, in one run, on an otherwise idle machine:
-#   bench/timings.sh [OUT]        (default OUT: bench/timings-<host>-<date>.log)
+#   bench/timings.sh [OUT]        (default OUT: lab/logs/timings-<host>-<date>.log)
 # The simulator (docs/sim.md), DDPG updates and a push cycle (docs/learner.md),
 # the Q-switch (docs/qmp.md), seconds per cycle embedded and distributed for
 # pick-obstacle and pick-and-throw (docs/results.md), and the distributed
@@ -10,7 +10,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 qmp=${QMP:-target/release/qmp}
 [ -x "$qmp" ] || cargo build --release
-out=${1:-bench/timings-$(hostname -s)-$(date +%F).log}
+out=${1:-lab/logs/timings-$(hostname -s)-$(date +%F).log}
 {
   echo "# $(date -u +%FT%TZ) $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2-) x $(nproc), commit $(git describe --always --dirty)"
   "$qmp" bench sim --steps 50000

@@ -11,13 +11,13 @@ still 2 cm up at the last step).
 Setup (gymnasium-robotics 1.4.2 breaks on mujoco >= 3.12, whose joint types
 no longer compare equal to mujoco's own constants):
     python3 -m venv venv && venv/bin/pip install gymnasium-robotics "mujoco==3.11.0" numpy
-    OMP_NUM_THREADS=1 venv/bin/python bench/mujoco_lift_rates.py --episodes 2000 --seed 0
+    OMP_NUM_THREADS=1 venv/bin/python lab/scripts/mujoco_lift_rates.py --episodes 2000 --seed 0
 Prints one JSON line.
 
 --classify adds a second JSON line (the first stays as without it): what the
 block was doing at each episode's first step 2 cm up, and how many of each
 kind went on to 5 cm, by the rules of `--classify` in
-crates/sim/examples/random_lifts.rs (its doc comment defines the kinds:
+lab/examples/random_lifts.rs (its doc comment defines the kinds:
 held, tumbling, tipped, other; and what ended the hold of the held rises that
 did not reach 5 cm). Both read only the 25 observation numbers, which have the
 same layout in both simulators; the block's tilt comes from its Euler angles
@@ -54,7 +54,7 @@ def table_top_z(u):
     return float(u.data.geom_xpos[gid][2] + u.model.geom_size[gid][2])
 
 
-# --classify, as in crates/sim/examples/random_lifts.rs: the pad region (block
+# --classify, as in lab/examples/random_lifts.rs: the pad region (block
 # centre from the grip point, m), the opening of a pinched block (m), the spin
 # that counts as tumbling (rad/s) and the tilt that counts as tipped (degrees).
 PAD_X, PAD_Y, PAD_Z = 0.03, 0.01, (-0.045, 0.03)
@@ -124,7 +124,7 @@ def main():
     n_steps = 0
     # Gripper displacement per step in free space (block at least 12 cm from
     # the grip point, grip at least 5 cm above the table, before and after the
-    # step), as crates/sim/examples/random_lifts.rs measures it on our side.
+    # step), as lab/examples/random_lifts.rs measures it on our side.
     free_steps, free_moved = 0, 0.0
     kinds = {k: {"count": 0, "rose_5cm": 0, "vz": [], "peak_vz": []} for k in KINDS}
     ends = dict.fromkeys(ENDS, 0)

@@ -3,8 +3,8 @@ in MuJoCo's FetchPickAndPlace (Gymnasium-Robotics): the reference physics'
 side of the grasp-tolerance comparison (are chance grasps rarer, or do they
 hold less, in our simulator? docs/results.md, "Why the lift comes late").
 
-Our side is `cargo run --release -p qmp-sim --example grasp_tolerance`
-(crates/sim/examples/grasp_tolerance.rs); both run the same probe and print
+Our side is `cargo run --release --manifest-path lab/Cargo.toml --example grasp_tolerance`
+(lab/examples/grasp_tolerance.rs); both run the same probe and print
 the same fields.
 
 The probe, per seed and offset, using only actions (a[0..3] * 0.05 m moves
@@ -35,7 +35,7 @@ simulators move the gripper different distances per unit of action.
 
 Setup (gymnasium-robotics 1.4.2 breaks on mujoco >= 3.12):
     python3 -m venv venv && venv/bin/pip install gymnasium-robotics "mujoco==3.11.0" numpy
-    OMP_NUM_THREADS=1 venv/bin/python bench/mujoco_grasp_tolerance.py --seeds 3 --max-cm 3 --step-cm 0.5
+    OMP_NUM_THREADS=1 venv/bin/python lab/scripts/mujoco_grasp_tolerance.py --seeds 3 --max-cm 3 --step-cm 0.5
 (seeds 0..N-1 per cell; about 1 minute per 3 seeds on one core). Prints one
 JSON line (an ASCII map of the grids goes to stderr).
 """
