@@ -2,19 +2,20 @@
 //! many small forward passes (primitive candidates and their critic scores).
 //!
 //! What it is: an MLP forward pass whose matrix products run on AMX tiles
-//! with the weights packed once per set of weights and cached. By default
-//! ([`Kernel::Int8`]) the hidden-to-hidden layers, which hold nearly all of
-//! the weights, run in int8 (`TDPBUSD`: inputs as u8 with one scale per row,
-//! weights as s8 with one scale per output column, i32 sums), and the first
-//! and last layers in bf16 (`TDPBF16PS`, f32 sums); [`Kernel::Bf16`] keeps
-//! every layer in bf16. Bias, ReLU and tanh stay in f32. Results differ from
+//! with the weights packed once per set of weights and cached. With
+//! [`SwitchKernel::AmxInt8`] the hidden-to-hidden layers, which hold nearly
+//! all of the weights, run in int8 (`TDPBUSD`: inputs as u8 with one scale
+//! per row, weights as s8 with one scale per output column, i32 sums), and
+//! the first and last layers in bf16 (`TDPBF16PS`, f32 sums);
+//! [`SwitchKernel::AmxBf16`] keeps every layer in bf16. Bias, ReLU and tanh
+//! stay in f32. Results differ from
 //! the f32 pass by the rounding of each layer's inputs and weights (a few
 //! parts in a thousand of the largest value in each row or column), which is
 //! harmless for choosing among candidates but not meant for training or for
 //! measuring success.
-//! What it is not: a general GEMM, or used anywhere without AMX: [`forward`]
-//! answers `None` on CPUs (or operating-system kernels) without AMX, or when
-//! `QMP_AMX=0`, and the caller keeps its f32 path.
+//! What it is not: a general GEMM, or used unless asked for: a program opts
+//! in with [`select`] (which refuses a kernel this machine cannot run), and
+//! until then [`forward`] answers `None` and the caller keeps its f32 path.
 
 use std::arch::asm;
 use std::arch::x86_64::*;
@@ -22,9 +23,10 @@ use std::sync::{Arc, Mutex, OnceLock};
 
 use candle_core::TensorId;
 
-use crate::Result;
+pub use crate::kernel::{kernel_name, select};
 use crate::mlp::{Activation, Mlp};
 use crate::tensor::with_f32;
+use crate::{Result, SwitchKernel};
 
 /// Rows of one A tile; bf16 and int8 values in one 64-byte tile row;
 /// columns of one C tile; bytes of one tile.
@@ -37,21 +39,23 @@ const TILE_BYTES: usize = 1024;
 /// actor, a few primitives).
 const CACHE: usize = 16;
 
-/// Whether this process may use AMX: the CPU has AMX-TILE and AMX-BF16 (and
-/// AVX-512 F, BW and BF16, which every AMX CPU has), the kernel granted the tile
-/// data permission, and `QMP_AMX` is not `0`.
+/// Whether the CPU has AMX-TILE and AMX-BF16, and AVX-512 F, BW and BF16
+/// (which every AMX CPU has).
+fn cpu_has_amx() -> bool {
+    let leaf7 = std::arch::x86_64::__cpuid_count(7, 0);
+    let (tile, bf16) = (leaf7.edx & (1 << 24) != 0, leaf7.edx & (1 << 22) != 0);
+    let avx512 = std::arch::is_x86_feature_detected!("avx512f")
+        && std::arch::is_x86_feature_detected!("avx512bw")
+        && std::arch::is_x86_feature_detected!("avx512bf16");
+    tile && bf16 && avx512
+}
+
+/// Whether this process can use AMX: the CPU has it ([`cpu_has_amx`]) and
+/// the operating-system kernel granted the tile data permission. Asked once.
 pub fn available() -> bool {
     static OK: OnceLock<bool> = OnceLock::new();
     *OK.get_or_init(|| {
-        if std::env::var("QMP_AMX").is_ok_and(|v| v == "0") {
-            return false;
-        }
-        let leaf7 = std::arch::x86_64::__cpuid_count(7, 0);
-        let (tile, bf16) = (leaf7.edx & (1 << 24) != 0, leaf7.edx & (1 << 22) != 0);
-        let avx512 = std::arch::is_x86_feature_detected!("avx512f")
-            && std::arch::is_x86_feature_detected!("avx512bw")
-            && std::arch::is_x86_feature_detected!("avx512bf16");
-        if !(tile && bf16 && avx512) {
+        if !cpu_has_amx() {
             return false;
         }
         const ARCH_REQ_XCOMP_PERM: libc::c_long = 0x1023;
@@ -62,27 +66,6 @@ pub fn available() -> bool {
     })
 }
 
-/// The tile products a pass runs on.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Kernel {
-    /// Hidden-to-hidden layers in int8, the first and last layers in bf16
-    /// (the default where the CPU has AMX-INT8).
-    Int8,
-    /// Every layer in bf16 (`QMP_AMX=bf16`; the switch before int8, for
-    /// reproducing runs made with it).
-    Bf16,
-}
-
-impl Kernel {
-    /// The name benches and docs use: `amx-int8` or `amx-bf16`.
-    pub fn name(self) -> &'static str {
-        match self {
-            Kernel::Int8 => "amx-int8",
-            Kernel::Bf16 => "amx-bf16",
-        }
-    }
-}
-
 /// Whether the CPU has AMX-INT8 (`TDPBUSD`). Asked once: `CPUID` traps to
 /// the hypervisor in a virtual machine (about 10 µs, as much as a pass).
 fn int8_available() -> bool {
@@ -90,33 +73,27 @@ fn int8_available() -> bool {
     *OK.get_or_init(|| std::arch::x86_64::__cpuid_count(7, 0).edx & (1 << 25) != 0)
 }
 
-/// [`kernel`]'s name, or `f32` without AMX: what benches print and runs
-/// record.
-pub fn kernel_name() -> &'static str {
-    kernel().map_or("f32", Kernel::name)
+/// Why this machine cannot run `kernel`, for [`select`]'s error; `None`
+/// where it can (f32 always).
+pub(crate) fn missing(kernel: SwitchKernel) -> Option<&'static str> {
+    let cpu = match kernel {
+        SwitchKernel::F32 => return None,
+        SwitchKernel::AmxBf16 => cpu_has_amx(),
+        SwitchKernel::AmxInt8 => cpu_has_amx() && int8_available(),
+    };
+    if !cpu {
+        Some("this CPU has none")
+    } else if !available() {
+        Some("Linux refused this process the AMX tile-data permission (granted from Linux 5.16 on)")
+    } else {
+        None
+    }
 }
 
-/// The kernel [`forward`] uses in this process; `None` without AMX (see
-/// [`available`]). `QMP_AMX=bf16` chooses [`Kernel::Bf16`]; unset, `1` or
-/// `int8` chooses [`Kernel::Int8`] where the CPU has AMX-INT8 (else bf16);
-/// another value is reported once on stderr and read as unset.
-pub fn kernel() -> Option<Kernel> {
-    static K: OnceLock<Option<Kernel>> = OnceLock::new();
-    *K.get_or_init(|| {
-        let var = std::env::var("QMP_AMX").ok();
-        if let Some(v) = var.as_deref().filter(|v| !["0", "1", "bf16", "int8"].contains(v)) {
-            eprintln!("QMP_AMX={v} is not one of 0, bf16 or int8: using the default kernel");
-        }
-        if !available() {
-            return None;
-        }
-        let bf16_only = var.as_deref() == Some("bf16");
-        Some(if int8_available() && !bf16_only {
-            Kernel::Int8
-        } else {
-            Kernel::Bf16
-        })
-    })
+/// The AMX kernel [`forward`] uses in this process: the one [`select`]ed,
+/// `None` for f32 (the default). Fixes nothing.
+pub fn kernel() -> Option<SwitchKernel> {
+    Some(crate::kernel::selected()).filter(|&k| k != SwitchKernel::F32)
 }
 
 /// A zero-initialised buffer of `u8` or `f32` that starts on a 64-byte
@@ -190,7 +167,7 @@ impl<T: Plain> std::ops::DerefMut for Aligned<T> {
 /// One layer, packed: weights in (n block, k block) tiles of 16 rows x 64
 /// bytes, zero-padded, in the layout of the layer's tile product.
 struct PackedLayer {
-    /// Int8 product (u8 inputs, s8 weights) or bf16 (see [`Kernel`]).
+    /// Int8 product (u8 inputs, s8 weights) or bf16 (see [`SwitchKernel`]).
     int8: bool,
     /// Padded input width: a multiple of 32 (bf16) or 64 (int8) values, 64
     /// bytes per tile row either way.
@@ -227,7 +204,7 @@ fn round_up(x: usize, m: usize) -> usize {
     x.div_ceil(m) * m
 }
 
-fn pack(mlp: &Mlp, kernel: Kernel) -> Result<Packed> {
+fn pack(mlp: &Mlp, kernel: SwitchKernel) -> Result<Packed> {
     let last = mlp.layers.len() - 1;
     let mut layers = Vec::with_capacity(mlp.layers.len());
     let mut prev_n = mlp.input_dim();
@@ -251,7 +228,7 @@ fn pack(mlp: &Mlp, kernel: Kernel) -> Result<Packed> {
             // A layer with a non-finite weight stays in bf16, which carries
             // infinities and NaNs as f32 does (s8 weights cannot: an infinity
             // would leave its column's scale, and its sums, undefined).
-            if kernel == Kernel::Int8 && i > 0 && i < last {
+            if kernel == SwitchKernel::AmxInt8 && i > 0 && i < last {
                 let kp = round_up(k, TILE_K_INT8);
                 let mut w = Aligned::<u8>::zeroed(np / TILE_N * (kp / TILE_K_INT8) * TILE_BYTES);
                 if let Some(scale) = pack_int8(src, k, n, kp / TILE_K_INT8, &mut w) {
@@ -457,8 +434,8 @@ unsafe fn quantize_int8(src: &[f32], k: usize, n: usize, kb: usize, scale: &mut 
 /// The packed form of `mlp`, from the cache when its weights are the same
 /// tensors as when it was packed (candle tensors are immutable: new weights
 /// are new tensors with new ids).
-fn packed(mlp: &Mlp, kernel: Kernel) -> Result<Arc<Packed>> {
-    type Entry = ((Kernel, Activation, Vec<TensorId>), Arc<Packed>);
+fn packed(mlp: &Mlp, kernel: SwitchKernel) -> Result<Arc<Packed>> {
+    type Entry = ((SwitchKernel, Activation, Vec<TensorId>), Arc<Packed>);
     type Cache = Mutex<Vec<Entry>>;
     static CACHED: OnceLock<Cache> = OnceLock::new();
     let ids = || mlp.layers.iter().flat_map(|l| [l.w.id(), l.b.id()]);
@@ -492,19 +469,28 @@ fn packed(mlp: &Mlp, kernel: Kernel) -> Result<Arc<Packed>> {
 }
 
 /// The output of `mlp` for `rows` rows of `x` (row-major, `mlp`'s input
-/// width), computed on AMX with [`kernel`]; `None` without AMX (see
-/// [`available`]) or without rows.
+/// width), computed on AMX with the [`select`]ed kernel; `None` where none
+/// was selected (f32, the default) or without rows.
 pub fn forward(mlp: &Mlp, x: &[f32], rows: usize) -> Result<Option<Vec<f32>>> {
-    match kernel() {
-        Some(k) if rows > 0 => forward_with(k, mlp, x, rows).map(Some),
+    forward_on(crate::kernel::in_use(), mlp, x, rows)
+}
+
+/// [`forward`] on `kernel`, which this machine must run (see [`missing`]).
+pub(crate) fn forward_on(kernel: SwitchKernel, mlp: &Mlp, x: &[f32], rows: usize) -> Result<Option<Vec<f32>>> {
+    match kernel {
+        SwitchKernel::AmxInt8 | SwitchKernel::AmxBf16 if rows > 0 => forward_with(kernel, mlp, x, rows).map(Some),
         _ => Ok(None),
     }
 }
 
-/// [`forward`] with a given kernel; AMX must be [`available`].
-fn forward_with(kernel: Kernel, mlp: &Mlp, x: &[f32], rows: usize) -> Result<Vec<f32>> {
+/// [`forward`] with a given AMX kernel; AMX must be [`available`].
+fn forward_with(kernel: SwitchKernel, mlp: &Mlp, x: &[f32], rows: usize) -> Result<Vec<f32>> {
+    assert!(kernel != SwitchKernel::F32, "the f32 pass is not an AMX pass");
     assert!(available(), "AMX passes need AMX");
-    assert!(kernel != Kernel::Int8 || int8_available(), "int8 passes need AMX-INT8");
+    assert!(
+        kernel != SwitchKernel::AmxInt8 || int8_available(),
+        "int8 passes need AMX-INT8"
+    );
     let p = packed(mlp, kernel)?;
     if x.len() != rows * p.input {
         let msg = format!("{} inputs for {rows} rows of {}", x.len(), p.input);
@@ -910,11 +896,11 @@ mod tests {
     use super::*;
     use crate::tensor::from_vec;
 
-    /// The kernels this CPU can run.
-    fn kernels() -> Vec<Kernel> {
-        let mut k = vec![Kernel::Bf16];
-        if kernel() == Some(Kernel::Int8) || std::arch::x86_64::__cpuid_count(7, 0).edx & (1 << 25) != 0 {
-            k.push(Kernel::Int8);
+    /// The AMX kernels this CPU can run.
+    fn kernels() -> Vec<SwitchKernel> {
+        let mut k = vec![SwitchKernel::AmxBf16];
+        if int8_available() {
+            k.push(SwitchKernel::AmxInt8);
         }
         k
     }
@@ -1145,7 +1131,9 @@ mod tests {
             .unwrap()
             .layers
             .remove(0);
-        assert!(forward(&mlp, &[0.0; 3], 1).is_err());
+        for kernel in kernels() {
+            assert!(forward_with(kernel, &mlp, &[0.0; 3], 1).is_err(), "{kernel}");
+        }
     }
 
     #[test]
@@ -1154,13 +1142,19 @@ mod tests {
             return;
         }
         let mut rng = ChaCha8Rng::seed_from_u64(8);
-        let mut mlp = Mlp::new(&[3, 32, 1], Activation::Linear, &mut rng).unwrap();
+        let base = Mlp::new(&[3, 32, 1], Activation::Linear, &mut rng).unwrap();
         let x = [0.5, -1.0, 2.0];
-        let before = forward(&mlp, &x, 1).unwrap().unwrap();
-        let l = &mut mlp.layers[1];
-        l.b = from_vec(vec![10.0], &[1]).unwrap();
-        let after = forward(&mlp, &x, 1).unwrap().unwrap();
-        assert!((after[0] - before[0] - 10.0).abs() < 1e-3, "{before:?} -> {after:?}");
+        for kernel in kernels() {
+            let mut mlp = base.clone();
+            let before = forward_with(kernel, &mlp, &x, 1).unwrap();
+            let l = &mut mlp.layers[1];
+            l.b = from_vec(vec![10.0], &[1]).unwrap();
+            let after = forward_with(kernel, &mlp, &x, 1).unwrap();
+            assert!(
+                (after[0] - before[0] - 10.0).abs() < 1e-3,
+                "{kernel}: {before:?} -> {after:?}"
+            );
+        }
     }
 
     #[test]

@@ -5,43 +5,43 @@
 //! ([`Mlp`]), Adam and Polyak averaging on their parameters ([`Adam`]), the
 //! running input normaliser ([`Normalizer`], [`InputNormalizer`]) and the
 //! policy file format ([`policy`]): safetensors weights plus a JSON metadata
-//! file, readable from Python's `safetensors` too. On CPUs with AMX, the
+//! file, readable from Python's `safetensors` too. On CPUs with AMX, a
+//! program may opt in ([`amx::select`], [`SwitchKernel`]) to running the
 //! behaviour policy's forward passes (primitive candidates, their critic
-//! scores) run in int8 and bf16 on the tile units ([`amx`],
-//! [`Policy::act_fast`]); training and test episodes always run in f32.
+//! scores) in int8 and bf16 on the tile units ([`Policy::act_fast`]); by
+//! default they run in f32, and training and test episodes always do.
 //! What it is not: the DDPG update or replay (crate `qmp-learner`), nor any
 //! transport.
 
 pub mod adam;
 #[cfg(all(target_arch = "x86_64", target_os = "linux"))]
 pub mod amx;
+mod kernel;
 /// Low-precision inference on AMX: absent on this platform (x86-64 Linux only).
 #[cfg(not(all(target_arch = "x86_64", target_os = "linux")))]
 pub mod amx {
+    use crate::SwitchKernel;
+    pub use crate::kernel::{kernel_name, select};
+
     /// Never here.
     pub fn available() -> bool {
         false
+    }
+    /// Why this platform cannot run `kernel`: every AMX kernel needs x86-64 Linux.
+    pub(crate) fn missing(kernel: SwitchKernel) -> Option<&'static str> {
+        (kernel != SwitchKernel::F32).then_some("this build is not for x86-64 Linux")
     }
     /// Always `None`: callers keep their f32 path.
     pub fn forward(_: &crate::Mlp, _: &[f32], _: usize) -> crate::Result<Option<Vec<f32>>> {
         Ok(None)
     }
-    /// No AMX kernels here.
-    #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-    pub enum Kernel {}
-    impl Kernel {
-        /// Never called: there are no values.
-        pub fn name(self) -> &'static str {
-            match self {}
-        }
+    /// Always `None`, as [`forward`].
+    pub(crate) fn forward_on(_: SwitchKernel, _: &crate::Mlp, _: &[f32], _: usize) -> crate::Result<Option<Vec<f32>>> {
+        Ok(None)
     }
-    /// Always `None`.
-    pub fn kernel() -> Option<Kernel> {
+    /// Always `None`: no AMX kernel can be selected here.
+    pub fn kernel() -> Option<SwitchKernel> {
         None
-    }
-    /// Always `f32`.
-    pub fn kernel_name() -> &'static str {
-        "f32"
     }
 }
 pub mod mlp;
@@ -50,6 +50,7 @@ pub mod policy;
 mod tensor;
 
 pub use adam::Adam;
+pub use kernel::{SwitchKernel, UnknownSwitchKernel};
 pub use mlp::{Activation, Grads, Mlp, MlpState, Trace};
 pub use normalizer::{InputNormalizer, Normalizer};
 pub use policy::{FORMAT_VERSION, Policy, PolicyMeta, SavedPolicy};
@@ -75,6 +76,27 @@ pub enum NetError {
         path: String,
         /// What is wrong and what to do.
         reason: String,
+    },
+    /// A switch kernel this machine cannot run.
+    #[error("{kernel} needs a CPU with {feature} (Intel Sapphire Rapids or later) and Linux; {why}: use f32")]
+    KernelUnavailable {
+        /// The kernel asked for.
+        kernel: SwitchKernel,
+        /// The CPU feature it needs.
+        feature: &'static str,
+        /// What this machine lacks.
+        why: &'static str,
+    },
+    /// A switch kernel other than the one this process already runs on.
+    #[error(
+        "the switch kernel is already {current} (selected earlier, or f32 from the first fast pass): \
+         select {asked} once, before the first fast pass"
+    )]
+    KernelChosen {
+        /// The kernel in use.
+        current: SwitchKernel,
+        /// The kernel asked for.
+        asked: SwitchKernel,
     },
 }
 

@@ -14,7 +14,7 @@ use serde::{Deserialize, Serialize};
 use crate::mlp::{Activation, Layer, Mlp};
 use crate::normalizer::{InputNormalizer, Normalizer};
 use crate::tensor::{from_vec, with_f32};
-use crate::{NetError, Result};
+use crate::{NetError, Result, SwitchKernel};
 
 /// Version of the policy file layout; bumped on any incompatible change.
 pub const FORMAT_VERSION: u32 = 1;
@@ -100,29 +100,45 @@ impl Policy {
     }
 
     /// [`Policy::act`] for the behaviour policy: on AMX tiles where the
-    /// CPU has it ([`crate::amx`]), else exactly `act`. Not for test
-    /// episodes or training.
+    /// program selected an AMX kernel ([`crate::amx::select`]), else (the
+    /// default) exactly `act`. Not for test episodes or training.
     pub fn act_fast(&self, obs: &[f32], goals: &[f32]) -> Result<Vec<f32>> {
-        if !crate::amx::available() {
+        self.act_on(crate::kernel::in_use(), obs, goals)
+    }
+
+    /// [`Policy::q_values`] for scoring candidates: on AMX tiles where the
+    /// program selected an AMX kernel, else (the default) exactly `q_values`.
+    pub fn q_values_fast(&self, obs: &[f32], goals: &[f32], actions: &[f32]) -> Result<Option<Vec<f32>>> {
+        self.q_values_on(crate::kernel::in_use(), obs, goals, actions)
+    }
+
+    /// [`Policy::act_fast`] on `kernel`, which this machine must run.
+    fn act_on(&self, kernel: SwitchKernel, obs: &[f32], goals: &[f32]) -> Result<Vec<f32>> {
+        if kernel == SwitchKernel::F32 {
             return self.act(obs, goals);
         }
         let x = self.norm.normalize_batch(obs, goals);
         let rows = x.len() / self.norm.input_dim();
-        match crate::amx::forward(&self.actor, &x, rows)? {
+        match crate::amx::forward_on(kernel, &self.actor, &x, rows)? {
             Some(y) => Ok(y),
             // No rows: nothing for the tiles to do.
             None => self.act(obs, goals),
         }
     }
 
-    /// [`Policy::q_values`] for scoring candidates: on AMX tiles where the
-    /// CPU has it, else exactly `q_values`.
-    pub fn q_values_fast(&self, obs: &[f32], goals: &[f32], actions: &[f32]) -> Result<Option<Vec<f32>>> {
+    /// [`Policy::q_values_fast`] on `kernel`, which this machine must run.
+    fn q_values_on(
+        &self,
+        kernel: SwitchKernel,
+        obs: &[f32],
+        goals: &[f32],
+        actions: &[f32],
+    ) -> Result<Option<Vec<f32>>> {
         let Some(critic) = &self.critic else { return Ok(None) };
         let (od, gd) = (self.obs_dim(), self.goal_dim());
         let rows = obs.len() / od;
         let ad = critic.input_dim() - od - gd;
-        if !crate::amx::available() || rows == 0 || actions.len() != rows * ad || goals.len() != rows * gd {
+        if kernel == SwitchKernel::F32 || rows == 0 || actions.len() != rows * ad || goals.len() != rows * gd {
             // The exact path, which also reports shapes that do not fit.
             return self.q_values(obs, goals, actions);
         }
@@ -132,7 +148,7 @@ impl Policy {
                 .push_row(&obs[r * od..(r + 1) * od], &goals[r * gd..(r + 1) * gd], &mut x);
             x.extend_from_slice(a);
         }
-        crate::amx::forward(critic, &x, rows)
+        crate::amx::forward_on(kernel, critic, &x, rows)
     }
 }
 
@@ -389,27 +405,53 @@ mod tests {
         }
     }
 
-    /// The behaviour policy's passes (on AMX tiles where there is AMX, else
-    /// exactly the f32 ones) agree with the f32 passes, and wrong shapes are
-    /// errors on both paths.
+    /// Rows of raw observations, goals and actions for [`policy`]'s widths.
+    const OBS: [f32; 9] = [0.3, -2.0, 7.0, 1.0, 1.0, 1.0, 4.0, 0.5, -1.0];
+    const GOALS: [f32; 6] = [0.5, 0.2, -0.4, 9.0, 1.5, -0.3];
+    const ACTS: [f32; 12] = [0.1, -0.7, 0.9, 0.0, 0.5, 0.5, -0.5, 0.2, 1.0, -1.0, 0.3, 0.3];
+
+    /// Without a selected kernel the behaviour policy's passes are the f32
+    /// ones, to the bit, on every CPU.
+    #[test]
+    fn fast_passes_are_the_f32_ones_by_default() {
+        let p = policy().policy;
+        assert_eq!(
+            crate::kernel::in_use(),
+            SwitchKernel::F32,
+            "no test selects an AMX kernel"
+        );
+        assert_eq!(p.act_fast(&OBS, &GOALS).unwrap(), p.act(&OBS, &GOALS).unwrap());
+        assert_eq!(
+            p.q_values_fast(&OBS, &GOALS, &ACTS).unwrap(),
+            p.q_values(&OBS, &GOALS, &ACTS).unwrap()
+        );
+        assert!(p.q_values_fast(&OBS, &GOALS, &ACTS[1..]).is_err());
+        assert_eq!(crate::amx::kernel_name(), "f32");
+    }
+
+    /// On every kernel this CPU runs (on AMX tiles where there is AMX), the
+    /// behaviour policy's passes agree with the f32 passes, and wrong shapes
+    /// are errors.
     #[test]
     fn fast_passes_agree_with_the_exact_ones() {
         let p = policy().policy;
-        let obs = [0.3, -2.0, 7.0, 1.0, 1.0, 1.0, 4.0, 0.5, -1.0];
-        let goals = [0.5, 0.2, -0.4, 9.0, 1.5, -0.3];
-        let acts = [0.1, -0.7, 0.9, 0.0, 0.5, 0.5, -0.5, 0.2, 1.0, -1.0, 0.3, 0.3];
         let close = |a: &[f32], b: &[f32]| {
             assert_eq!(a.len(), b.len());
             for (x, y) in a.iter().zip(b) {
                 assert!((x - y).abs() <= 0.02 * (1.0 + y.abs()), "{a:?} vs {b:?}");
             }
         };
-        close(&p.act_fast(&obs, &goals).unwrap(), &p.act(&obs, &goals).unwrap());
-        close(
-            &p.q_values_fast(&obs, &goals, &acts).unwrap().unwrap(),
-            &p.q_values(&obs, &goals, &acts).unwrap().unwrap(),
-        );
-        assert!(p.q_values_fast(&obs, &goals, &acts[1..]).is_err());
+        for k in SwitchKernel::ALL
+            .into_iter()
+            .filter(|&k| crate::amx::missing(k).is_none())
+        {
+            close(&p.act_on(k, &OBS, &GOALS).unwrap(), &p.act(&OBS, &GOALS).unwrap());
+            close(
+                &p.q_values_on(k, &OBS, &GOALS, &ACTS).unwrap().unwrap(),
+                &p.q_values(&OBS, &GOALS, &ACTS).unwrap().unwrap(),
+            );
+            assert!(p.q_values_on(k, &OBS, &GOALS, &ACTS[1..]).is_err(), "{k}");
+        }
     }
 
     #[test]
