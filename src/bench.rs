@@ -44,7 +44,7 @@ pub enum Bench {
         cycle_threads: usize,
         /// Method of the timed cycle (qmp and curriculum use the task's shipped config and primitives).
         #[arg(long, value_enum, default_value = "her")]
-        cycle_method: crate::train::Method,
+        cycle_method: crate::run_dir::MethodArg,
     },
     /// Cost of QMP's candidate generation and scoring next to the environment step.
     ///
@@ -141,18 +141,7 @@ pub enum Bench {
 /// Runs a benchmark.
 pub fn run(what: Bench) -> Result<()> {
     match what {
-        Bench::Sim { task, steps } => {
-            anyhow::ensure!(steps > 0, "--steps must be at least 1");
-            let tasks = task.map_or(Task::ALL.to_vec(), |t| vec![t]);
-            for t in tasks {
-                let rate = sim_steps_per_sec(t, steps)?;
-                println!(
-                    "{}",
-                    serde_json::json!({"task": t.name(), "steps": steps, "steps_per_sec": rate.round()})
-                );
-            }
-            Ok(())
-        }
+        Bench::Sim { task, steps } => sim(task, steps),
         Bench::Memory { task, episodes } => memory(task, episodes),
         Bench::Distributed {
             task,
@@ -162,7 +151,6 @@ pub fn run(what: Bench) -> Result<()> {
             no_train,
             primitives_dir,
         } => {
-            anyhow::ensure!(seconds > 0.0 && envs > 0, "--seconds and --envs must be positive");
             let setup = crate::bench_distributed::Setup {
                 task,
                 envs,
@@ -170,10 +158,7 @@ pub fn run(what: Bench) -> Result<()> {
                 train: !no_train,
                 primitives_dir: &primitives_dir,
             };
-            for n in actors {
-                println!("{}", crate::bench_distributed::measure(n, &setup)?);
-            }
-            Ok(())
+            crate::bench_distributed::run(&setup, &actors)
         }
         Bench::Qmp {
             task,
@@ -196,22 +181,48 @@ pub fn run(what: Bench) -> Result<()> {
             cycle_threads,
             cycle_method,
         } => {
-            for &b in &batch {
-                for &t in &threads {
-                    let ms = update_ms(b, t, updates)?;
-                    println!(
-                        "{}",
-                        serde_json::json!({"bench": "update", "batch": b, "threads": t, "ms_per_update": (ms * 100.0).round() / 100.0, "updates_per_sec": (1000.0 / ms).round()})
-                    );
-                }
-            }
+            update_speeds(&batch, &threads, updates)?;
             if cycle_task != "none" {
                 let task: Task = cycle_task.parse()?;
-                cycle_seconds(task, cycle_threads, cycle_method.into())?;
+                cycle_seconds(task, cycle_threads, cycle_method)?;
             }
             Ok(())
         }
     }
+}
+
+/// `x` rounded to `decimals` decimal places, as the JSON lines print it.
+pub(crate) fn round_to(x: f64, decimals: i32) -> f64 {
+    let scale = 10f64.powi(decimals);
+    (x * scale).round() / scale
+}
+
+/// `qmp bench sim`: one line per task.
+fn sim(task: Option<Task>, steps: u64) -> Result<()> {
+    anyhow::ensure!(steps > 0, "--steps must be at least 1");
+    let tasks = task.map_or(Task::ALL.to_vec(), |t| vec![t]);
+    for t in tasks {
+        let rate = sim_steps_per_sec(t, steps)?;
+        println!(
+            "{}",
+            serde_json::json!({"task": t.name(), "steps": steps, "steps_per_sec": rate.round()})
+        );
+    }
+    Ok(())
+}
+
+/// `qmp bench learner`'s update lines: one per batch size and thread count.
+fn update_speeds(batch: &[usize], threads: &[usize], updates: usize) -> Result<()> {
+    for &b in batch {
+        for &t in threads {
+            let ms = update_ms(b, t, updates)?;
+            println!(
+                "{}",
+                serde_json::json!({"bench": "update", "batch": b, "threads": t, "ms_per_update": round_to(ms, 2), "updates_per_sec": (1000.0 / ms).round()})
+            );
+        }
+    }
+    Ok(())
 }
 
 /// Milliseconds per DDPG update on a random push-sized batch.
@@ -220,7 +231,7 @@ fn update_ms(batch: usize, threads: usize, updates: usize) -> Result<f64> {
         batch > 0 && threads > 0 && updates > 0,
         "batch, threads and updates must be > 0"
     );
-    let config = qmp_learner::Config {
+    let config = qmp_learner::LearnerConfig {
         batch_size: batch,
         threads,
         ..Default::default()
@@ -258,41 +269,43 @@ fn random_batch(task: Task, batch: usize, rng: &mut ChaCha8Rng) -> qmp_learner::
 }
 
 /// Times one full training cycle after an untimed warm-up.
-fn cycle_seconds(task: Task, threads: usize, method: qmp_learner::trainer::Method) -> Result<()> {
+fn cycle_seconds(task: Task, threads: usize, method: crate::run_dir::MethodArg) -> Result<()> {
     let dir = std::env::temp_dir().join(format!("qmp-bench-cycle-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let mut config = crate::train::load_config(task, None, Some(method), &[])?;
-    config.threads = threads;
-    let opts = qmp_learner::trainer::TrainOptions {
-        task,
-        config,
-        cycles: 1,
+    let args = crate::run_dir::TrainArgs {
+        task: Some(task),
+        method: Some(method),
+        config: None,
+        set: vec![format!("threads={threads}")],
+        cycles: Some(1),
         seed: 0,
-        out: dir.clone(),
-        method,
-        primitives_dir: "primitives".into(),
+        out: Some(dir.clone()),
+        resume: None,
         primitives: Vec::new(),
+        primitives_dir: "primitives".into(),
     };
-    let mut run = qmp_learner::trainer::Run::start(&opts)?;
-    let mut quiet = qmp_learner::trainer::Quiet;
-    run.warmup(&mut quiet)?;
+    let mut embedded = crate::embedded::Embedded::new(crate::run_dir::open(&args, crate::run_dir::Acting::Here)?);
+    let mut quiet = qmp_learner::Quiet;
+    embedded.warmup(&mut quiet)?;
     let start = Instant::now();
-    let row = run.cycle(&mut quiet)?;
+    let row = embedded.cycle(&mut quiet)?;
     let total = start.elapsed().as_secs_f64();
+    let run = &embedded.run;
     let test_start = Instant::now();
-    run.test(1)?;
+    let episodes = run.learner.config.test_episodes;
+    qmp_actor::agent::test_success(task, 0, 1, episodes, &run.learner.agent.policy())?;
     let test = test_start.elapsed().as_secs_f64();
     let _ = std::fs::remove_dir_all(&dir);
     println!(
         "{}",
         serde_json::json!({
-            "bench": "cycle", "task": task.name(), "method": method.name(), "threads": threads,
+            "bench": "cycle", "task": task.name(), "method": qmp_actor::Method::from(method).name(), "threads": threads,
             "episodes": run.learner.config.episodes_per_cycle,
             "updates": run.learner.config.episodes_per_cycle * run.learner.config.batches_per_episode,
             "batch": run.learner.config.batch_size,
-            "cycle_seconds": (total * 100.0).round() / 100.0,
-            "test_seconds": (test * 100.0).round() / 100.0,
-            "cycle_seconds_without_tests": ((total - test) * 100.0).round() / 100.0,
+            "cycle_seconds": round_to(total, 2),
+            "test_seconds": round_to(test, 2),
+            "cycle_seconds_without_tests": round_to(total - test, 2),
             "row_seconds": row.seconds,
         })
     );
@@ -337,7 +350,7 @@ fn rss_mib() -> (f64, f64) {
 
 fn memory(task: Task, episodes: usize) -> Result<()> {
     anyhow::ensure!(episodes > 0, "--episodes must be at least 1");
-    let config = qmp_learner::Config {
+    let config = qmp_learner::LearnerConfig {
         buffer_episodes: episodes,
         ..Default::default()
     };
@@ -366,8 +379,8 @@ fn memory(task: Task, episodes: usize) -> Result<()> {
         "{}",
         serde_json::json!({
             "bench": "memory", "task": task.name(), "buffer_episodes": learner.replay.len(),
-            "buffer_mb": (learner.replay.bytes() as f64 / 1048576.0 * 10.0).round() / 10.0,
-            "rss_mb": (rss * 10.0).round() / 10.0, "peak_rss_mb": (peak * 10.0).round() / 10.0,
+            "buffer_mb": round_to(learner.replay.bytes() as f64 / 1048576.0, 1),
+            "rss_mb": round_to(rss, 1), "peak_rss_mb": round_to(peak, 1),
         })
     );
     Ok(())
@@ -382,6 +395,17 @@ pub(crate) enum BenchBehaviour {
     Her,
 }
 
+impl BenchBehaviour {
+    fn name(self) -> &'static str {
+        match self {
+            BenchBehaviour::Qmp => "qmp",
+            BenchBehaviour::Her => "her",
+        }
+    }
+}
+
+/// `qmp bench qmp` with `n` environments: `steps` lock-step steps, each
+/// episode run with the switch and then replayed without it; one JSON line.
 fn qmp_cost(
     task: Task,
     n: usize,
@@ -391,110 +415,216 @@ fn qmp_cost(
     behaviour: BenchBehaviour,
 ) -> Result<()> {
     anyhow::ensure!(n > 0 && steps > 0, "--envs and --steps must be > 0");
-    let config = crate::train::load_config(task, None, Some(qmp_learner::Method::Qmp), &[])?;
-    let eps = random_eps.unwrap_or(config.random_eps);
-    anyhow::ensure!((0.0..=1.0).contains(&eps), "--random-eps must be in [0, 1], got {eps}");
-    let switch = qmp_actor::QmpSwitch::load(&config.qmp, task, dir, &[], eps)?;
-    let explore = qmp_actor::Exploration {
-        random_eps: eps,
-        noise_eps: config.noise_eps,
-    };
-    let her = behaviour == BenchBehaviour::Her;
-    let spec = task.spec();
-    let mut rng = ChaCha8Rng::seed_from_u64(0);
-    let mut agent = qmp_learner::Ddpg::new(spec.obs_dim, spec.goal_dim, spec.action_dim, &config, &mut rng)?;
-    let updates = random_batch(task, 64, &mut rng);
-    let mut envs = qmp_sim::VecEnv::new(task, n);
-    let len = spec.episode_len;
-    let (mut sim, mut qmp, mut alone) = (0.0f64, 0.0f64, 0.0f64);
-    // The switch's time by step within the episode: the first steps after
-    // new weights pay for preparing them and for the caches the update
-    // left cold.
-    let mut by_step = vec![(0.0f64, 0u64); len];
-    let mut actions_of_episode: Vec<Vec<[f32; 4]>> = Vec::with_capacity(len);
+    let mut bench = SwitchBench::new(task, n, dir, random_eps, behaviour)?;
+    let len = task.spec().episode_len;
+    let mut timings = SwitchTimings::new(len);
     let bar = crate::progress(steps as u64, &format!("switch, {n} env"));
-    let mut t = 0;
-    for episode in 0u64.. {
-        if t == steps {
-            break;
-        }
+    let (mut t, mut episode) = (0, 0u64);
+    let mut check = 0u64;
+    while t < steps {
         let seeds: Vec<u64> = (0..n as u64).map(|i| episode * n as u64 + i).collect();
-        let mut obs = envs.reset_all(&seeds);
-        actions_of_episode.clear();
         let steps_here = len.min(steps - t);
+        let end = bench.with_switch(&seeds, steps_here, &mut timings)?;
+        t += steps_here;
+        bar.set_position(t as u64);
+        bench.replay_alone(&seeds, &end, &mut timings)?;
+        check = end.iter().flat_map(|o| o.observation.iter()).fold(check, |c, x| c.wrapping_mul(31).wrapping_add(x.to_bits() as u64));
+        episode += 1;
+    }
+    bar.finish_and_clear();
+    eprintln!("CHECK rng={} obs={check}", bench.rng.random::<u64>());
+    println!("{}", timings.json(&bench, steps));
+    Ok(())
+}
+
+/// The environments of `qmp bench qmp`, the learner whose weights change
+/// before every episode, and the behaviour timed between simulator steps.
+struct SwitchBench {
+    task: Task,
+    n: usize,
+    action_dim: usize,
+    behaviour: BenchBehaviour,
+    switch: qmp_actor::QmpSwitch,
+    explore: qmp_actor::Exploration,
+    rng: ChaCha8Rng,
+    agent: qmp_learner::Ddpg,
+    /// The batch of the untimed DDPG update before each episode.
+    updates: qmp_learner::Batch,
+    envs: qmp_sim::VecEnv,
+    /// The last episode's actions, per step, for its replay without the switch.
+    actions: Vec<Vec<[f32; 4]>>,
+}
+
+impl SwitchBench {
+    /// The task's shipped QMP config and primitives, and a learner seeded with 0.
+    fn new(
+        task: Task,
+        n: usize,
+        dir: &std::path::Path,
+        random_eps: Option<f32>,
+        behaviour: BenchBehaviour,
+    ) -> Result<Self> {
+        let config = crate::config::RunConfig::for_task(task, None, Some(qmp_actor::Method::Qmp), &[])?;
+        let eps = random_eps.unwrap_or(config.actor.random_eps);
+        anyhow::ensure!((0.0..=1.0).contains(&eps), "--random-eps must be in [0, 1], got {eps}");
+        let switch = qmp_actor::QmpSwitch::load(&config.actor.qmp, task, dir, &[], eps)?;
+        let explore = qmp_actor::Exploration {
+            random_eps: eps,
+            noise_eps: config.actor.noise_eps,
+        };
+        let spec = task.spec();
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        let agent = qmp_learner::Ddpg::new(spec.obs_dim, spec.goal_dim, spec.action_dim, &config.learner, &mut rng)?;
+        let updates = random_batch(task, 64, &mut rng);
+        Ok(Self {
+            task,
+            n,
+            action_dim: spec.action_dim,
+            behaviour,
+            switch,
+            explore,
+            rng,
+            agent,
+            updates,
+            envs: qmp_sim::VecEnv::new(task, n),
+            actions: Vec::with_capacity(spec.episode_len),
+        })
+    }
+
+    /// One episode of `steps` steps from `seeds`, the behaviour and the
+    /// simulator timed apart; records its actions and returns where it ended.
+    fn with_switch(
+        &mut self,
+        seeds: &[u64],
+        steps: usize,
+        timings: &mut SwitchTimings,
+    ) -> Result<Vec<qmp_sim::GoalObs>> {
+        let mut obs = self.envs.reset_all(seeds);
+        self.actions.clear();
         // As in training, the learner's critic and target actor change
         // between episodes (untimed), and the switch's first pass with them
         // pays for preparing them again (AMX packs their weights).
-        agent.update(&updates)?;
-        agent.update_targets()?;
-        let learner = agent.target_policy();
-        for at in by_step.iter_mut().take(steps_here) {
+        self.new_weights()?;
+        let learner = self.agent.target_policy();
+        for step in 0..steps {
             let (o, g) = qmp_actor::collect::rows(&obs);
             let start = Instant::now();
-            let (actions, _) = if her {
-                qmp_actor::Behaviour::Explore(&learner, explore).actions(0, &o, &g, spec.action_dim, &mut rng)?
-            } else {
-                switch.choose(&learner, &o, &g, false, &mut rng)?
-            };
-            let dt = start.elapsed().as_secs_f64();
-            qmp += dt;
-            at.0 += dt;
-            at.1 += 1;
+            let actions = self.act(&learner, &o, &g)?;
+            timings.add_switch(step, start.elapsed().as_secs_f64());
             let batch: Vec<[f32; 4]> = actions.chunks_exact(4).map(|a| [a[0], a[1], a[2], a[3]]).collect();
-            let start = Instant::now();
-            let out = envs.step(&batch)?;
-            sim += start.elapsed().as_secs_f64();
-            obs = out.into_iter().map(|s| s.obs).collect();
-            actions_of_episode.push(batch);
+            obs = step_timed(&mut self.envs, &batch, &mut timings.sim)?;
+            self.actions.push(batch);
         }
-        t += steps_here;
-        bar.set_position(t as u64);
-        // The same episode again, from the same seeds with the same actions
-        // but no switch, after the same untimed updates: the simulator's time
-        // alone, for what running the switch between its steps costs it.
-        agent.update(&updates)?;
-        agent.update_targets()?;
-        let mut again = envs.reset_all(&seeds);
-        for batch in &actions_of_episode {
-            let start = Instant::now();
-            let out = envs.step(batch)?;
-            alone += start.elapsed().as_secs_f64();
-            again = out.into_iter().map(|s| s.obs).collect();
-        }
-        let same = |a: &[qmp_sim::GoalObs], b: &[qmp_sim::GoalObs]| {
-            a.iter().zip(b).all(|(a, b)| a.observation == b.observation)
-        };
-        anyhow::ensure!(same(&obs, &again), "the replayed episode left the recorded one");
+        Ok(obs)
     }
-    bar.finish_and_clear();
-    let per = (steps * n) as f64;
-    let (sim_us, qmp_us, alone_us) = (sim / per * 1e6, qmp / per * 1e6, alone / per * 1e6);
-    // Microseconds per environment step at each step of the episode that
-    // the bench reached (`--steps` need not be a whole number of episodes).
-    let at: Vec<f64> = by_step
-        .iter()
-        .filter(|(_, count)| *count > 0)
-        .map(|(t, count)| t / *count as f64 / n as f64 * 1e6)
-        .collect();
-    let head = 10.min(at.len() / 2);
-    let steady = at[head..].iter().sum::<f64>() / (at.len() - head).max(1) as f64;
-    let extra: f64 = at[..head].iter().map(|t| t - steady).sum();
-    println!(
-        "{}",
+
+    /// The same episode again, from the same seeds with the same actions
+    /// but no switch, after the same untimed updates: the simulator's time
+    /// alone, for what running the switch between its steps costs it.
+    fn replay_alone(&mut self, seeds: &[u64], end: &[qmp_sim::GoalObs], timings: &mut SwitchTimings) -> Result<()> {
+        self.new_weights()?;
+        let mut again = self.envs.reset_all(seeds);
+        for batch in &self.actions {
+            again = step_timed(&mut self.envs, batch, &mut timings.alone)?;
+        }
+        let same = end.iter().zip(&again).all(|(a, b)| a.observation == b.observation);
+        anyhow::ensure!(same, "the replayed episode left the recorded one");
+        Ok(())
+    }
+
+    /// An untimed DDPG update, as the learner makes between episodes.
+    fn new_weights(&mut self) -> Result<()> {
+        self.agent.update(&self.updates)?;
+        self.agent.update_targets()?;
+        Ok(())
+    }
+
+    /// The timed part of a step: every environment's action, from the
+    /// switch or from HER's noisy actor.
+    fn act(&mut self, learner: &qmp_nets::Policy, o: &[f32], g: &[f32]) -> Result<Vec<f32>> {
+        let (actions, _) = match self.behaviour {
+            BenchBehaviour::Her => {
+                qmp_actor::Behaviour::Explore(learner, self.explore).actions(0, o, g, self.action_dim, &mut self.rng)?
+            }
+            BenchBehaviour::Qmp => self.switch.choose(learner, o, g, false, &mut self.rng)?,
+        };
+        Ok(actions)
+    }
+}
+
+/// Steps `envs` once, adding the seconds the step took to `clock`.
+fn step_timed(envs: &mut qmp_sim::VecEnv, batch: &[[f32; 4]], clock: &mut f64) -> Result<Vec<qmp_sim::GoalObs>> {
+    let start = Instant::now();
+    let out = envs.step(batch)?;
+    *clock += start.elapsed().as_secs_f64();
+    Ok(out.into_iter().map(|s| s.obs).collect())
+}
+
+/// Seconds `qmp bench qmp` measured, summed over its steps.
+struct SwitchTimings {
+    /// The simulator, with the switch between its steps.
+    sim: f64,
+    /// The switch (or HER's actor).
+    switch: f64,
+    /// The simulator in the replays without the switch.
+    alone: f64,
+    /// The switch's time by step within the episode, and how many episodes
+    /// reached that step: the first steps after new weights pay for
+    /// preparing them and for the caches the update left cold.
+    by_step: Vec<(f64, u64)>,
+}
+
+impl SwitchTimings {
+    fn new(episode_len: usize) -> Self {
+        Self {
+            sim: 0.0,
+            switch: 0.0,
+            alone: 0.0,
+            by_step: vec![(0.0, 0); episode_len],
+        }
+    }
+
+    fn add_switch(&mut self, step: usize, seconds: f64) {
+        self.switch += seconds;
+        self.by_step[step].0 += seconds;
+        self.by_step[step].1 += 1;
+    }
+
+    /// Microseconds of the switch per environment step at each step of the
+    /// episode that the bench reached (`--steps` need not be a whole number
+    /// of episodes).
+    fn switch_us_by_step(&self, n: usize) -> Vec<f64> {
+        self.by_step
+            .iter()
+            .filter(|(_, count)| *count > 0)
+            .map(|(t, count)| t / *count as f64 / n as f64 * 1e6)
+            .collect()
+    }
+
+    /// The bench's JSON line for `steps` lock-step steps of `bench`.
+    fn json(&self, bench: &SwitchBench, steps: usize) -> serde_json::Value {
+        let n = bench.n;
+        let per = (steps * n) as f64;
+        let (sim_us, qmp_us, alone_us) = (self.sim / per * 1e6, self.switch / per * 1e6, self.alone / per * 1e6);
+        let at = self.switch_us_by_step(n);
+        let head = 10.min(at.len() / 2);
+        let steady = at[head..].iter().sum::<f64>() / (at.len() - head).max(1) as f64;
+        let extra: f64 = at[..head].iter().map(|t| t - steady).sum();
+        let her = bench.behaviour == BenchBehaviour::Her;
         serde_json::json!({
-            "bench": "qmp", "task": task.name(), "envs": n, "behaviour": if her { "her" } else { "qmp" }, "random_eps": (eps as f64 * 1000.0).round() / 1000.0,
-            "candidates_per_env": if her { 1 } else { switch.sources.names.len() - 1 },
+            "bench": "qmp", "task": bench.task.name(), "envs": n, "behaviour": bench.behaviour.name(),
+            "random_eps": round_to(bench.explore.random_eps as f64, 3),
+            "candidates_per_env": if her { 1 } else { bench.switch.sources.names.len() - 1 },
             "kernel": if her { "f32" } else { qmp_nets::amx::kernel_name() },
-            "sim_us_per_env_step": (sim_us * 10.0).round() / 10.0,
-            "switch_us_per_env_step": (qmp_us * 10.0).round() / 10.0,
-            "switch_over_sim": (qmp_us / sim_us * 1000.0).round() / 1000.0,
-            "sim_alone_us_per_env_step": (alone_us * 10.0).round() / 10.0,
-            "added_over_sim_alone": ((sim_us + qmp_us - alone_us) / alone_us * 1000.0).round() / 1000.0,
-            "switch_us_steady_per_env_step": (steady * 10.0).round() / 10.0,
+            "sim_us_per_env_step": round_to(sim_us, 1),
+            "switch_us_per_env_step": round_to(qmp_us, 1),
+            "switch_over_sim": round_to(qmp_us / sim_us, 3),
+            "sim_alone_us_per_env_step": round_to(alone_us, 1),
+            "added_over_sim_alone": round_to((sim_us + qmp_us - alone_us) / alone_us, 3),
+            "switch_us_steady_per_env_step": round_to(steady, 1),
             // `+ 0.0` prints a rounded -0 (no first steps beyond the steady ones) as 0.
             "switch_us_first_steps_extra_per_env_episode": extra.round() + 0.0,
-            "switch_us_first_steps": at[..head].iter().map(|t| (t * 10.0).round() / 10.0).collect::<Vec<_>>(),
+            "switch_us_first_steps": at[..head].iter().map(|&t| round_to(t, 1)).collect::<Vec<_>>(),
         })
-    );
-    Ok(())
+    }
 }

@@ -3,12 +3,14 @@
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 use serde_json::Value;
 use zenoh::Wait;
+
+use crate::bench::round_to;
 
 /// Children killed on drop, so a failed bench leaves no process behind.
 struct Children(Vec<Child>);
@@ -57,113 +59,210 @@ pub struct Setup<'a> {
     pub primitives_dir: &'a Path,
 }
 
+/// `qmp bench distributed`: one JSON line per actor count.
+pub fn run(s: &Setup, actors: &[usize]) -> Result<()> {
+    anyhow::ensure!(s.seconds > 0.0 && s.envs > 0, "--seconds and --envs must be positive");
+    for &n in actors {
+        println!("{}", measure(n, s)?);
+    }
+    Ok(())
+}
+
 /// Starts a learner (free-running actors), a primitive-server and `actors`
 /// actors, waits for warm-up to end, and measures for `seconds`.
-pub fn measure(actors: usize, s: &Setup) -> Result<Value> {
-    let dir: PathBuf = std::env::temp_dir().join(format!("qmp-bench-dist-{}-{actors}", std::process::id()));
+fn measure(actors: usize, s: &Setup) -> Result<Value> {
+    let mut roles = Roles::start(actors, s)?;
+    let metrics = Metrics::subscribe(&roles)?;
+    wait_for_warmup(&mut roles, &metrics)?;
+    // Past warm-up, and two more seconds for the rates to settle.
+    std::thread::sleep(Duration::from_secs(2));
+    let window = metrics.window(Duration::from_secs_f64(s.seconds));
+    let dir = roles.stop();
+    let summary = summary(&window, actors, s);
     let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir)?;
-    let run = format!("bench-{}-{actors}", std::process::id());
-    let (l, p) = (
-        format!("tcp/127.0.0.1:{}", free_port()?),
-        format!("tcp/127.0.0.1:{}", free_port()?),
-    );
-    let out = dir.join("run").display().to_string();
-    let mut learner = strings(&["learner", s.task.name(), "--cycles", "1000000", "--out", &out]);
-    learner.extend(strings(&[
-        "--set",
-        "warmup_steps=2000",
-        "--set",
-        "test_episodes=10",
-        "--set",
-        "threads=1",
-    ]));
-    if s.train {
-        // Actors run free; the learner trains as fast as it can next to them.
-        learner.push("--free-run".into());
-    } else {
-        // The learner only stores: the actors have the cores to themselves.
-        learner.extend(strings(&["--set", "batches_per_episode=0"]));
+    Ok(summary)
+}
+
+/// The role processes of one measurement on loopback, their logs in `dir`.
+struct Roles {
+    dir: PathBuf,
+    run: String,
+    learner_endpoint: String,
+    server_endpoint: String,
+    children: Children,
+}
+
+impl Roles {
+    /// The learner, then the primitive-server, then (after half a second)
+    /// the actors `a0`, `a1`, ...
+    fn start(actors: usize, s: &Setup) -> Result<Self> {
+        let dir: PathBuf = std::env::temp_dir().join(format!("qmp-bench-dist-{}-{actors}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir)?;
+        let mut roles = Roles {
+            run: format!("bench-{}-{actors}", std::process::id()),
+            learner_endpoint: format!("tcp/127.0.0.1:{}", free_port()?),
+            server_endpoint: format!("tcp/127.0.0.1:{}", free_port()?),
+            dir,
+            children: Children(Vec::new()),
+        };
+        roles.spawn("learner", &roles.learner_args(s))?;
+        roles.spawn("server", &roles.server_args(s))?;
+        std::thread::sleep(Duration::from_millis(500));
+        for i in 0..actors {
+            let id = format!("a{i}");
+            roles.spawn(&id, &roles.actor_args(&id, s))?;
+        }
+        Ok(roles)
     }
-    learner.extend(strings(&["--run", &run, "--listen", &l]));
-    let mut kids = Children(vec![spawn(&dir, "learner", &learner)?]);
-    let pdir = s.primitives_dir.display().to_string();
-    let server = strings(&[
-        "primitive-server",
-        "--primitives-dir",
-        &pdir,
-        "--run",
-        &run,
-        "--listen",
-        &p,
-        "--connect",
-        &l,
-    ]);
-    kids.0.push(spawn(&dir, "server", &server)?);
-    std::thread::sleep(Duration::from_millis(500));
-    for i in 0..actors {
+
+    fn spawn(&mut self, name: &str, args: &[String]) -> Result<()> {
+        self.children.0.push(spawn(&self.dir, name, args)?);
+        Ok(())
+    }
+
+    fn learner_args(&self, s: &Setup) -> Vec<String> {
+        let out = self.dir.join("run").display().to_string();
+        let mut args = strings(&["learner", s.task.name(), "--cycles", "1000000", "--out", &out]);
+        args.extend(strings(&[
+            "--set",
+            "warmup_steps=2000",
+            "--set",
+            "test_episodes=10",
+            "--set",
+            "threads=1",
+        ]));
+        if s.train {
+            // Actors run free; the learner trains as fast as it can next to them.
+            args.push("--free-run".into());
+        } else {
+            // The learner only stores: the actors have the cores to themselves.
+            args.extend(strings(&["--set", "batches_per_episode=0"]));
+        }
+        args.extend(strings(&["--run", &self.run, "--listen", &self.learner_endpoint]));
+        args
+    }
+
+    fn server_args(&self, s: &Setup) -> Vec<String> {
+        let pdir = s.primitives_dir.display().to_string();
+        strings(&[
+            "primitive-server",
+            "--primitives-dir",
+            &pdir,
+            "--run",
+            &self.run,
+            "--listen",
+            &self.server_endpoint,
+            "--connect",
+            &self.learner_endpoint,
+        ])
+    }
+
+    fn actor_args(&self, id: &str, s: &Setup) -> Vec<String> {
         let envs = s.envs.to_string();
-        let a = strings(&[
+        strings(&[
             "actor",
             "--id",
-            &format!("a{i}"),
+            id,
             "--envs",
             &envs,
             "--run",
-            &run,
+            &self.run,
             "--connect",
-            &l,
+            &self.learner_endpoint,
             "--connect",
-            &p,
-        ]);
-        kids.0.push(spawn(&dir, &format!("a{i}"), &a)?);
+            &self.server_endpoint,
+        ])
     }
-    let net = qmp_node::NetArgs {
-        run: run.clone(),
-        listen: Some(vec![qmp_node::net::EPHEMERAL_ENDPOINT.into()]),
-        connect: Some(vec![l.clone(), p.clone()]),
-        zenoh_config: None,
-    };
-    let session = net.open(&[], &[])?;
-    let seen: Arc<Mutex<Vec<Value>>> = Arc::default();
-    let sink = seen.clone();
-    let _sub = session
-        .declare_subscriber(net.keys()?.all_metrics())
-        .callback(move |sample| {
-            if let Ok(v) = serde_json::from_slice::<Value>(&sample.payload().to_bytes()) {
-                sink.lock().expect("not poisoned").push(v);
+
+    /// Fails, naming the logs, if a role has exited.
+    fn ensure_running(&mut self) -> Result<()> {
+        for c in &mut self.children.0 {
+            if let Some(st) = c.try_wait()? {
+                anyhow::bail!("a role exited ({st}); logs in {}", self.dir.display());
             }
-        })
-        .wait()
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
-    // Past warm-up, and one more second for the rates to settle.
-    let start = Instant::now();
-    loop {
-        let warm = seen
-            .lock()
-            .expect("not poisoned")
-            .iter()
-            .any(|v| v["role"] == "learner" && v["warmup"] == false);
-        if warm {
-            break;
         }
+        Ok(())
+    }
+
+    /// Kills the roles and returns the folder of their logs.
+    fn stop(self) -> PathBuf {
+        let Roles { dir, children, .. } = self;
+        drop(children);
+        dir
+    }
+}
+
+/// This process's subscription to every role's metrics, keeping what arrives.
+struct Metrics {
+    seen: Arc<Mutex<Vec<Value>>>,
+    _subscriber: zenoh::pubsub::Subscriber<()>,
+    _session: zenoh::Session,
+}
+
+impl Metrics {
+    fn subscribe(roles: &Roles) -> Result<Self> {
+        let net = qmp_proto::session::NetArgs {
+            run: roles.run.clone(),
+            listen: Some(vec![qmp_proto::session::EPHEMERAL_ENDPOINT.into()]),
+            connect: Some(vec![roles.learner_endpoint.clone(), roles.server_endpoint.clone()]),
+            zenoh_config: None,
+        };
+        let session = net.open(&[], &[])?;
+        let seen: Arc<Mutex<Vec<Value>>> = Arc::default();
+        let sink = seen.clone();
+        let subscriber = session
+            .declare_subscriber(net.keys()?.all_metrics())
+            .callback(move |sample| {
+                if let Ok(v) = serde_json::from_slice::<Value>(&sample.payload().to_bytes()) {
+                    sink.lock().expect("not poisoned").push(v);
+                }
+            })
+            .wait()
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        Ok(Metrics {
+            seen,
+            _subscriber: subscriber,
+            _session: session,
+        })
+    }
+
+    fn seen(&self) -> MutexGuard<'_, Vec<Value>> {
+        self.seen.lock().expect("not poisoned")
+    }
+
+    fn learner_warm(&self) -> bool {
+        self.seen()
+            .iter()
+            .any(|v| v["role"] == "learner" && v["warmup"] == false)
+    }
+
+    /// What arrives during `length`, and nothing from before.
+    fn window(&self, length: Duration) -> Vec<Value> {
+        self.seen().clear();
+        std::thread::sleep(length);
+        std::mem::take(&mut *self.seen())
+    }
+}
+
+/// Waits until the learner reports that warm-up is over; fails after two
+/// minutes or when a role exits.
+fn wait_for_warmup(roles: &mut Roles, metrics: &Metrics) -> Result<()> {
+    let start = Instant::now();
+    while !metrics.learner_warm() {
         anyhow::ensure!(
             start.elapsed() < Duration::from_secs(120),
             "warm-up did not finish; logs in {}",
-            dir.display()
+            roles.dir.display()
         );
-        for c in &mut kids.0 {
-            if let Some(st) = c.try_wait()? {
-                anyhow::bail!("a role exited ({st}); logs in {}", dir.display());
-            }
-        }
+        roles.ensure_running()?;
         std::thread::sleep(Duration::from_millis(100));
     }
-    std::thread::sleep(Duration::from_secs(2));
-    seen.lock().expect("not poisoned").clear();
-    std::thread::sleep(Duration::from_secs_f64(s.seconds));
-    let window = std::mem::take(&mut *seen.lock().expect("not poisoned"));
-    drop(kids);
+    Ok(())
+}
+
+/// The bench's JSON line from the metrics of its window.
+fn summary(window: &[Value], actors: usize, s: &Setup) -> Value {
     let of = |role: &str| window.iter().filter(move |v| v["role"] == role).collect::<Vec<_>>();
     let field = |vs: &[&Value], k: &str| vs.iter().map(|v| v[k].as_f64().unwrap_or(0.0)).collect::<Vec<_>>();
     let acts = of("actor");
@@ -177,15 +276,14 @@ pub fn measure(actors: usize, s: &Setup) -> Result<Value> {
     // window, the worst second is reported beside it.
     let p99s = field(&acts, "candidate_p99_ms");
     let worst = p99s.iter().copied().fold(0.0, f64::max);
-    let _ = std::fs::remove_dir_all(&dir);
-    Ok(serde_json::json!({
+    serde_json::json!({
         "bench": "distributed", "task": s.task.name(), "actors": actors, "envs_per_actor": s.envs,
         "train": s.train, "seconds": s.seconds,
         "env_steps_per_s": steps.round(),
-        "candidate_p50_ms": (mean(&field(&acts, "candidate_p50_ms")) * 1000.0).round() / 1000.0,
-        "candidate_p99_ms": (mean(&p99s) * 1000.0).round() / 1000.0,
-        "candidate_p99_ms_worst_second": (worst * 1000.0).round() / 1000.0,
+        "candidate_p50_ms": round_to(mean(&field(&acts, "candidate_p50_ms")), 3),
+        "candidate_p99_ms": round_to(mean(&p99s), 3),
+        "candidate_p99_ms_worst_second": round_to(worst, 3),
         "learner_updates_per_s": mean(&field(&learner, "updates_per_s")).round(),
-        "policy_lag_versions": (mean(&field(&learner, "policy_lag")) * 100.0).round() / 100.0,
-    }))
+        "policy_lag_versions": round_to(mean(&field(&learner, "policy_lag")), 2),
+    })
 }

@@ -1,21 +1,29 @@
-//! `qmp`: the command-line front end. A thin layer over the library crates:
-//! it parses arguments, shows progress and prints results; the simulation,
-//! experts and (later) learning live in the crates it calls.
+//! `qmp`: the command-line front end and the two wirings of the roles.
+//!
+//! A thin layer over the library crates: it parses arguments, loads a run's
+//! configuration and gives each role its part ([`config`]), opens run
+//! directories with their records ([`run_dir`]), wires the roles either in
+//! this process ([`embedded`]) or over the network ([`roles`]), shows
+//! progress and prints results. The simulation, acting, learning and the
+//! primitives live in the crates it calls.
 
 mod bench;
 mod bench_distributed;
+mod config;
+mod embedded;
 mod episodes;
-mod node;
-mod plot;
+mod observer;
+mod policy;
 mod render;
-mod train;
+mod roles;
+mod run_dir;
 
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
-use qmp_sim::{FetchEnv, Task, expert::Expert, run_episode};
+use qmp_sim::{FetchEnv, Outcome, Task, expert::Expert, run_episode};
 
 /// QMP-HER: DDPG + HER with Q-switched primitive reuse on rapier3d Fetch tasks.
 #[derive(Parser)]
@@ -65,25 +73,25 @@ enum Command {
     /// Writes DIR/progress.csv, DIR/success.png (redrawn every cycle),
     /// DIR/config.toml (the resolved configuration) and a checkpoint after
     /// every cycle; `--resume DIR` continues with the same cycle numbering.
-    Train(train::TrainArgs),
+    Train(run_dir::TrainArgs),
     /// Distributed: the learner role. Receives episodes from `qmp actor`s,
     /// trains, publishes weights, status and metrics, checkpoints.
     ///
     /// Takes the same training arguments as `qmp train` (task, method,
     /// config, cycles, --resume). Listens on tcp/127.0.0.1:7447 unless
     /// --listen says otherwise. Topics and metrics: docs/distributed.md.
-    Learner(node::LearnerCli),
+    Learner(roles::LearnerCli),
     /// Distributed: an actor. Steps --envs simulators, asks the
     /// primitive-server for candidates, publishes finished episodes.
     ///
     /// Everything about the run (task, method, configuration, weights) comes
     /// from the learner; start as many actors as there are cores to spare.
-    Actor(node::ActorCli),
+    Actor(roles::ActorCli),
     /// Distributed: serves the frozen primitives under --primitives-dir to actors.
-    PrimitiveServer(node::ServerCli),
+    PrimitiveServer(roles::ServerCli),
     /// Live metrics of a run (cycle, success, env steps/s, updates/s, policy
     /// lag, actors alive, primitive shares).
-    Tap(node::TapCli),
+    Tap(roles::TapCli),
     /// Measure a trained run's or exported policy's deterministic success.
     ///
     /// Ends with one JSON line: {"task":..,"episodes":..,"success_rate":..}.
@@ -129,6 +137,10 @@ enum Command {
         /// Chart title.
         #[arg(long, default_value = "test success")]
         title: String,
+        /// The shipped primitives: a run whose primitives' manifests differ
+        /// from these is labelled as using earlier ones.
+        #[arg(long, default_value = "primitives")]
+        primitives_dir: PathBuf,
     },
     /// Speed measurements.
     Bench {
@@ -169,16 +181,25 @@ fn main() -> Result<()> {
                 &out,
             ),
         },
-        Command::Train(args) => train::train(args),
-        Command::Learner(args) => node::learner(args),
-        Command::Actor(args) => node::actor(args),
-        Command::PrimitiveServer(args) => node::primitive_server(args),
-        Command::Tap(args) => node::tap(args),
-        Command::Eval { dir, episodes, seed } => train::eval(&dir, episodes, seed),
+        Command::Train(args) => embedded::command(&args),
+        Command::Learner(args) => roles::learner(args),
+        Command::Actor(args) => roles::actor(args),
+        Command::PrimitiveServer(args) => roles::primitive_server(args),
+        Command::Tap(args) => roles::tap(args),
+        Command::Eval { dir, episodes, seed } => policy::eval(&dir, episodes, seed),
         Command::Episodes { dir } => episodes::run(&dir),
-        Command::ExportPrimitive { dir, out } => train::export_primitive(&dir, &out),
+        Command::ExportPrimitive { dir, out } => policy::export_primitive(&dir, &out),
         Command::Bench { what } => bench::run(what),
-        Command::Plot { runs, out, title } => train::plot_runs(&runs, &out, &title),
+        Command::Plot {
+            runs,
+            out,
+            title,
+            primitives_dir,
+        } => {
+            print!("{}", qmp_report::plot_runs(&runs, &primitives_dir, &title, &out)?);
+            eprintln!("wrote {}", out.display());
+            Ok(())
+        }
     }
 }
 
@@ -221,19 +242,24 @@ fn render(task: Task, seed: u64, out: &std::path::Path) -> Result<()> {
     let policy = Expert::new(task);
     let mut frames = Vec::new();
     let outcome = run_episode(&mut env, seed, |o| policy.act(o), |e| frames.extend(e.snapshot()))?;
-    render::render_episode(task, &frames, out)?;
+    draw(task, &frames, out, "the expert", &outcome)
+}
+
+/// Draws an episode's `frames` to `out` and says what was drawn.
+fn draw(task: Task, frames: &[qmp_sim::Snapshot], out: &std::path::Path, what: &str, outcome: &Outcome) -> Result<()> {
+    render::render_episode(task, frames, out)?;
+    let result = if outcome.success { "succeeded" } else { "failed" };
     eprintln!(
-        "wrote {} ({} frames, expert {}, final distance {:.3} m)",
+        "wrote {} ({what}, {} frames, {result}, final distance {:.3} m)",
         out.display(),
         frames.len(),
-        if outcome.success { "succeeded" } else { "failed" },
         outcome.final_distance
     );
     Ok(())
 }
 
 fn render_policy(task: Option<Task>, dir: &std::path::Path, seed: u64, out: &std::path::Path) -> Result<()> {
-    let (policy_task, policy, what) = train::load_policy(dir)?;
+    let (policy_task, policy, what) = policy::load_policy(dir)?;
     if let Some(t) = task {
         anyhow::ensure!(t == policy_task, "{what} was trained on {policy_task}, not {t}");
     }
@@ -255,13 +281,5 @@ fn render_policy(task: Option<Task>, dir: &std::path::Path, seed: u64, out: &std
     if let Some(e) = failure {
         return Err(e.into());
     }
-    render::render_episode(policy_task, &frames, out)?;
-    eprintln!(
-        "wrote {} ({what}, {} frames, {}, final distance {:.3} m)",
-        out.display(),
-        frames.len(),
-        if outcome.success { "succeeded" } else { "failed" },
-        outcome.final_distance
-    );
-    Ok(())
+    draw(policy_task, &frames, out, &what, &outcome)
 }

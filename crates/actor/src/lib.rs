@@ -1,18 +1,29 @@
-//! Acting: what the agent does in the environments.
+//! The actor: what the agent does in the environments.
 //!
-//! What it is: behaviour policies ([`behaviour`]: uniform random warm-up,
-//! HER's noisy actor, QMP's Q-switch over primitives ([`qmp`]), the
-//! curriculum baseline), lock-step episode collection over a batch of
-//! environments ([`collect`]) that returns [`qmp_proto::Episode`]s, and
-//! deterministic evaluation ([`collect::evaluate`]).
-//! What it is not: learning (crate `qmp-learner`) or a transport.
+//! What it is: the training methods ([`Method`]) and the actor's
+//! configuration ([`ActorConfig`]); behaviour policies ([`behaviour`]:
+//! uniform random warm-up, HER's noisy actor, QMP's Q-switch over
+//! primitives ([`qmp`]), the curriculum baseline) and what a method builds
+//! of them ([`agent`]); lock-step episode collection over a batch of
+//! environments ([`collect`]) that returns [`qmp_proto::Episode`]s;
+//! deterministic evaluation ([`collect::evaluate`], [`agent::test_success`]);
+//! and the distributed actor role, the edge where its messages cross the
+//! network ([`net`]).
+//! What it is not: learning (crate `qmp-learner`, which this crate never
+//! imports) or the primitives themselves (crate `qmp-primitive-server`).
 
+pub mod agent;
 pub mod behaviour;
 pub mod collect;
+pub mod config;
+pub mod method;
+pub mod net;
 pub mod qmp;
 
 pub use behaviour::{Behaviour, Exploration};
 pub use collect::{EpisodeResult, evaluate, run_episodes};
+pub use config::ActorConfig;
+pub use method::Method;
 pub use qmp::{QmpConfig, QmpError, QmpSwitch};
 
 /// Errors while acting.
@@ -27,6 +38,15 @@ pub enum ActError {
     /// QMP set-up.
     #[error(transparent)]
     Qmp(#[from] qmp::QmpError),
+    /// The primitives failed.
+    #[error(transparent)]
+    Primitives(#[from] qmp_primitive_server::PrimitiveError),
+    /// The network edge failed.
+    #[error(transparent)]
+    Session(#[from] qmp_proto::session::NetError),
+    /// A run that does not fit, or a bad argument.
+    #[error("{0}")]
+    Usage(String),
 }
 
 /// Result alias of this crate.

@@ -6,51 +6,30 @@
 //! `DIR/episodes.bin` as they are stored; on resume the replay buffer is
 //! rebuilt from the last `buffer_episodes` of the first `episodes_logged`
 //! frames, so episodes of an interrupted cycle are dropped with it.
+//! `DIR/run.json` repeats the state's record for tools that read no
+//! checkpoints (plots, tables).
 
 use std::fs::{File, OpenOptions};
 use std::io::{BufReader, BufWriter, Read, Write};
 use std::path::{Path, PathBuf};
 
 use qmp_nets::{Adam, InputNormalizer, Mlp, MlpState};
-use qmp_proto::Episode;
+use qmp_proto::{Episode, ProgressRow, RunRecord};
 use qmp_sim::Task;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::config::Config;
+use crate::config::LearnerConfig;
 use crate::ddpg::Ddpg;
 
-/// Version of the checkpoint layout. 3 keeps the configuration as TOML, so
-/// that new hyperparameters (with defaults) no longer change the layout;
-/// version 2 checkpoints are still read.
-pub const CHECKPOINT_VERSION: u32 = 3;
+/// Version of the checkpoint layout. 4 holds the run's record (what made
+/// it) and the actor's configuration apart from the learner's; earlier
+/// checkpoints are refused with a message that says so.
+pub const CHECKPOINT_VERSION: u32 = 4;
 /// Checkpoint file name.
 pub const STATE_FILE: &str = "checkpoint.bin";
 /// Episode log file name.
 pub const EPISODES_FILE: &str = "episodes.bin";
-
-/// One row of `progress.csv`.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct ProgressRow {
-    /// Cycle number, from 1.
-    pub cycle: u64,
-    /// Training episodes so far (warm-up included).
-    pub episodes: u64,
-    /// Environment steps so far (warm-up included, test episodes excluded).
-    pub env_steps: u64,
-    /// Deterministic test success rate after the cycle.
-    pub success_rate: f64,
-    /// Mean critic loss over the cycle's updates.
-    pub q_loss: f64,
-    /// Mean actor loss.
-    pub pi_loss: f64,
-    /// Mean Q of the actor's actions.
-    pub mean_q: f64,
-    /// Wall seconds of the cycle (collection, updates, tests).
-    pub seconds: f64,
-    /// Share of executed actions per source (QMP diagnostics), by name.
-    pub shares: Vec<(String, f64)>,
-}
 
 /// The networks and optimisers of a [`Ddpg`] as plain numbers.
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -71,17 +50,16 @@ pub struct TrainState {
     pub version: u32,
     /// The task.
     pub task: Task,
-    /// Training method (`her`, `qmp`, `curriculum`).
-    pub method: String,
-    /// Directory the primitives were loaded from (QMP and curriculum).
-    pub primitives_dir: String,
+    /// What made the run (method, seed, switch kernel, primitives, commits).
+    pub record: RunRecord,
     /// Primitives chosen with `--primitive` (empty: the configuration's).
-    pub primitive_names: Vec<String>,
-    /// Resolved hyperparameters (stored as TOML).
+    pub primitive_choices: Vec<String>,
+    /// The learner's resolved hyperparameters (stored as TOML).
     #[serde(with = "config_as_toml")]
-    pub config: Config,
-    /// Run seed.
-    pub seed: u64,
+    pub config: LearnerConfig,
+    /// The actor's resolved configuration, as TOML: sent to the run's
+    /// actors with the weights, and read again when an embedded run resumes.
+    pub actor_config: String,
     /// Cycles completed.
     pub cycle: u64,
     /// Training episodes so far.
@@ -90,8 +68,9 @@ pub struct TrainState {
     pub env_steps: u64,
     /// Episodes written to the episode log when this state was saved.
     pub episodes_logged: u64,
-    /// Trainer randomness (episode seeds, exploration).
-    pub rng: ChaCha8Rng,
+    /// The embedded actor's randomness (episode seeds, exploration), kept
+    /// so that a resumed embedded run goes on as if never stopped.
+    pub actor_rng: ChaCha8Rng,
     /// Learner randomness (replay sampling).
     pub learner_rng: ChaCha8Rng,
     /// Networks.
@@ -184,12 +163,19 @@ impl AgentState {
 }
 
 impl TrainState {
-    /// Writes `dir/checkpoint.bin` atomically.
+    /// Writes `dir/checkpoint.bin` and `dir/run.json` atomically.
     pub fn save(&self, dir: &Path) -> Result<(), CheckpointError> {
         let path = dir.join(STATE_FILE);
         let bytes =
             bincode::serde::encode_to_vec(self, BINCODE).map_err(|e| bad(&path, format!("cannot encode: {e}")))?;
         qmp_nets::policy::write_atomic(&path, &bytes)?;
+        self.save_record(dir)
+    }
+
+    /// Writes `dir/run.json`, the record alone.
+    pub fn save_record(&self, dir: &Path) -> Result<(), CheckpointError> {
+        let json = serde_json::to_string_pretty(&self.record).expect("records serialise") + "\n";
+        qmp_nets::policy::write_atomic(&dir.join(qmp_proto::record::RECORD_FILE), json.as_bytes())?;
         Ok(())
     }
 
@@ -202,16 +188,16 @@ impl TrainState {
         // change is reported as such rather than as garbage.
         let (version, _): (u32, usize) = bincode::serde::decode_from_slice(&bytes, BINCODE)
             .map_err(|e| bad(&path, format!("not a qmp checkpoint ({e})")))?;
-        if version == 2 {
-            let (old, _): (v2::TrainState, usize) = bincode::serde::decode_from_slice(&bytes, BINCODE)
-                .map_err(|e| bad(&path, format!("damaged checkpoint ({e})")))?;
-            return check_task(old.into(), expect_task, &path);
-        }
         if version != CHECKPOINT_VERSION {
+            let why = if version < CHECKPOINT_VERSION {
+                "it was written before runs recorded what made them and kept the actor's configuration apart"
+            } else {
+                "it was written by a newer build"
+            };
             return Err(bad(
                 &path,
                 format!(
-                    "checkpoint format version {version}, this build reads {CHECKPOINT_VERSION}: resume it with the build that wrote it, or start a new run"
+                    "checkpoint format version {version}, this build reads {CHECKPOINT_VERSION} ({why}): resume it with the build that wrote it (its commit is in commands.txt), or start a new run"
                 ),
             ));
         }
@@ -240,114 +226,15 @@ fn check_task(state: TrainState, expect_task: Option<Task>, path: &Path) -> Resu
 mod config_as_toml {
     use serde::{Deserialize, Deserializer, Serializer};
 
-    use crate::config::Config;
+    use crate::config::LearnerConfig;
 
-    pub fn serialize<S: Serializer>(c: &Config, s: S) -> Result<S::Ok, S::Error> {
+    pub fn serialize<S: Serializer>(c: &LearnerConfig, s: S) -> Result<S::Ok, S::Error> {
         s.serialize_str(&toml::to_string(c).map_err(serde::ser::Error::custom)?)
     }
 
-    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Config, D::Error> {
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<LearnerConfig, D::Error> {
         let text = String::deserialize(d)?;
         toml::from_str(&text).map_err(serde::de::Error::custom)
-    }
-}
-
-/// Version 2 checkpoints: the configuration inline, before `grasped_starts`.
-mod v2 {
-    use rand_chacha::ChaCha8Rng;
-    use serde::Deserialize;
-
-    use super::{AgentState, ProgressRow, Task};
-    use crate::config::{Config, Prioritization};
-
-    #[derive(Deserialize)]
-    pub struct ConfigV2 {
-        hidden: Vec<usize>,
-        actor_lr: f32,
-        critic_lr: f32,
-        gamma: f32,
-        polyak: f32,
-        action_l2: f32,
-        clip_target: bool,
-        batch_size: usize,
-        buffer_episodes: usize,
-        relabel_prob: f32,
-        prioritization: Prioritization,
-        energy_clip: f32,
-        episodes_per_cycle: usize,
-        batches_per_episode: usize,
-        warmup_steps: usize,
-        test_episodes: usize,
-        random_eps: f32,
-        noise_eps: f32,
-        threads: usize,
-        qmp: qmp_actor::QmpConfig,
-    }
-
-    #[derive(Deserialize)]
-    pub struct TrainState {
-        version: u32,
-        task: Task,
-        method: String,
-        primitives_dir: String,
-        primitive_names: Vec<String>,
-        config: ConfigV2,
-        seed: u64,
-        cycle: u64,
-        episodes: u64,
-        env_steps: u64,
-        episodes_logged: u64,
-        rng: ChaCha8Rng,
-        learner_rng: ChaCha8Rng,
-        agent: AgentState,
-        progress: Vec<ProgressRow>,
-    }
-
-    impl From<TrainState> for super::TrainState {
-        fn from(o: TrainState) -> Self {
-            let c = o.config;
-            let config = Config {
-                hidden: c.hidden,
-                actor_lr: c.actor_lr,
-                critic_lr: c.critic_lr,
-                gamma: c.gamma,
-                polyak: c.polyak,
-                action_l2: c.action_l2,
-                clip_target: c.clip_target,
-                batch_size: c.batch_size,
-                buffer_episodes: c.buffer_episodes,
-                relabel_prob: c.relabel_prob,
-                prioritization: c.prioritization,
-                energy_clip: c.energy_clip,
-                episodes_per_cycle: c.episodes_per_cycle,
-                batches_per_episode: c.batches_per_episode,
-                warmup_steps: c.warmup_steps,
-                test_episodes: c.test_episodes,
-                random_eps: c.random_eps,
-                noise_eps: c.noise_eps,
-                threads: c.threads,
-                grasped_starts: 0.0,
-                qmp: c.qmp,
-            };
-            let _ = o.version;
-            super::TrainState {
-                version: super::CHECKPOINT_VERSION,
-                task: o.task,
-                method: o.method,
-                primitives_dir: o.primitives_dir,
-                primitive_names: o.primitive_names,
-                config,
-                seed: o.seed,
-                cycle: o.cycle,
-                episodes: o.episodes,
-                env_steps: o.env_steps,
-                episodes_logged: o.episodes_logged,
-                rng: o.rng,
-                learner_rng: o.learner_rng,
-                agent: o.agent,
-                progress: o.progress,
-            }
-        }
     }
 }
 
@@ -441,4 +328,26 @@ pub fn for_each_episode(dir: &Path, frames: u64, mut f: impl FnMut(Episode)) -> 
         f(ep);
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A run directory made before the record (format 3) is refused with a
+    /// message that says why and what to do, not read as garbage.
+    #[test]
+    fn earlier_formats_are_refused_with_the_reason() {
+        let dir = std::env::temp_dir().join(format!("qmp-ckpt-v3-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let mut bytes = bincode::serde::encode_to_vec(3u32, BINCODE).unwrap();
+        bytes.extend([7u8; 64]);
+        std::fs::write(dir.join(STATE_FILE), bytes).unwrap();
+        let e = TrainState::load(&dir, None).unwrap_err().to_string();
+        std::fs::remove_dir_all(&dir).unwrap();
+        assert!(
+            e.contains("version 3") && e.contains("reads 4") && e.contains("start a new run"),
+            "{e}"
+        );
+    }
 }

@@ -6,7 +6,7 @@ use qmp_nets::{Activation, Adam, Grads, InputNormalizer, Mlp, Policy};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::config::Config;
+use crate::config::LearnerConfig;
 use crate::replay::Batch;
 
 /// Result alias for tensor work.
@@ -81,7 +81,7 @@ impl Ddpg {
         obs_dim: usize,
         goal_dim: usize,
         action_dim: usize,
-        config: &Config,
+        config: &LearnerConfig,
         rng: &mut R,
     ) -> Result<Self> {
         let input = obs_dim + goal_dim;
@@ -309,11 +309,11 @@ mod tests {
     #[test]
     fn updates_reduce_the_critic_loss_and_the_actor_follows_the_critic() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
-        let config = Config {
+        let config = LearnerConfig {
             hidden: vec![32, 32],
             gamma: 0.0,
             action_l2: 0.0,
-            ..Config::default()
+            ..LearnerConfig::default()
         };
         let mut agent = Ddpg::new(3, 1, 1, &config, &mut rng).unwrap();
         let first = agent.update(&toy_batch(128, &mut rng)).unwrap();

@@ -5,7 +5,7 @@ use qmp_sim::{TaskSpec, compute_reward};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use crate::config::Config;
+use crate::config::LearnerConfig;
 use crate::ddpg::{Ddpg, UpdateStats};
 use crate::replay::{ReplayBuffer, ReplayError};
 
@@ -27,7 +27,7 @@ pub struct Learner {
     /// Experience.
     pub replay: ReplayBuffer,
     /// Hyperparameters.
-    pub config: Config,
+    pub config: LearnerConfig,
     /// The task's dimensions and threshold.
     pub spec: TaskSpec,
     /// Sampling randomness.
@@ -36,7 +36,7 @@ pub struct Learner {
 
 impl Learner {
     /// A fresh learner for `spec`.
-    pub fn new(spec: TaskSpec, config: Config, seed: u64) -> Result<Self, LearnError> {
+    pub fn new(spec: TaskSpec, config: LearnerConfig, seed: u64) -> Result<Self, LearnError> {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let agent = Ddpg::new(spec.obs_dim, spec.goal_dim, spec.action_dim, &config, &mut rng)?;
         let replay = ReplayBuffer::new(

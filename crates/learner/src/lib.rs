@@ -1,22 +1,24 @@
-//! DDPG + Hindsight Experience Replay, as the QMP-HER paper ran it.
+//! The learner: DDPG + Hindsight Experience Replay, as the QMP-HER paper ran it.
 //!
-//! What it is: the hyperparameters ([`Config`]), episodic replay with HER
-//! relabelling and energy prioritisation ([`replay`]), the DDPG agent and its
-//! update ([`Ddpg`]), the learner role that stores episodes and trains
-//! ([`learner`]), and the embedded training loop of the paper's protocol
-//! ([`trainer`]) with checkpoints ([`checkpoint`]).
-//! What it is not: a transport. Episodes come in and weights go out as plain
-//! values; the distributed roles wrap this crate.
+//! What it is: the hyperparameters ([`LearnerConfig`]), episodic replay with
+//! HER relabelling and energy prioritisation ([`replay`]), the DDPG agent
+//! and its update ([`Ddpg`]), the learner that stores episodes and trains
+//! ([`learner`]), a run of the paper's protocol with its cycle accounting
+//! ([`run`]) and checkpoints ([`checkpoint`]), and the distributed learner
+//! role, the edge where its messages cross the network ([`net`]).
+//! What it is not: acting. Episodes come in as plain values from whoever
+//! collected them (the embedded loop or remote actors); this crate never
+//! imports the actor's.
 
 pub mod checkpoint;
 pub mod config;
 pub mod ddpg;
 pub mod learner;
-
+pub mod net;
 pub mod replay;
-pub mod trainer;
+pub mod run;
 
-pub use config::{Config, ConfigError, Prioritization};
+pub use config::{LearnerConfig, Prioritization};
 pub use ddpg::{Ddpg, UpdateStats};
 pub use replay::{Batch, ReplayBuffer};
-pub use trainer::{Method, Received, Run, TrainError, TrainOptions};
+pub use run::{Observer, Phase, Quiet, Received, Run, StartOptions, Tester, TrainError};

@@ -1,46 +1,82 @@
 //! The learner's side of the protocol fed from outside, as the distributed
-//! learner feeds it: warm-up, the update ratio, cycles, free-running actors.
+//! learner and the embedded loop feed it: warm-up, the update ratio,
+//! cycles, free-running actors.
 
-use qmp_actor::{Behaviour, run_episodes};
-use qmp_learner::Config;
-use qmp_learner::trainer::{Method, Quiet, Received, Run, TrainOptions};
-use qmp_sim::{Task, VecEnv};
-use rand::SeedableRng;
+use qmp_learner::{LearnerConfig, Quiet, Received, Run, StartOptions, Tester};
+use qmp_nets::Policy;
+use qmp_proto::{Episode, RunRecord};
+use qmp_sim::{FetchEnv, Task};
+use rand::{Rng, SeedableRng};
 
 fn run(name: &str) -> Run {
     let dir = std::env::temp_dir().join(format!("qmp-receive-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let config = Config {
+    let config = LearnerConfig {
         hidden: vec![16, 16],
         batch_size: 16,
         warmup_steps: 100,
         episodes_per_cycle: 3,
         batches_per_episode: 4,
         test_episodes: 2,
-        ..Config::default()
+        ..LearnerConfig::default()
     };
-    let opts = TrainOptions {
-        task: Task::Reach,
-        config,
-        cycles: 1,
+    let record = RunRecord {
+        task: "reach".into(),
+        method: "her".into(),
         seed: 0,
-        out: dir,
-        method: Method::Her,
+        switch: "none".into(),
         primitives_dir: "primitives".into(),
         primitives: Vec::new(),
+        commits: vec!["test".into()],
     };
-    Run::start_with(&opts, false).unwrap()
+    Run::start(&StartOptions {
+        task: Task::Reach,
+        config,
+        actor_config: String::new(),
+        record,
+        primitive_choices: Vec::new(),
+        out: dir,
+    })
+    .unwrap()
 }
 
-fn episodes(n: usize) -> Vec<qmp_proto::Episode> {
-    let mut envs = VecEnv::new(Task::Reach, n);
+/// Episodes of uniform random actions, every step's source `random` (id 1).
+fn episodes(n: u64) -> Vec<Episode> {
+    let mut env = FetchEnv::new(Task::Reach);
+    let spec = env.spec();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
-    let seeds: Vec<u64> = (0..n as u64).collect();
-    run_episodes(&mut envs, &seeds, &Behaviour::Random, &mut rng)
-        .unwrap()
-        .into_iter()
-        .map(|r| r.episode)
+    (0..n)
+        .map(|seed| {
+            let mut ep = Episode::with_capacity(spec.obs_dim, spec.goal_dim, spec.action_dim, spec.episode_len);
+            let first = env.reset(seed);
+            ep.goal = first.desired_goal.to_vec();
+            ep.obs.extend(&first.observation);
+            ep.achieved.extend(first.achieved_goal);
+            for _ in 0..spec.episode_len {
+                let a: [f32; 4] = std::array::from_fn(|_| rng.random_range(-1.0..=1.0));
+                let step = env.step(&a).unwrap();
+                ep.actions.extend(a);
+                ep.obs.extend(&step.obs.observation);
+                ep.achieved.extend(step.obs.achieved_goal);
+                ep.sources.push(1);
+                ep.len += 1;
+                ep.success = step.is_success;
+            }
+            assert!(ep.is_consistent());
+            ep
+        })
         .collect()
+}
+
+/// A tester that counts its calls and reports a fixed success.
+struct Counting(u32);
+
+impl Tester for Counting {
+    fn success(&mut self, _: Task, _: u64, cycle: u64, episodes: usize, _: &Policy) -> Result<f64, String> {
+        assert_eq!((cycle, episodes), (1, 2), "cycle 1's test, with the config's episodes");
+        self.0 += 1;
+        Ok(0.5)
+    }
 }
 
 #[test]
@@ -48,21 +84,21 @@ fn received_episodes_warm_up_then_train_at_the_papers_ratio() {
     let mut run = run("ratio");
     let names = vec!["actor".to_string(), "random".to_string()];
     let eps = episodes(5);
+    let mut tester = Counting(0);
+    let mut receive = |run: &mut Run, ep: &Episode| run.receive(ep, &names, true, &mut tester, &mut Quiet).unwrap();
     // 100 warm-up steps = two 50-step episodes, stored without updates.
     for ep in &eps[..2] {
-        assert_eq!(run.receive(ep, &names, true, &mut Quiet).unwrap(), Received::Warmup);
+        assert_eq!(receive(&mut run, ep), Received::Warmup);
     }
     assert_eq!(run.updates(), 0);
-    assert_eq!(
-        run.receive(&eps[2], &names, true, &mut Quiet).unwrap(),
-        Received::Trained
-    );
+    assert_eq!(receive(&mut run, &eps[2]), Received::Trained);
     assert_eq!(run.updates(), 4);
-    run.receive(&eps[3], &names, true, &mut Quiet).unwrap();
-    let Received::Cycle(row) = run.receive(&eps[4], &names, true, &mut Quiet).unwrap() else {
+    receive(&mut run, &eps[3]);
+    let Received::Cycle(row) = receive(&mut run, &eps[4]) else {
         panic!("the third trained episode completes the cycle");
     };
     assert_eq!((row.cycle, row.episodes, run.updates()), (1, 5, 12));
+    assert_eq!((row.success_rate, tester.0), (0.5, 1), "tested once, by the tester");
     // Every executed action of the cycle was random.
     assert_eq!(row.shares, vec![("actor".into(), 0.0), ("random".into(), 1.0)]);
     let _ = std::fs::remove_dir_all(run.dir());
@@ -73,15 +109,17 @@ fn free_running_episodes_are_stored_and_counted_without_updates() {
     let mut run = run("free");
     let names = vec!["actor".to_string(), "random".to_string()];
     let eps = episodes(5);
-    run.receive(&eps[0], &names, false, &mut Quiet).unwrap();
+    let mut tester = Counting(0);
+    let mut receive = |run: &mut Run, ep: &Episode| run.receive(ep, &names, false, &mut tester, &mut Quiet).unwrap();
+    receive(&mut run, &eps[0]);
     assert!(!run.train_once().unwrap(), "no updates during warm-up");
-    run.receive(&eps[1], &names, false, &mut Quiet).unwrap();
-    run.receive(&eps[2], &names, false, &mut Quiet).unwrap();
+    receive(&mut run, &eps[1]);
+    receive(&mut run, &eps[2]);
     assert_eq!(run.updates(), 0);
     assert!(run.train_once().unwrap());
     assert_eq!(run.updates(), 4);
-    run.receive(&eps[3], &names, false, &mut Quiet).unwrap();
-    let r = run.receive(&eps[4], &names, false, &mut Quiet).unwrap();
+    receive(&mut run, &eps[3]);
+    let r = receive(&mut run, &eps[4]);
     assert!(matches!(r, Received::Cycle(ref row) if row.cycle == 1), "{r:?}");
     assert_eq!(run.updates(), 4);
     let _ = std::fs::remove_dir_all(run.dir());

@@ -21,8 +21,7 @@ use serde::{Deserialize, Serialize};
 use crate::Result;
 use crate::behaviour::random_action;
 
-mod primitives;
-pub use primitives::{Primitive, PrimitiveLibrary, PrimitiveRunner};
+pub use qmp_primitive_server::{Primitive, PrimitiveLibrary, PrimitiveRunner};
 
 /// One coordinate of an objective: a number, or `"<source>.<axis>"` such as
 /// `"block_pos.x"` or `"goal.z"`.
@@ -95,22 +94,9 @@ pub enum QmpError {
     /// Configuration refers to something undefined.
     #[error("qmp config: {0}")]
     Config(String),
-    /// A primitive cannot be used in this task.
-    #[error("primitive `{name}`: {reason}")]
-    Primitive {
-        /// Its name.
-        name: String,
-        /// Why, and what to do.
-        reason: String,
-    },
-    /// Loading the policy failed.
-    #[error("primitive `{name}`: {cause}")]
-    Load {
-        /// Its name.
-        name: String,
-        /// The cause.
-        cause: qmp_nets::NetError,
-    },
+    /// A primitive cannot be loaded or used in this task.
+    #[error(transparent)]
+    Primitives(#[from] qmp_primitive_server::PrimitiveError),
 }
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -551,7 +537,12 @@ impl QmpSwitch {
                 per_obs: 1,
             }],
         };
-        Some(self.runner.run(&req).map(|a| a.map(|mut a| a.remove(0))))
+        Some(
+            self.runner
+                .run(&req)
+                .map(|a| a.map(|mut a| a.remove(0)))
+                .map_err(Into::into),
+        )
     }
 
     /// Source id of a (primitive, objective) pair.

@@ -268,7 +268,7 @@ fn curriculum_follows_its_stages_then_hands_over_to_the_actor() {
 /// A runner whose primitive-server is down.
 struct Unreachable;
 impl PrimitiveRunner for Unreachable {
-    fn run(&self, _: &CandidateRequest) -> Result<Option<Vec<Vec<f32>>>> {
+    fn run(&self, _: &CandidateRequest) -> qmp_primitive_server::Result<Option<Vec<Vec<f32>>>> {
         Ok(None)
     }
 }
@@ -278,7 +278,7 @@ impl PrimitiveRunner for Unreachable {
 #[derive(Default)]
 struct EchoGoals(std::sync::Mutex<Vec<usize>>);
 impl PrimitiveRunner for EchoGoals {
-    fn run(&self, req: &CandidateRequest) -> Result<Option<Vec<Vec<f32>>>> {
+    fn run(&self, req: &CandidateRequest) -> qmp_primitive_server::Result<Option<Vec<Vec<f32>>>> {
         self.0
             .lock()
             .unwrap()

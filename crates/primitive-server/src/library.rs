@@ -3,8 +3,8 @@
 //! A [`Primitive`] is an exported policy plus the input adapter that cuts
 //! its observation fields out of a task's observation. A
 //! [`PrimitiveLibrary`] holds loaded primitives and answers batched
-//! [`CandidateRequest`]s: in process for the embedded trainer, and inside
-//! the primitive-server for distributed actors. The Q-switch reaches either
+//! [`CandidateRequest`]s: in process for the embedded run, and inside the
+//! primitive-server for distributed actors. The Q-switch reaches either
 //! through [`PrimitiveRunner`].
 
 use std::collections::{BTreeMap, HashMap};
@@ -15,8 +15,7 @@ use qmp_nets::{Policy, SavedPolicy};
 use qmp_proto::CandidateRequest;
 use qmp_sim::Task;
 
-use super::QmpError;
-use crate::Result;
+use crate::{PrimitiveError, Result};
 
 /// Computes primitive actions for candidate requests.
 pub trait PrimitiveRunner: Send + Sync {
@@ -40,8 +39,8 @@ pub struct Primitive {
 impl Primitive {
     /// Loads `dir` and fits its input to `task`, refusing primitives whose
     /// fields the task does not have.
-    pub fn load(name: &str, dir: &Path, task: Task) -> std::result::Result<Primitive, QmpError> {
-        let saved = SavedPolicy::load(dir).map_err(|source| QmpError::Load {
+    pub fn load(name: &str, dir: &Path, task: Task) -> Result<Primitive> {
+        let saved = SavedPolicy::load(dir).map_err(|source| PrimitiveError::Load {
             name: name.into(),
             cause: source,
         })?;
@@ -49,9 +48,9 @@ impl Primitive {
     }
 
     /// Fits an already loaded policy to `task`.
-    pub fn fit(name: &str, saved: SavedPolicy, task: Task) -> std::result::Result<Primitive, QmpError> {
+    pub fn fit(name: &str, saved: SavedPolicy, task: Task) -> Result<Primitive> {
         let fields = task.observation_fields();
-        let bad = |reason: String| QmpError::Primitive {
+        let bad = |reason: String| PrimitiveError::Primitive {
             name: name.into(),
             reason,
         };
@@ -114,12 +113,12 @@ impl PrimitiveLibrary {
     }
 
     /// Loads `dir/<name>` for each name, with an error that says how to make a missing one.
-    pub fn load(dir: &Path, names: &[String]) -> std::result::Result<PrimitiveLibrary, QmpError> {
+    pub fn load(dir: &Path, names: &[String]) -> Result<PrimitiveLibrary> {
         let mut policies = Vec::new();
         for name in names {
             let path = dir.join(name);
             if !path.join(qmp_nets::policy::META_FILE).exists() {
-                return Err(QmpError::Primitive {
+                return Err(PrimitiveError::Primitive {
                     name: name.clone(),
                     reason: format!(
                         "no policy at {}: train one and export it there (`qmp export-primitive RUN --out {}`), or point --primitives-dir elsewhere",
@@ -128,7 +127,7 @@ impl PrimitiveLibrary {
                     ),
                 });
             }
-            let saved = SavedPolicy::load(&path).map_err(|cause| QmpError::Load {
+            let saved = SavedPolicy::load(&path).map_err(|cause| PrimitiveError::Load {
                 name: name.clone(),
                 cause,
             })?;
@@ -138,9 +137,9 @@ impl PrimitiveLibrary {
     }
 
     /// Loads every policy directory directly under `dir` (the primitive-server's start-up).
-    pub fn load_all(dir: &Path) -> std::result::Result<PrimitiveLibrary, QmpError> {
+    pub fn load_all(dir: &Path) -> Result<PrimitiveLibrary> {
         let entries = std::fs::read_dir(dir).map_err(|e| {
-            QmpError::Config(format!(
+            PrimitiveError::Request(format!(
                 "cannot read primitives directory {}: {e}; pass --primitives-dir",
                 dir.display()
             ))
@@ -160,12 +159,12 @@ impl PrimitiveLibrary {
     }
 
     /// Primitive `name` fitted to `task` (cached).
-    pub fn fitted(&self, name: &str, task: Task) -> std::result::Result<Arc<Primitive>, QmpError> {
+    pub fn fitted(&self, name: &str, task: Task) -> Result<Arc<Primitive>> {
         let key = (name.to_string(), task);
         if let Some(p) = self.fitted.lock().expect("not poisoned").get(&key) {
             return Ok(p.clone());
         }
-        let saved = self.policies.get(name).ok_or_else(|| QmpError::Primitive {
+        let saved = self.policies.get(name).ok_or_else(|| PrimitiveError::Primitive {
             name: name.into(),
             reason: format!("not loaded here (loaded: {})", self.names().join(", ")),
         })?;
@@ -179,14 +178,13 @@ impl PrimitiveLibrary {
         let task: Task = req
             .task
             .parse()
-            .map_err(|_| QmpError::Config(format!("unknown task `{}` in a candidate request", req.task)))?;
+            .map_err(|_| PrimitiveError::Request(format!("unknown task `{}` in a candidate request", req.task)))?;
         let od = task.spec().obs_dim;
         if req.obs_dim as usize != od {
-            return Err(QmpError::Config(format!(
+            return Err(PrimitiveError::Request(format!(
                 "{task} observations have {od} numbers, request says {}",
                 req.obs_dim
-            ))
-            .into());
+            )));
         }
         let mut out = Vec::with_capacity(req.queries.len());
         for q in &req.queries {
@@ -194,9 +192,10 @@ impl PrimitiveLibrary {
             let m = q.per_obs as usize;
             let rows = q.obs.len() / od;
             if q.obs.len() != rows * od || q.goals.len() != rows * m * 3 {
-                return Err(
-                    QmpError::Config(format!("query for `{}`: array lengths do not agree", q.primitive)).into(),
-                );
+                return Err(PrimitiveError::Request(format!(
+                    "query for `{}`: array lengths do not agree",
+                    q.primitive
+                )));
             }
             let mut x_obs = Vec::with_capacity(rows * m * p.obs_dim);
             for o in q.obs.chunks_exact(od) {

@@ -3,6 +3,11 @@
 //! Any Zenoh client can do the same: subscribe to `qmp/<run>/metrics/**`;
 //! the fields are the metric types of [`qmp_proto::messages`] plus `role`,
 //! `id` and `time` (Unix seconds).
+//!
+//! What it is: a subscriber that summarises (or prints) the metrics topics,
+//! and asks actors for test episodes on request.
+//! What it is not: a role the run needs; it never publishes anything a
+//! training role reads, except a test request when asked to.
 
 use std::collections::BTreeMap;
 use std::io::Write;
@@ -13,8 +18,7 @@ use std::time::{Duration, Instant};
 use serde_json::Value;
 use zenoh::Wait;
 
-use crate::Result;
-use crate::net::{EPHEMERAL_ENDPOINT, LEARNER_ENDPOINT, NetArgs, SERVER_ENDPOINT};
+use qmp_proto::session::{EPHEMERAL_ENDPOINT, LEARNER_ENDPOINT, NetArgs, NetError, Result, SERVER_ENDPOINT};
 
 /// What the tap shows.
 #[derive(Clone, Debug)]
@@ -180,7 +184,7 @@ fn ask_for_tests(
     let mut printed = 0u64;
     while printed < want {
         if start.elapsed() > Duration::from_secs(60) {
-            return Err(crate::NodeError::Usage(format!(
+            return Err(NetError::Usage(format!(
                 "{printed} of {want} test results within a minute: are actors running for run `{}`?",
                 keys.run()
             )));

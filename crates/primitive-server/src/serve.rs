@@ -3,19 +3,18 @@
 //! Actors send one [`CandidateRequest`] per step with every (primitive,
 //! objective) pair of every environment; the answer is one forward pass per
 //! primitive ([`PrimitiveLibrary::answer`], the same code the embedded
-//! trainer runs in process).
+//! run calls in process).
 
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
-use qmp_actor::qmp::PrimitiveLibrary;
+use qmp_proto::session::{LEARNER_ENDPOINT, NetArgs, SERVER_ENDPOINT, decode_counted, put_metrics};
 use qmp_proto::{CandidateReply, CandidateRequest, ServerMetrics};
 use zenoh::Wait;
 
-use crate::net::{BadMessages, LEARNER_ENDPOINT, NetArgs, SERVER_ENDPOINT, decode_counted, put_metrics};
-use crate::{NodeError, Result};
+use crate::{PrimitiveError, PrimitiveLibrary, Result};
 
 /// Work done, shared with the query callback.
 #[derive(Default)]
@@ -38,21 +37,18 @@ pub struct ServerArgs {
 
 /// Serves until `stop` is set.
 pub fn serve(args: &ServerArgs, stop: Arc<AtomicBool>) -> Result<()> {
-    let library = PrimitiveLibrary::load_all(&args.primitives_dir).map_err(|e| NodeError::Usage(e.to_string()))?;
+    let library = PrimitiveLibrary::load_all(&args.primitives_dir)?;
     if library.names().is_empty() {
-        return Err(NodeError::Usage(format!(
+        return Err(PrimitiveError::Request(format!(
             "no primitives under {}: export some with `qmp export-primitive RUN --out {}/NAME`",
             args.primitives_dir.display(),
             args.primitives_dir.display()
         )));
     }
-    let keys = args.net.keys()?;
-    let session = args.net.open(&[SERVER_ENDPOINT], &[LEARNER_ENDPOINT])?;
-    let _token = session
-        .liveliness()
-        .declare_token(keys.alive("primitive-server", &args.id))
-        .wait()?;
-    let bad = BadMessages::default();
+    let member = args
+        .net
+        .join("primitive-server", &args.id, &[SERVER_ENDPOINT], &[LEARNER_ENDPOINT])?;
+    let (keys, session, bad) = (&member.keys, &member.session, &member.bad);
     let load = Arc::new(Load::default());
     let library = Arc::new(library);
     let (lib, b, ld, key) = (library.clone(), bad.clone(), load.clone(), keys.candidates());
@@ -106,7 +102,7 @@ pub fn serve(args: &ServerArgs, stop: Arc<AtomicBool>) -> Result<()> {
                 busy: (now.2 - last.2) as f64 * 1e-9 / secs,
                 bad_messages: bad.snapshot(),
             };
-            put_metrics(&session, &metrics_key, "primitive-server", &args.id, &m);
+            put_metrics(session, &metrics_key, "primitive-server", &args.id, &m);
             last = (now.0, now.1, now.2, Instant::now());
         }
     }

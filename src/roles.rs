@@ -1,4 +1,7 @@
-//! `qmp learner`, `qmp actor`, `qmp primitive-server`, `qmp tap`: CLI glue over `qmp-node`.
+//! `qmp learner`, `qmp actor`, `qmp primitive-server`, `qmp tap`: the
+//! distributed wiring. Each command gives one role's crate its arguments;
+//! the learner's tester is the actor crate's test episodes, as in the
+//! embedded run.
 
 use std::io::IsTerminal;
 use std::path::PathBuf;
@@ -7,9 +10,11 @@ use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
 use anyhow::{Context, Result};
-use qmp_node::NetArgs;
+use qmp_proto::session::NetArgs;
 
-use crate::train::{self, CliObserver, TrainArgs};
+use crate::embedded::{ActorTests, summary};
+use crate::observer::CliObserver;
+use crate::run_dir::{self, Acting, TrainArgs};
 
 /// Where a role finds the others.
 #[derive(clap::Args, Debug)]
@@ -134,37 +139,30 @@ fn never() -> Arc<AtomicBool> {
 pub fn learner(args: LearnerCli) -> Result<()> {
     init_logging();
     anyhow::ensure!(args.publish_every > 0, "--publish-every must be at least 1");
-    let (run, target) = train::open_run(&args.train, false)?;
+    let opened = run_dir::open(&args.train, Acting::Actors)?;
+    let (run, target) = (opened.run, opened.target);
     let dir = run.dir().to_path_buf();
-    // The switch runs in the actors, on their CPUs and QMP_AMX.
-    let her = run.method == qmp_learner::Method::Her;
-    train::record_command(&dir, (!her).then_some("actors"))?;
     eprintln!(
         "learner: {} with {} into {} (cycles {}..={target}), run id `{}`",
         run.state.task,
-        run.state.method,
+        run.state.record.method,
         dir.display(),
         run.state.cycle + 1,
         args.net.run
     );
-    let largs = qmp_node::learner::LearnerArgs {
+    let largs = qmp_learner::net::LearnerArgs {
         net: args.net.args(),
         free_run: args.free_run,
         publish_every: args.publish_every,
         id: args.id,
     };
     let mut obs = CliObserver::new(&dir);
-    let (state, m) = qmp_node::learner::run(run, target, &largs, &mut obs, never())?;
+    let (state, m) = qmp_learner::net::run(run, target, &largs, &mut ActorTests, &mut obs, never())?;
     obs.finish();
-    let last = state.progress.last().map_or(0.0, |r| r.success_rate);
-    println!(
-        "{}",
-        serde_json::json!({
-            "task": state.task.name(), "method": state.method, "cycles": state.cycle,
-            "success_rate": last, "run": dir.display().to_string(),
-            "received": m.received, "bad_messages": m.bad_messages,
-        })
-    );
+    let mut line = summary(&state, &dir);
+    line["received"] = m.received.into();
+    line["bad_messages"] = serde_json::to_value(&m.bad_messages)?;
+    println!("{line}");
     Ok(())
 }
 
@@ -178,7 +176,7 @@ pub fn actor(args: ActorCli) -> Result<()> {
             (h ^ b as u64).wrapping_mul(0x100_0000_01b3)
         })
     });
-    let aargs = qmp_node::actor::ActorArgs {
+    let aargs = qmp_actor::net::ActorArgs {
         net: args.net.args(),
         id,
         envs: args.envs,
@@ -186,7 +184,7 @@ pub fn actor(args: ActorCli) -> Result<()> {
         max_backlog: args.max_backlog,
         candidate_timeout: Duration::from_millis(args.candidate_timeout_ms),
     };
-    let m = qmp_node::actor::run(&aargs, never())?;
+    let m = qmp_actor::net::run(&aargs, never())?;
     println!("{}", serde_json::to_string(&m)?);
     Ok(())
 }
@@ -194,25 +192,25 @@ pub fn actor(args: ActorCli) -> Result<()> {
 /// Runs `qmp primitive-server`.
 pub fn primitive_server(args: ServerCli) -> Result<()> {
     init_logging();
-    let sargs = qmp_node::primitive_server::ServerArgs {
+    let sargs = qmp_primitive_server::ServerArgs {
         net: args.net.args(),
         primitives_dir: args.primitives_dir,
         id: args.id,
     };
-    qmp_node::primitive_server::serve(&sargs, never()).context("primitive-server")?;
+    qmp_primitive_server::serve(&sargs, never()).context("primitive-server")?;
     Ok(())
 }
 
 /// Runs `qmp tap`.
 pub fn tap(args: TapCli) -> Result<()> {
     anyhow::ensure!(args.every > 0.0, "--every must be positive");
-    let targs = qmp_node::tap::TapArgs {
+    let targs = qmp_tap::TapArgs {
         net: args.net.args(),
         json: args.json,
         count: args.count,
         every: args.every,
         test: args.test,
     };
-    qmp_node::tap::run(&targs, &mut std::io::stdout(), never())?;
+    qmp_tap::run(&targs, &mut std::io::stdout(), never())?;
     Ok(())
 }

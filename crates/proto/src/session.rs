@@ -1,4 +1,4 @@
-//! Zenoh sessions and the edge where bytes become messages.
+//! The Zenoh session every role opens, and the edge where bytes become messages.
 //!
 //! Defaults (no `--connect`, `--listen` or `--zenoh-config`): peer mode,
 //! multicast scouting off, loopback only. The learner listens on
@@ -15,10 +15,31 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 
-use qmp_proto::{DecodeError, Keys, Message};
+use zenoh::liveliness::LivelinessToken;
+use zenoh::pubsub::Subscriber;
 use zenoh::{Session, Wait};
 
-use crate::{NodeError, Result};
+use crate::{DecodeError, Keys, Message};
+
+/// A session that could not be opened or used.
+#[derive(Debug, thiserror::Error)]
+pub enum NetError {
+    /// Zenoh refused something (session, declaration, put).
+    #[error("zenoh: {0}")]
+    Zenoh(String),
+    /// A bad argument (endpoint, run id, configuration file).
+    #[error("{0}")]
+    Usage(String),
+}
+
+impl From<zenoh::Error> for NetError {
+    fn from(e: zenoh::Error) -> Self {
+        NetError::Zenoh(e.to_string())
+    }
+}
+
+/// Result alias of the session edge.
+pub type Result<T> = std::result::Result<T, NetError>;
 
 /// Default endpoint the learner listens on.
 pub const LEARNER_ENDPOINT: &str = "tcp/127.0.0.1:7447";
@@ -44,14 +65,14 @@ pub struct NetArgs {
 impl NetArgs {
     /// The run's key expressions.
     pub fn keys(&self) -> Result<Keys> {
-        Keys::new(&self.run).map_err(NodeError::Usage)
+        Keys::new(&self.run).map_err(NetError::Usage)
     }
 
     /// Opens a session with the role's default endpoints unless given.
     pub fn open(&self, listen: &[&str], connect: &[&str]) -> Result<Session> {
         let mut config = match &self.zenoh_config {
             Some(path) => zenoh::Config::from_file(path)
-                .map_err(|e| NodeError::Usage(format!("zenoh config {}: {e}", path.display())))?,
+                .map_err(|e| NetError::Usage(format!("zenoh config {}: {e}", path.display())))?,
             None => {
                 let mut c = zenoh::Config::default();
                 set(&mut c, "mode", r#""peer""#)?;
@@ -77,10 +98,62 @@ impl NetArgs {
             set(&mut config, "connect/endpoints", &json_list(&c))?;
         }
         zenoh::open(config).wait().map_err(|e| {
-            NodeError::Zenoh(format!(
+            NetError::Zenoh(format!(
                 "{e} (is another process listening on the same endpoint? pick another with --listen)"
             ))
         })
+    }
+}
+
+/// A role's membership in a run: its session, the run's keys, and the
+/// liveliness token `qmp/<run>/alive/<role>/<id>` others see it by (gone
+/// when this is dropped).
+pub struct Member {
+    /// The run's key expressions.
+    pub keys: Keys,
+    /// The open session.
+    pub session: Session,
+    /// Bad messages this role refused, by topic and reason.
+    pub bad: BadMessages,
+    _token: LivelinessToken,
+}
+
+impl NetArgs {
+    /// Opens a session with the role's default endpoints (unless given) and
+    /// declares the role alive as `role`/`id`.
+    pub fn join(&self, role: &str, id: &str, listen: &[&str], connect: &[&str]) -> Result<Member> {
+        let keys = self.keys()?;
+        let session = self.open(listen, connect)?;
+        let token = session.liveliness().declare_token(keys.alive(role, id)).wait()?;
+        Ok(Member {
+            keys,
+            session,
+            bad: BadMessages::default(),
+            _token: token,
+        })
+    }
+}
+
+impl Member {
+    /// Subscribes to `key`, handing each message that decodes as `M` to `f`
+    /// (on Zenoh's thread) and counting the others under `topic`.
+    pub fn subscribe<M: Message + 'static>(
+        &self,
+        key: String,
+        topic: &'static str,
+        f: impl Fn(M) + Send + Sync + 'static,
+    ) -> Result<Subscriber<()>> {
+        let bad = self.bad.clone();
+        let sub = self
+            .session
+            .declare_subscriber(key)
+            .callback(move |sample| {
+                if let Some(m) = decode_counted::<M>(&sample.payload().to_bytes(), topic, &bad) {
+                    f(m);
+                }
+            })
+            .wait()?;
+        Ok(sub)
     }
 }
 
@@ -90,7 +163,7 @@ fn json_list(items: &[String]) -> String {
 
 fn set(c: &mut zenoh::Config, key: &str, value: &str) -> Result<()> {
     c.insert_json5(key, value)
-        .map_err(|e| NodeError::Usage(format!("zenoh config `{key}` = {value}: {e}")))
+        .map_err(|e| NetError::Usage(format!("zenoh config `{key}` = {value}: {e}")))
 }
 
 /// Counts of refused messages by `topic/reason`, shared by a role's callbacks.
@@ -113,7 +186,7 @@ impl BadMessages {
 
 /// Decodes `bytes` as `M`, counting a failure under `topic`.
 pub fn decode_counted<M: Message>(bytes: &[u8], topic: &str, bad: &BadMessages) -> Option<M> {
-    match qmp_proto::decode::<M>(bytes) {
+    match crate::decode::<M>(bytes) {
         Ok(m) => Some(m),
         Err(e) => {
             bad.count(topic, &e);

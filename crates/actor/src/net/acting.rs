@@ -1,0 +1,135 @@
+//! What an actor acts with: the policies and switch built from the
+//! learner's latest weights, and the run they belong to.
+
+use std::sync::Arc;
+
+use qmp_nets::{Policy, SavedPolicy};
+use qmp_proto::{RunInfo, TestResult, Weights};
+use qmp_sim::{Task, VecEnv};
+use rand::{RngCore, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use super::primitives::RemotePrimitives;
+use crate::agent::remote_switch;
+use crate::behaviour::Behaviour;
+use crate::collect::evaluate;
+use crate::config::ActorConfig;
+use crate::method::Method;
+use crate::qmp::QmpSwitch;
+use crate::{ActError, Result};
+
+/// The policies and switch built from one set of weights.
+pub struct Acting {
+    /// The learner incarnation the weights came from.
+    pub learner: u64,
+    /// Their version (updates so far).
+    pub version: u64,
+    /// Whether the learner is still in warm-up.
+    pub warmup: bool,
+    /// The run.
+    pub info: RunInfo,
+    /// Its task.
+    pub task: Task,
+    /// Its method.
+    pub method: Method,
+    /// Its acting configuration.
+    pub config: ActorConfig,
+    /// Online actor and critic.
+    pub policy: Policy,
+    /// Target actor with the online critic.
+    pub target: Policy,
+    /// Primitives and objectives (QMP and curriculum).
+    pub switch: Option<QmpSwitch>,
+}
+
+fn usage(e: impl std::fmt::Display) -> ActError {
+    ActError::Usage(e.to_string())
+}
+
+impl Acting {
+    /// Whether `w` should replace what `current` acts with.
+    pub fn is_newer(current: Option<&Acting>, w: &Weights) -> bool {
+        current.is_none_or(|a| a.learner != w.learner || w.version > a.version || w.warmup != a.warmup)
+    }
+
+    /// Builds or refreshes what the actor acts with from `w`; the switch is
+    /// kept while the run stays the same.
+    pub fn adopt(w: Weights, old: Option<Acting>, runner: &Arc<RemotePrimitives>) -> Result<Acting> {
+        let online = SavedPolicy::from_bytes(&w.policy, "weights.policy")
+            .map_err(usage)?
+            .policy;
+        let target_actor = SavedPolicy::from_bytes(&w.target_actor, "weights.target_actor")
+            .map_err(usage)?
+            .policy;
+        let target = Policy {
+            actor: target_actor.actor,
+            critic: online.critic.clone(),
+            norm: online.norm.clone(),
+        };
+        if let Some(old) = old.filter(|o| o.info == w.run) {
+            return Ok(Acting {
+                learner: w.learner,
+                version: w.version,
+                warmup: w.warmup,
+                policy: online,
+                target,
+                ..old
+            });
+        }
+        let task: Task = w.run.task.parse().map_err(usage)?;
+        let method =
+            Method::from_name(&w.run.method).ok_or_else(|| usage(format!("unknown method `{}`", w.run.method)))?;
+        let config: ActorConfig = toml::from_str(&w.run.config_toml).map_err(usage)?;
+        qmp_nets::amx::select(config.switch_kernel)?;
+        let switch = remote_switch(method, &config, task, &w.run.primitives, runner.clone())?;
+        if let Some(sw) = &switch {
+            probe(sw, task, runner)?;
+        }
+        Ok(Acting {
+            learner: w.learner,
+            version: w.version,
+            warmup: w.warmup,
+            info: w.run,
+            task,
+            method,
+            config,
+            policy: online,
+            target,
+            switch,
+        })
+    }
+
+    /// Deterministic episodes of the current online actor, as the learner's
+    /// own tests run them ([`evaluate`]), on at most `envs` environments.
+    pub fn test(&self, actor: &str, envs: usize, request: u64, episodes: u32, seed: u64) -> Result<TestResult> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let seeds: Vec<u64> = (0..episodes).map(|_| rng.next_u64()).collect();
+        let mut envs = VecEnv::new(self.task, envs.min(seeds.len()).max(1));
+        let success_rate = evaluate(&mut envs, &seeds, &Behaviour::Deterministic(&self.policy), &mut rng)?;
+        Ok(TestResult {
+            request,
+            actor: actor.to_string(),
+            version: self.version,
+            episodes,
+            success_rate,
+        })
+    }
+}
+
+/// Refuses primitives the task cannot feed now, not at every step.
+fn probe(sw: &QmpSwitch, task: Task, runner: &RemotePrimitives) -> Result<()> {
+    let od = task.spec().obs_dim;
+    match runner.probe(&sw.request(&vec![0.0; od], &[0.0; 3], od)) {
+        Some(Err(e)) => Err(usage(format!(
+            "the primitive-server refuses this run's primitives: {e}"
+        ))),
+        Some(Ok(())) => {
+            tracing::info!("primitive-server answers");
+            Ok(())
+        }
+        None => {
+            tracing::warn!("primitive-server not answering yet: acting without primitives until it does");
+            Ok(())
+        }
+    }
+}

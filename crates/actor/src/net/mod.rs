@@ -1,0 +1,243 @@
+//! The distributed actor: local simulators, remote primitives, published episodes.
+//!
+//! It collects episodes exactly as the embedded run does ([`run_episodes`]
+//! with the method's [`behaviour`]); the differences are where things come
+//! from: weights arrive from the learner ([`mailbox`]), primitive candidates
+//! from the primitive-server ([`primitives::RemotePrimitives`], one query per
+//! step for all environments), and finished episodes leave over the network.
+//! Where a message crosses the network: the subscriptions in [`mailbox`],
+//! the query in [`primitives`], and the episode and metrics puts here.
+
+pub mod acting;
+pub mod mailbox;
+pub mod pace;
+pub mod primitives;
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use qmp_proto::session::{EPHEMERAL_ENDPOINT, LEARNER_ENDPOINT, Member, NetArgs, NetError, SERVER_ENDPOINT, percentiles, put_metrics};
+use qmp_proto::{ActorMetrics, EpisodeMsg};
+use qmp_sim::VecEnv;
+use rand::{RngCore, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use zenoh::pubsub::Publisher;
+use zenoh::qos::{CongestionControl, Priority};
+use zenoh::Wait;
+
+use self::acting::Acting;
+use self::mailbox::{Mailbox, Subscriptions};
+use self::pace::{Pace, Window};
+use self::primitives::RemotePrimitives;
+use crate::agent::behaviour;
+use crate::collect::run_episodes;
+use crate::{ActError, Result};
+
+/// How the actor runs.
+#[derive(Clone, Debug)]
+pub struct ActorArgs {
+    /// Network.
+    pub net: NetArgs,
+    /// Instance id (unique per run).
+    pub id: String,
+    /// Environments stepped in lock-step.
+    pub envs: usize,
+    /// Seed of environment resets and exploration.
+    pub seed: u64,
+    /// Pause while the learner has at least this many episodes waiting.
+    pub max_backlog: u64,
+    /// How long a candidate query may take before the step goes on without primitives.
+    pub candidate_timeout: Duration,
+}
+
+/// The actor's end of the network.
+struct Edge<'a> {
+    args: &'a ActorArgs,
+    member: Member,
+    mail: Arc<Mailbox>,
+    episodes: Publisher<'static>,
+    runner: Arc<RemotePrimitives>,
+}
+
+impl<'a> Edge<'a> {
+    fn open(args: &'a ActorArgs) -> Result<(Edge<'a>, Subscriptions)> {
+        let member = args.net.join(
+            "actor",
+            &args.id,
+            &[EPHEMERAL_ENDPOINT],
+            &[LEARNER_ENDPOINT, SERVER_ENDPOINT],
+        )?;
+        let mail = Arc::new(Mailbox::default());
+        let subscriptions = mail.subscribe(&member)?;
+        let episodes = member
+            .session
+            .declare_publisher(member.keys.episodes())
+            // Episodes must not be lost: when the network is congested the actor waits.
+            .congestion_control(CongestionControl::Block)
+            .priority(Priority::Data)
+            .wait()
+            .map_err(NetError::from)?;
+        let runner = Arc::new(RemotePrimitives::new(
+            member.session.clone(),
+            member.keys.candidates(),
+            args.candidate_timeout,
+            member.bad.clone(),
+        ));
+        let edge = Edge {
+            args,
+            member,
+            mail,
+            episodes,
+            runner,
+        };
+        Ok((edge, subscriptions))
+    }
+
+    fn stopped(&self, stop: &AtomicBool) -> bool {
+        stop.load(Ordering::Relaxed) || self.mail.stop_reason().is_some()
+    }
+
+    /// Runs and publishes the test episodes the tap asked for.
+    fn run_tests(&self, a: &Acting) -> Result<()> {
+        for (request, episodes, seed) in self.mail.take_tests() {
+            let r = a.test(&self.args.id, self.args.envs, request, episodes.min(10_000), seed)?;
+            tracing::info!(
+                request,
+                success = r.success_rate,
+                episodes = r.episodes,
+                "test episodes done"
+            );
+            let key = self.member.keys.test_result(&self.args.id);
+            put_metrics(&self.member.session, &key, "actor", &self.args.id, &r);
+        }
+        Ok(())
+    }
+
+    fn publish_metrics(&self, m: &mut ActorMetrics, pace: &Pace) {
+        m.steps_without_primitives = self.runner.misses.load(Ordering::Relaxed);
+        m.waited_s = pace.waited.as_secs_f64();
+        m.bad_messages = self.member.bad.snapshot();
+        let key = self.member.keys.metrics("actor", &self.args.id);
+        put_metrics(&self.member.session, &key, "actor", &self.args.id, m);
+    }
+}
+
+/// What the loop keeps between steps.
+struct State {
+    rng: ChaCha8Rng,
+    acting: Option<Acting>,
+    envs: Option<VecEnv>,
+    metrics: ActorMetrics,
+    pace: Pace,
+    window: Window,
+    asked_at: Option<Instant>,
+}
+
+/// Acts until the learner says stop (or `stop` is set); returns the final metrics.
+pub fn run(args: &ActorArgs, stop: Arc<AtomicBool>) -> Result<ActorMetrics> {
+    if args.envs == 0 {
+        return Err(ActError::Usage("--envs must be at least 1".into()));
+    }
+    let joined = Instant::now();
+    let (edge, _declarations) = Edge::open(args)?;
+    let mut s = State {
+        rng: ChaCha8Rng::seed_from_u64(args.seed),
+        acting: None,
+        envs: None,
+        metrics: ActorMetrics {
+            envs: args.envs,
+            ..Default::default()
+        },
+        pace: Pace::default(),
+        window: Window::new(),
+        asked_at: None,
+    };
+    tracing::info!(actor = args.id, "actor ready, waiting for weights");
+    loop {
+        if stop.load(Ordering::Relaxed) {
+            break;
+        }
+        if let Some(reason) = edge.mail.stop_reason() {
+            tracing::info!("learner: {reason}");
+            break;
+        }
+        if let Some(w) = edge.mail.take_weights() {
+            receive_weights(&edge, &mut s, w, joined)?;
+        }
+        let Some(a) = &s.acting else {
+            edge.mail.ask_weights(&edge.member, &mut s.asked_at);
+            std::thread::sleep(Duration::from_millis(5));
+            continue;
+        };
+        edge.run_tests(a)?;
+        let status = edge.mail.status();
+        if s.pace.must_wait(status.as_ref(), args.max_backlog) {
+            std::thread::sleep(Duration::from_millis(2));
+            s.pace.waited += Duration::from_millis(2);
+        } else if !act(&edge, &mut s, &stop)? {
+            break;
+        }
+        if let Some((dt, steps)) = s.window.close_if_due() {
+            let mut lat = std::mem::take(&mut *edge.runner.latencies.lock().expect("not poisoned"));
+            (s.metrics.candidate_p50_ms, s.metrics.candidate_p99_ms) = percentiles(&mut lat);
+            s.metrics.env_steps_per_s = steps as f64 / dt.as_secs_f64();
+            s.metrics.version = s.acting.as_ref().map_or(0, |a| a.version);
+            edge.publish_metrics(&mut s.metrics, &s.pace);
+        }
+    }
+    edge.publish_metrics(&mut s.metrics, &s.pace);
+    Ok(s.metrics)
+}
+
+/// Adopts newer weights, rebuilding the environments when the task changes.
+fn receive_weights(edge: &Edge, s: &mut State, w: qmp_proto::Weights, joined: Instant) -> Result<()> {
+    if !Acting::is_newer(s.acting.as_ref(), &w) {
+        return Ok(());
+    }
+    let fresh = s.acting.as_ref().is_none_or(|a| a.learner != w.learner);
+    if s.acting.is_none() {
+        s.metrics.first_weights_s = joined.elapsed().as_secs_f64();
+    }
+    let a = Acting::adopt(w, s.acting.take(), &edge.runner)?;
+    if fresh {
+        tracing::info!(version = a.version, task = %a.task, method = a.method.name(), "acting with the learner's weights");
+    }
+    if s.envs
+        .as_ref()
+        .is_none_or(|e| e.spec().map(|sp| sp.task) != Some(a.task))
+    {
+        s.envs = Some(VecEnv::new(a.task, edge.args.envs).with_grasped_starts(a.config.grasped_starts));
+    }
+    s.acting = Some(a);
+    Ok(())
+}
+
+/// One batch of episodes, published; `false` when a stop came meanwhile.
+fn act(edge: &Edge, s: &mut State, stop: &AtomicBool) -> Result<bool> {
+    let a = s.acting.as_ref().expect("called with weights");
+    let seeds: Vec<u64> = (0..edge.args.envs).map(|_| s.rng.next_u64()).collect();
+    let b = behaviour(a.method, a.switch.as_ref(), &a.config, &a.policy, &a.target, a.warmup);
+    let names = b.source_names();
+    let env = s.envs.as_mut().expect("built with the weights");
+    let results = run_episodes(env, &seeds, &b, &mut s.rng)?;
+    if edge.stopped(stop) {
+        return Ok(false);
+    }
+    for r in results {
+        let steps = r.episode.len as u64;
+        let msg = EpisodeMsg {
+            actor: edge.args.id.clone(),
+            seq: s.metrics.published,
+            policy_version: a.version,
+            source_names: names.clone(),
+            episode: r.episode,
+        };
+        edge.episodes.put(qmp_proto::encode(&msg)).wait().map_err(NetError::from)?;
+        s.metrics.published += 1;
+        s.pace.published();
+        s.metrics.env_steps += steps;
+        s.window.steps += steps;
+    }
+    Ok(true)
+}

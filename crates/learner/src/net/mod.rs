@@ -1,0 +1,212 @@
+//! The distributed learner: episodes in, weights, status and metrics out.
+//!
+//! The algorithm is [`Run::receive`], the same call the embedded run makes;
+//! this module only feeds it from the network and publishes what it
+//! produces. By default every received episode is followed by the paper's
+//! `batches_per_episode` updates, and actors pause while more than
+//! `max_backlog` episodes wait (they read `backlog` from the status). With
+//! `free_run`, actors never wait: episodes are stored as they come and the
+//! learner trains as fast as it can in between.
+//! Where a message crosses the network: the subscriptions in [`inbox`], the
+//! publications in [`outbox`], and the metrics put here.
+
+pub mod inbox;
+pub mod outbox;
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use qmp_proto::session::{LEARNER_ENDPOINT, Member, NetArgs, put_metrics};
+use qmp_proto::{Control, EpisodeMsg, LearnerMetrics, LearnerStatus};
+use zenoh::qos::CongestionControl;
+
+use self::inbox::Inbox;
+use self::outbox::{WeightsOut, put_control};
+use crate::checkpoint::TrainState;
+use crate::run::{Observer, Received, Run, Tester, TrainError};
+
+/// How the learner runs.
+#[derive(Clone, Debug)]
+pub struct LearnerArgs {
+    /// Network.
+    pub net: NetArgs,
+    /// Let actors run free instead of keeping 20 updates per episode.
+    pub free_run: bool,
+    /// Publish weights after this many updates.
+    pub publish_every: u64,
+    /// Instance id (metrics and liveliness).
+    pub id: String,
+}
+
+/// Episodes, steps, policy lag and updates since the last metrics.
+struct Window {
+    at: Instant,
+    steps: u64,
+    lag: u64,
+    episodes: u64,
+    updates: u64,
+}
+
+impl Window {
+    fn new(updates: u64) -> Window {
+        Window {
+            at: Instant::now(),
+            steps: 0,
+            lag: 0,
+            episodes: 0,
+            updates,
+        }
+    }
+
+    fn episode(&mut self, m: &EpisodeMsg, version: u64) {
+        self.episodes += 1;
+        self.steps += m.episode.len as u64;
+        self.lag += version.saturating_sub(m.policy_version);
+    }
+
+    /// The window's rates once it is a second long, added to `totals`; restarts it.
+    fn close_if_due(&mut self, run: &Run, publish_every: u64, totals: LearnerMetrics) -> Option<LearnerMetrics> {
+        let secs = self.at.elapsed().as_secs_f64();
+        if secs < 1.0 {
+            return None;
+        }
+        let per_episode = self.lag as f64 / self.episodes.max(1) as f64;
+        let m = LearnerMetrics {
+            env_steps_per_s: self.steps as f64 / secs,
+            updates_per_s: (run.updates() - self.updates) as f64 / secs,
+            policy_lag: per_episode / publish_every as f64,
+            policy_lag_updates: per_episode,
+            shares: run.cycle_shares().into_iter().collect(),
+            ..totals
+        };
+        *self = Window::new(run.updates());
+        Some(m)
+    }
+}
+
+/// The learner's end of the network.
+struct Edge<'a> {
+    args: &'a LearnerArgs,
+    member: Member,
+    inbox: Arc<Inbox>,
+    /// Episodes taken off the queue so far.
+    processed: u64,
+    /// Test success of the last cycle.
+    last_success: f64,
+    status_at: Instant,
+}
+
+impl Edge<'_> {
+    /// The totals every metrics message carries; rates are filled in per window.
+    fn totals(&self, run: &Run, version: u64) -> LearnerMetrics {
+        LearnerMetrics {
+            cycle: run.state.cycle,
+            success_rate: self.last_success,
+            episodes: run.state.episodes,
+            env_steps: run.state.env_steps,
+            received: self.inbox.arrived(),
+            backlog: self.inbox.arrived().saturating_sub(self.processed),
+            version,
+            actors_alive: self.inbox.actors_alive(),
+            bad_messages: self.member.bad.snapshot(),
+            warmup: run.in_warmup(),
+            ..Default::default()
+        }
+    }
+
+    /// The status actors pace themselves by, every 50 ms.
+    fn status_if_due(&mut self, run: &Run, version: u64) {
+        if self.status_at.elapsed() < Duration::from_millis(50) {
+            return;
+        }
+        let status = LearnerStatus {
+            version,
+            cycle: run.state.cycle,
+            received: self.inbox.arrived(),
+            backlog: self.inbox.arrived().saturating_sub(self.processed),
+            free_run: self.args.free_run,
+        };
+        put_control(
+            &self.member.session,
+            &self.member.keys,
+            &Control::Status(status),
+            CongestionControl::Drop,
+        );
+        self.status_at = Instant::now();
+    }
+
+    fn put_metrics(&self, m: &LearnerMetrics) {
+        let key = self.member.keys.metrics("learner", &self.args.id);
+        put_metrics(&self.member.session, &key, "learner", &self.args.id, m);
+    }
+}
+
+/// Trains `run` until `cycles` cycles are complete or `stop` is set, testing
+/// each cycle with `tester`; returns the final state and metrics.
+pub fn run(
+    mut run: Run,
+    cycles: u64,
+    args: &LearnerArgs,
+    tester: &mut dyn Tester,
+    obs: &mut dyn Observer,
+    stop: Arc<AtomicBool>,
+) -> Result<(TrainState, LearnerMetrics), TrainError> {
+    let member = args.net.join("learner", &args.id, &[LEARNER_ENDPOINT], &[])?;
+    let inbox = Arc::new(Inbox::default());
+    let (_subscriptions, rx) = inbox.subscribe(&member)?;
+    let mut weights = WeightsOut::open(&member.session, &member.keys, &run)?;
+    let mut edge = Edge {
+        args,
+        last_success: run.state.progress.last().map_or(0.0, |r| r.success_rate),
+        member,
+        inbox,
+        processed: 0,
+        status_at: Instant::now(),
+    };
+    let mut window = Window::new(run.updates());
+    tracing::info!(run = edge.member.keys.run(), cycle = run.state.cycle, "learner ready");
+    while run.state.cycle < cycles && !stop.load(Ordering::Relaxed) {
+        let msg = if args.free_run && !run.in_warmup() {
+            rx.try_recv().ok()
+        } else {
+            rx.recv_timeout(Duration::from_millis(20)).ok()
+        };
+        match msg {
+            Some(m) => {
+                edge.processed += 1;
+                window.episode(&m, weights.version);
+                let received = run.receive(&m.episode, &m.source_names, !args.free_run, tester, obs)?;
+                if let Received::Cycle(row) = received {
+                    edge.last_success = row.success_rate;
+                    tracing::info!(cycle = row.cycle, success = row.success_rate, "cycle done");
+                }
+            }
+            None if args.free_run => {
+                let trained = run.learner.config.batches_per_episode > 0 && run.train_once()?;
+                if !trained {
+                    std::thread::sleep(Duration::from_millis(1));
+                }
+            }
+            None => {}
+        }
+        weights.publish_if_due(&run, args.publish_every, || edge.inbox.take_new_actor())?;
+        edge.status_if_due(&run, weights.version);
+        if let Some(m) = window.close_if_due(&run, args.publish_every, edge.totals(&run, weights.version)) {
+            edge.put_metrics(&m);
+        }
+    }
+    if run.state.cycle >= cycles {
+        let reason = format!("run complete: {} cycles", run.state.cycle);
+        put_control(&edge.member.session, &edge.member.keys,
+            &Control::Stop { reason },
+            CongestionControl::Block,
+        );
+        // Episodes already on the wire still count as received.
+        std::thread::sleep(Duration::from_millis(1000));
+    }
+    // Final metrics, so a tap (or a test) sees the totals.
+    let m = edge.totals(&run, weights.version);
+    edge.put_metrics(&m);
+    Ok((run.state, m))
+}

@@ -1,0 +1,133 @@
+//! What leaves the learner: weights (pushed, and kept for actors that ask),
+//! control (status, stop) and metrics.
+
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use qmp_nets::SavedPolicy;
+use qmp_proto::{Control, Keys, RunInfo, Weights};
+use rand::RngCore;
+use zenoh::pubsub::Publisher;
+use zenoh::qos::{CongestionControl, Priority};
+use zenoh::query::Queryable;
+use zenoh::{Session, Wait};
+
+use crate::run::{Run, TrainError, policy_meta};
+
+/// Publishes the learner's weights.
+///
+/// They are several MB: block rather than drop under congestion, so an
+/// actor never misses a version for good, and ride above episodes and
+/// status so a burst of episodes does not hold them back. The latest are
+/// kept for actors that ask (a new actor queries once at start instead of
+/// waiting for the next push).
+pub struct WeightsOut {
+    publisher: Publisher<'static>,
+    _queryable: Queryable<()>,
+    latest: Arc<Mutex<Vec<u8>>>,
+    incarnation: u64,
+    info: RunInfo,
+    /// Updates, warm-up flag and time of the last publication.
+    last: (u64, bool, Instant),
+    /// Version of the last publication.
+    pub version: u64,
+}
+
+impl WeightsOut {
+    /// Declares the publisher and the queryable, and publishes `run`'s weights.
+    pub fn open(session: &Session, keys: &Keys, run: &Run) -> Result<WeightsOut, TrainError> {
+        let latest: Arc<Mutex<Vec<u8>>> = Arc::default();
+        let publisher = session
+            .declare_publisher(keys.weights())
+            .congestion_control(CongestionControl::Block)
+            .priority(Priority::DataHigh)
+            .wait()?;
+        let (l, wkey) = (latest.clone(), keys.weights());
+        let queryable = session
+            .declare_queryable(keys.weights())
+            .callback(move |query| {
+                let bytes = l.lock().expect("not poisoned").clone();
+                if !bytes.is_empty() {
+                    let _ = query.reply(wkey.clone(), bytes).wait();
+                }
+            })
+            .wait()?;
+        let state = &run.state;
+        let info = RunInfo {
+            task: state.task.name().to_string(),
+            method: state.record.method.clone(),
+            config_toml: state.actor_config.clone(),
+            primitives: state.primitive_choices.clone(),
+        };
+        let mut out = WeightsOut {
+            publisher,
+            _queryable: queryable,
+            latest,
+            incarnation: rand::rng().next_u64(),
+            info,
+            last: (0, false, Instant::now()),
+            version: 0,
+        };
+        out.publish(run)?;
+        Ok(out)
+    }
+
+    /// Publishes when `every` updates passed, warm-up ended, an actor
+    /// appeared (`new_actor`) or two seconds went by.
+    pub fn publish_if_due(
+        &mut self,
+        run: &Run,
+        every: u64,
+        new_actor: impl FnOnce() -> bool,
+    ) -> Result<(), TrainError> {
+        let due = run.updates() >= self.last.0 + every
+            || run.in_warmup() != self.last.1
+            || new_actor()
+            || self.last.2.elapsed() > Duration::from_secs(2);
+        if due {
+            self.publish(run)?;
+        }
+        Ok(())
+    }
+
+    fn publish(&mut self, run: &Run) -> Result<(), TrainError> {
+        let agent = &run.learner.agent;
+        let (task, cfg) = (run.state.task, &run.learner.config);
+        let online = SavedPolicy {
+            meta: policy_meta(task, cfg, true),
+            policy: agent.policy(),
+        };
+        let mut target = agent.target_policy();
+        target.critic = None;
+        let target = SavedPolicy {
+            meta: policy_meta(task, cfg, false),
+            policy: target,
+        };
+        let w = Weights {
+            learner: self.incarnation,
+            version: run.updates(),
+            warmup: run.in_warmup(),
+            run: self.info.clone(),
+            policy: online.to_bytes().map_err(|e| TrainError::Usage(e.to_string()))?,
+            target_actor: target.to_bytes().map_err(|e| TrainError::Usage(e.to_string()))?,
+        };
+        let bytes = qmp_proto::encode(&w);
+        *self.latest.lock().expect("not poisoned") = bytes.clone();
+        self.publisher.put(bytes).wait()?;
+        self.version = w.version;
+        self.last = (run.updates(), run.in_warmup(), Instant::now());
+        Ok(())
+    }
+}
+
+/// Puts a control message (status, stop) above all other traffic.
+pub fn put_control(session: &Session, keys: &Keys, c: &Control, cc: CongestionControl) {
+    let r = session
+        .put(keys.control(), qmp_proto::encode(c))
+        .congestion_control(cc)
+        .priority(Priority::InteractiveHigh)
+        .wait();
+    if let Err(e) = r {
+        tracing::debug!("control not sent: {e}");
+    }
+}

@@ -1,0 +1,381 @@
+//! A run of the paper's protocol, from the learner's side: warm-up until
+//! `warmup_steps` environment steps are stored; then cycles of
+//! `episodes_per_cycle` episodes, each stored and followed by
+//! `batches_per_episode` updates and a target update; after each cycle the
+//! run's tester measures deterministic success, a progress row is recorded
+//! and the run is checkpointed.
+//!
+//! Who collects the episodes is not this module's business: the embedded
+//! run's loop in the `qmp` CLI or remote actors through [`crate::net`].
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use qmp_nets::Policy;
+use qmp_proto::{ProgressRow, RunRecord};
+use qmp_sim::Task;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use crate::checkpoint::{AgentState, CHECKPOINT_VERSION, CheckpointError, EpisodeLog, TrainState, read_episodes};
+use crate::config::LearnerConfig;
+use crate::learner::{LearnError, Learner};
+
+/// Errors of a training run.
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    /// Learning failed.
+    #[error(transparent)]
+    Learn(#[from] LearnError),
+    /// The test episodes failed.
+    #[error("test episodes: {0}")]
+    Test(String),
+    /// Checkpoint trouble.
+    #[error(transparent)]
+    Checkpoint(#[from] CheckpointError),
+    /// Writing outputs failed.
+    #[error("{path}: {cause}")]
+    Io {
+        /// The file.
+        path: String,
+        /// The cause.
+        cause: std::io::Error,
+    },
+    /// A run directory that does not fit the request.
+    #[error("{0}")]
+    Usage(String),
+    /// The network edge failed.
+    #[error(transparent)]
+    Session(#[from] qmp_proto::session::NetError),
+}
+
+impl From<zenoh::Error> for TrainError {
+    fn from(e: zenoh::Error) -> Self {
+        TrainError::Session(e.into())
+    }
+}
+
+/// What a new run is.
+#[derive(Clone, Debug)]
+pub struct StartOptions {
+    /// The task.
+    pub task: Task,
+    /// The learner's hyperparameters.
+    pub config: LearnerConfig,
+    /// The actor's configuration as TOML (kept for actors and resumes).
+    pub actor_config: String,
+    /// What makes the run (its seed is the run seed).
+    pub record: RunRecord,
+    /// `--primitive` choices (empty: the configuration's list).
+    pub primitive_choices: Vec<String>,
+    /// Run directory.
+    pub out: PathBuf,
+}
+
+/// Measures a cycle's deterministic test success: the learner decides when,
+/// the actor's code how (the wiring passes it in).
+pub trait Tester {
+    /// Success of `policy` over `episodes` test episodes after cycle `cycle`
+    /// of a `task` run seeded `seed`.
+    fn success(&mut self, task: Task, seed: u64, cycle: u64, episodes: usize, policy: &Policy) -> Result<f64, String>;
+}
+
+impl<F: FnMut(Task, u64, u64, usize, &Policy) -> Result<f64, String>> Tester for F {
+    fn success(&mut self, task: Task, seed: u64, cycle: u64, episodes: usize, policy: &Policy) -> Result<f64, String> {
+        self(task, seed, cycle, episodes, policy)
+    }
+}
+
+/// Hooks for progress display; all default to doing nothing.
+pub trait Observer {
+    /// A warm-up or training episode finished (`done` of `total` in this phase).
+    fn episode(&mut self, _phase: Phase, _done: u64, _total: u64) {}
+    /// A cycle finished and was checkpointed.
+    fn cycle(&mut self, _row: &ProgressRow, _state: &TrainState) {}
+}
+
+/// Which part of the protocol is running.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Phase {
+    /// Random-action warm-up.
+    Warmup,
+    /// Training cycle `n`.
+    Cycle(u64),
+}
+
+/// Observer that ignores everything.
+pub struct Quiet;
+impl Observer for Quiet {}
+
+/// Statistics of the cycle in progress (not checkpointed: a resumed run
+/// restarts the cycle its last checkpoint ended).
+struct CycleAcc {
+    start: Instant,
+    episodes: usize,
+    trains: usize,
+    q_loss: f64,
+    pi_loss: f64,
+    mean_q: f64,
+    /// Executed actions per source name, in first-seen order.
+    shares: Vec<(String, u64)>,
+}
+
+impl CycleAcc {
+    fn new() -> CycleAcc {
+        CycleAcc {
+            start: Instant::now(),
+            episodes: 0,
+            trains: 0,
+            q_loss: 0.0,
+            pi_loss: 0.0,
+            mean_q: 0.0,
+            shares: Vec::new(),
+        }
+    }
+}
+
+/// What [`Run::receive`] did with an episode.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Received {
+    /// Stored as warm-up experience; no update.
+    Warmup,
+    /// Stored and trained on.
+    Trained,
+    /// Stored and trained on, and it completed a cycle (tested and checkpointed).
+    Cycle(ProgressRow),
+}
+
+/// A run in progress: learner, counters, logs.
+pub struct Run {
+    /// The learner.
+    pub learner: Learner,
+    /// Counters, progress and randomness (its `agent` field is refreshed on save).
+    pub state: TrainState,
+    log: EpisodeLog,
+    dir: PathBuf,
+    acc: CycleAcc,
+}
+
+impl Run {
+    /// Starts a new run in `opts.out`, which must not hold a run already.
+    pub fn start(opts: &StartOptions) -> Result<Run, TrainError> {
+        let dir = &opts.out;
+        if dir.join(crate::checkpoint::STATE_FILE).exists() {
+            return Err(TrainError::Usage(format!(
+                "{} already holds a run: continue it with `qmp train --resume {}` or choose another --out",
+                dir.display(),
+                dir.display()
+            )));
+        }
+        std::fs::create_dir_all(dir).map_err(|source| TrainError::Io {
+            path: dir.display().to_string(),
+            cause: source,
+        })?;
+        let seed = opts.record.seed;
+        let learner = Learner::new(opts.task.spec(), opts.config.clone(), seed ^ 0x5eed_1ea4)?;
+        let state = TrainState {
+            version: CHECKPOINT_VERSION,
+            task: opts.task,
+            record: opts.record.clone(),
+            primitive_choices: opts.primitive_choices.clone(),
+            config: opts.config.clone(),
+            actor_config: opts.actor_config.clone(),
+            cycle: 0,
+            episodes: 0,
+            env_steps: 0,
+            episodes_logged: 0,
+            actor_rng: ChaCha8Rng::seed_from_u64(seed),
+            learner_rng: learner.rng.clone(),
+            agent: AgentState::capture(&learner.agent)?,
+            progress: Vec::new(),
+        };
+        state.save_record(dir)?;
+        Ok(Run {
+            log: EpisodeLog::open(dir, 0)?,
+            learner,
+            state,
+            dir: dir.clone(),
+            acc: CycleAcc::new(),
+        })
+    }
+
+    /// Reopens a run from its last checkpoint.
+    pub fn resume(dir: &Path, expect_task: Option<Task>) -> Result<Run, TrainError> {
+        let state = TrainState::load(dir, expect_task)?;
+        let mut learner = Learner::new(state.task.spec(), state.config.clone(), 0)?;
+        state
+            .agent
+            .restore(&mut learner.agent, &dir.join(crate::checkpoint::STATE_FILE))?;
+        learner.rng = state.learner_rng.clone();
+        for ep in read_episodes(dir, state.episodes_logged, state.config.buffer_episodes)? {
+            learner
+                .replay
+                .store(&ep, state.config.energy_clip)
+                .map_err(LearnError::from)?;
+        }
+        let log = EpisodeLog::open(dir, state.episodes_logged)?;
+        Ok(Run {
+            learner,
+            state,
+            log,
+            dir: dir.to_path_buf(),
+            acc: CycleAcc::new(),
+        })
+    }
+
+    /// The run directory.
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+
+    fn store(&mut self, ep: &qmp_proto::Episode) -> Result<(), TrainError> {
+        self.learner.store(ep)?;
+        self.log.append(ep)?;
+        self.state.episodes += 1;
+        self.state.env_steps += ep.len as u64;
+        Ok(())
+    }
+
+    /// Whether the run is still collecting random warm-up experience.
+    pub fn in_warmup(&self) -> bool {
+        self.state.env_steps < self.learner.config.warmup_steps as u64
+    }
+
+    /// The learner's side of the protocol, whoever collected `ep` (this
+    /// process or a remote actor): store it; past warm-up, run
+    /// `batches_per_episode` updates; every `episodes_per_cycle` trained
+    /// episodes, test, record a progress row and checkpoint.
+    /// `source_names` names the ids in `ep.sources`. Without `train` the
+    /// episode is stored and counted but no update runs (free-running actors:
+    /// the caller trains with [`Run::train_once`] at its own pace). `tester`
+    /// runs the test episodes when the episode completes a cycle.
+    pub fn receive(
+        &mut self,
+        ep: &qmp_proto::Episode,
+        source_names: &[String],
+        train: bool,
+        tester: &mut dyn Tester,
+        obs: &mut dyn Observer,
+    ) -> Result<Received, TrainError> {
+        if self.in_warmup() {
+            self.store(ep)?;
+            let total = (self.learner.config.warmup_steps as u64).div_ceil(ep.len.max(1) as u64);
+            obs.episode(Phase::Warmup, self.state.episodes, total);
+            return Ok(Received::Warmup);
+        }
+        if self.acc.episodes == 0 && self.acc.trains == 0 {
+            // A cycle's clock starts with its first episode, not at warm-up or start-up.
+            self.acc.start = Instant::now();
+        }
+        for name in source_names {
+            if !self.acc.shares.iter().any(|(n, _)| n == name) {
+                self.acc.shares.push((name.clone(), 0));
+            }
+        }
+        for &s in &ep.sources {
+            if let Some(slot) = source_names
+                .get(s as usize)
+                .and_then(|name| self.acc.shares.iter_mut().find(|(n, _)| n == name))
+            {
+                slot.1 += 1;
+            }
+        }
+        self.store(ep)?;
+        if train {
+            self.train_once()?;
+        }
+        self.acc.episodes += 1;
+        let per_cycle = self.learner.config.episodes_per_cycle;
+        let n = self.state.cycle + 1;
+        obs.episode(Phase::Cycle(n), self.acc.episodes as u64, per_cycle as u64);
+        if self.acc.episodes < per_cycle {
+            return Ok(Received::Trained);
+        }
+        let shares = self.cycle_shares();
+        let acc = std::mem::replace(&mut self.acc, CycleAcc::new());
+        let k = acc.trains.max(1) as f64;
+        let cfg = &self.learner.config;
+        let success_rate = tester
+            .success(
+                self.state.task,
+                self.state.record.seed,
+                n,
+                cfg.test_episodes,
+                &self.learner.agent.policy(),
+            )
+            .map_err(TrainError::Test)?;
+        let row = ProgressRow {
+            cycle: n,
+            episodes: self.state.episodes,
+            env_steps: self.state.env_steps,
+            success_rate,
+            q_loss: acc.q_loss / k,
+            pi_loss: acc.pi_loss / k,
+            mean_q: acc.mean_q / k,
+            seconds: acc.start.elapsed().as_secs_f64(),
+            shares,
+        };
+        self.state.cycle = n;
+        self.state.progress.push(row.clone());
+        self.checkpoint()?;
+        obs.cycle(&row, &self.state);
+        Ok(Received::Cycle(row))
+    }
+
+    /// `batches_per_episode` updates and a target update (past warm-up only).
+    pub fn train_once(&mut self) -> Result<bool, TrainError> {
+        if self.in_warmup() {
+            return Ok(false);
+        }
+        let s = self.learner.train()?;
+        self.acc.q_loss += s.q_loss as f64;
+        self.acc.pi_loss += s.pi_loss as f64;
+        self.acc.mean_q += s.mean_q as f64;
+        self.acc.trains += 1;
+        Ok(true)
+    }
+
+    /// Gradient updates so far (continues across resumes).
+    pub fn updates(&self) -> u64 {
+        self.learner.agent.critic_opt.t
+    }
+
+    /// Shares of executed actions per source in the cycle so far.
+    pub fn cycle_shares(&self) -> Vec<(String, f64)> {
+        let counted: u64 = self.acc.shares.iter().map(|s| s.1).sum();
+        self.acc
+            .shares
+            .iter()
+            .map(|(name, c)| (name.clone(), *c as f64 / counted.max(1) as f64))
+            .collect()
+    }
+
+    /// Saves the state (the observer's `cycle` then writes the tables).
+    pub fn checkpoint(&mut self) -> Result<(), TrainError> {
+        self.log.flush()?;
+        self.state.episodes_logged = self.state.episodes;
+        self.state.learner_rng = self.learner.rng.clone();
+        self.state.agent = AgentState::capture(&self.learner.agent)?;
+        self.state.save(&self.dir)?;
+        Ok(())
+    }
+}
+
+/// What the policy files of a `task` run with `config` mean.
+pub fn policy_meta(task: Task, config: &LearnerConfig, has_critic: bool) -> qmp_nets::PolicyMeta {
+    let spec = task.spec();
+    qmp_nets::PolicyMeta {
+        format_version: qmp_nets::FORMAT_VERSION,
+        task: task.name().to_string(),
+        obs_fields: task
+            .observation_fields()
+            .iter()
+            .map(|(n, w)| (n.to_string(), *w))
+            .collect(),
+        obs_dim: spec.obs_dim,
+        goal_dim: spec.goal_dim,
+        action_dim: spec.action_dim,
+        hidden: config.hidden.clone(),
+        has_critic,
+    }
+}

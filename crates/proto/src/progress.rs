@@ -1,0 +1,26 @@
+//! One row of a run's progress table (`progress.csv`): what a cycle did.
+
+use serde::{Deserialize, Serialize};
+
+/// One completed cycle.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ProgressRow {
+    /// Cycle number, from 1.
+    pub cycle: u64,
+    /// Training episodes so far (warm-up included).
+    pub episodes: u64,
+    /// Environment steps so far (warm-up included, test episodes excluded).
+    pub env_steps: u64,
+    /// Deterministic test success rate after the cycle.
+    pub success_rate: f64,
+    /// Mean critic loss over the cycle's updates.
+    pub q_loss: f64,
+    /// Mean actor loss.
+    pub pi_loss: f64,
+    /// Mean Q of the actor's actions.
+    pub mean_q: f64,
+    /// Wall seconds of the cycle (collection, updates, tests).
+    pub seconds: f64,
+    /// Share of executed actions per source (QMP diagnostics), by name.
+    pub shares: Vec<(String, f64)>,
+}

@@ -1,0 +1,276 @@
+//! A run's label in figures and tables, from what the run was (its record
+//! `run.json` and its configuration `config.toml`), never from its
+//! directory's name: runs that differ in method, exploration aid, replay
+//! sampling, switch kernel or primitives are different series.
+
+use std::path::Path;
+
+use qmp_proto::record::{PrimitiveRecord, RECORD_FILE, RunRecord, switch};
+use serde::Deserialize;
+use sha2::{Digest, Sha256};
+
+use crate::{Error, Result, io_error};
+
+/// The run's resolved configuration, beside its record.
+const CONFIG_FILE: &str = "config.toml";
+/// A primitive's provenance file, whose digest a record keeps.
+const MANIFEST_FILE: &str = "manifest.json";
+/// The primitives directory a run names when it used the shipped primitives.
+const SHIPPED_DIR: &str = "primitives";
+
+/// The keys of a run's configuration that change its label; the others are
+/// ignored, and these two take the learner's defaults when absent.
+#[derive(Deserialize)]
+struct RunConfig {
+    #[serde(default)]
+    prioritization: Prioritization,
+    #[serde(default)]
+    grasped_starts: f64,
+}
+
+/// How replay episodes are sampled.
+#[derive(Default, Deserialize, PartialEq)]
+#[serde(rename_all = "lowercase")]
+enum Prioritization {
+    #[default]
+    Energy,
+    Uniform,
+}
+
+/// The first 16 hex digits of the SHA-256 of the file at `path` (a
+/// primitive's `manifest.json`), as a run record keeps it.
+pub fn manifest_digest(path: &Path) -> Result<String> {
+    let bytes = std::fs::read(path).map_err(io_error(path))?;
+    let hash = Sha256::digest(&bytes);
+    Ok(hash[..8].iter().map(|b| format!("{b:02x}")).collect())
+}
+
+/// The run's record, or an error that says how to make one.
+fn read_record(dir: &Path) -> Result<RunRecord> {
+    let path = dir.join(RECORD_FILE);
+    let text = match std::fs::read_to_string(&path) {
+        Ok(text) => text,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound && dir.is_dir() => {
+            return Err(Error::NoRecord { dir: dir.to_path_buf() });
+        }
+        Err(e) => return Err(io_error(&path)(e)),
+    };
+    serde_json::from_str(&text).map_err(|e| Error::Bad {
+        path,
+        reason: format!("not a run record: {e}"),
+    })
+}
+
+fn read_config(dir: &Path) -> Result<RunConfig> {
+    let path = dir.join(CONFIG_FILE);
+    let text = std::fs::read_to_string(&path).map_err(io_error(&path))?;
+    toml::from_str(&text).map_err(|e| Error::Bad {
+        path,
+        reason: format!("not a run configuration: {e}"),
+    })
+}
+
+/// The label of the run in `dir`: the method's name in the paper
+/// (`QMP-HER`, `HER`, `PickPlace&HER`), then each of ", grasped starts",
+/// ", uniform replay", the switch kernel (", AMX int8 switch", ", AMX bf16
+/// switch", ", mixed switch kernels") and, per primitive, ", earlier NAME"
+/// (its manifest's digest is not that of
+/// `shipped_primitives/NAME/manifest.json`), ", unrecorded NAME" (no digest
+/// recorded) or ", NAME from DIR" (loaded from another directory), where
+/// they apply.
+pub fn label(dir: &Path, shipped_primitives: &Path) -> Result<String> {
+    let record = read_record(dir)?;
+    let config = read_config(dir)?;
+    let mut label = match record.method.as_str() {
+        "qmp" => "QMP-HER".to_string(),
+        "her" => "HER".to_string(),
+        "curriculum" => "PickPlace&HER".to_string(),
+        other => other.to_string(),
+    };
+    if config.grasped_starts > 0.0 {
+        label += ", grasped starts";
+    }
+    if config.prioritization == Prioritization::Uniform {
+        label += ", uniform replay";
+    }
+    label += match record.switch.as_str() {
+        switch::AMX_INT8 => ", AMX int8 switch",
+        switch::AMX_BF16 => ", AMX bf16 switch",
+        switch::MIXED => ", mixed switch kernels",
+        _ => "",
+    };
+    for primitive in &record.primitives {
+        label += &primitive_note(&record.primitives_dir, primitive, shipped_primitives)?;
+    }
+    Ok(label)
+}
+
+/// What sets a run's primitive apart from the shipped one; empty if nothing.
+fn primitive_note(dir: &str, primitive: &PrimitiveRecord, shipped: &Path) -> Result<String> {
+    let name = &primitive.name;
+    if Path::new(dir) != Path::new(SHIPPED_DIR) {
+        return Ok(format!(", {name} from {dir}"));
+    }
+    let Some(digest) = &primitive.digest else {
+        return Ok(format!(", unrecorded {name}"));
+    };
+    let current = manifest_digest(&shipped.join(name).join(MANIFEST_FILE))?;
+    Ok(if *digest == current {
+        String::new()
+    } else {
+        format!(", earlier {name}")
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::path::PathBuf;
+
+    struct Fixture {
+        root: PathBuf,
+        shipped: PathBuf,
+        reach: String,
+    }
+
+    impl Fixture {
+        /// A shipped primitives directory with a `reach` primitive.
+        fn new(name: &str) -> Fixture {
+            let root = std::env::temp_dir().join(format!("qmp-report-label-{name}-{}", std::process::id()));
+            let shipped = root.join("primitives");
+            std::fs::create_dir_all(shipped.join("reach")).unwrap();
+            let manifest = shipped.join("reach").join(MANIFEST_FILE);
+            std::fs::write(&manifest, "{\"name\": \"reach\"}\n").unwrap();
+            let reach = manifest_digest(&manifest).unwrap();
+            Fixture { root, shipped, reach }
+        }
+
+        /// The label of a run with `record` (edited from a plain QMP-HER run) and `config`.
+        fn run(&self, name: &str, edit: impl FnOnce(&mut RunRecord), config: &str) -> String {
+            label(&self.write(name, edit, config), &self.shipped).unwrap()
+        }
+
+        fn write(&self, name: &str, edit: impl FnOnce(&mut RunRecord), config: &str) -> PathBuf {
+            let mut record = RunRecord {
+                task: "push".into(),
+                method: "qmp".into(),
+                seed: 0,
+                switch: switch::F32.into(),
+                primitives_dir: "primitives".into(),
+                primitives: vec![PrimitiveRecord {
+                    name: "reach".into(),
+                    digest: Some(self.reach.clone()),
+                }],
+                commits: vec!["abc".into()],
+            };
+            edit(&mut record);
+            let dir = self.root.join(name);
+            std::fs::create_dir_all(&dir).unwrap();
+            std::fs::write(dir.join(RECORD_FILE), serde_json::to_string(&record).unwrap()).unwrap();
+            std::fs::write(dir.join(CONFIG_FILE), config).unwrap();
+            dir
+        }
+    }
+
+    impl Drop for Fixture {
+        fn drop(&mut self) {
+            let _ = std::fs::remove_dir_all(&self.root);
+        }
+    }
+
+    /// A configuration as a run writes it, with other keys around the two that matter.
+    const ENERGY: &str = "gamma = 0.98\nprioritization = \"energy\"\ngrasped_starts = 0.0\n[qmp]\nprimitives = []\n";
+
+    #[test]
+    fn methods_and_configuration() {
+        let f = Fixture::new("config");
+        assert_eq!(f.run("qmp", |_| {}, ENERGY), "QMP-HER");
+        assert_eq!(f.run("defaults", |_| {}, "gamma = 0.98\n"), "QMP-HER");
+        let none = |r: &mut RunRecord| (r.switch, r.primitives) = (switch::NONE.into(), vec![]);
+        assert_eq!(f.run("her", |r| (none(r), r.method = "her".into()).1, ENERGY), "HER");
+        let curriculum = |r: &mut RunRecord| r.method = "curriculum".into();
+        assert_eq!(f.run("curriculum", curriculum, ENERGY), "PickPlace&HER");
+        let grasped = ENERGY.replace("grasped_starts = 0.0", "grasped_starts = 0.5");
+        assert_eq!(f.run("grasped", |_| {}, &grasped), "QMP-HER, grasped starts");
+        let uniform = ENERGY.replace("energy", "uniform");
+        assert_eq!(f.run("uniform", |_| {}, &uniform), "QMP-HER, uniform replay");
+        let both = grasped.replace("energy", "uniform");
+        assert_eq!(f.run("both", |_| {}, &both), "QMP-HER, grasped starts, uniform replay");
+    }
+
+    #[test]
+    fn switch_kernels() {
+        let f = Fixture::new("switch");
+        let kernel = |k: &'static str| move |r: &mut RunRecord| r.switch = k.into();
+        assert_eq!(
+            f.run("int8", kernel(switch::AMX_INT8), ENERGY),
+            "QMP-HER, AMX int8 switch"
+        );
+        assert_eq!(
+            f.run("bf16", kernel(switch::AMX_BF16), ENERGY),
+            "QMP-HER, AMX bf16 switch"
+        );
+        assert_eq!(
+            f.run("mixed", kernel(switch::MIXED), ENERGY),
+            "QMP-HER, mixed switch kernels"
+        );
+        assert_eq!(f.run("actors", kernel(switch::ACTORS), ENERGY), "QMP-HER");
+    }
+
+    #[test]
+    fn primitives_by_digest_and_directory() {
+        let f = Fixture::new("primitives");
+        let digest = |d: Option<&'static str>| move |r: &mut RunRecord| r.primitives[0].digest = d.map(String::from);
+        let earlier = digest(Some("0123456789abcdef"));
+        assert_eq!(f.run("earlier", earlier, ENERGY), "QMP-HER, earlier reach");
+        assert_eq!(f.run("unrecorded", digest(None), ENERGY), "QMP-HER, unrecorded reach");
+        let elsewhere = |r: &mut RunRecord| r.primitives_dir = "lab/prims".into();
+        assert_eq!(f.run("elsewhere", elsewhere, ENERGY), "QMP-HER, reach from lab/prims");
+        // Notes follow one another in the order of the label's rules.
+        let all = |r: &mut RunRecord| {
+            r.switch = switch::AMX_INT8.into();
+            r.primitives[0].digest = None;
+        };
+        let uniform = ENERGY.replace("energy", "uniform");
+        assert_eq!(
+            f.run("all", all, &uniform),
+            "QMP-HER, uniform replay, AMX int8 switch, unrecorded reach"
+        );
+        // The shipped primitive changes: the same record now names an earlier one.
+        std::fs::write(f.shipped.join("reach").join(MANIFEST_FILE), "{}\n").unwrap();
+        assert_eq!(f.run("changed", |_| {}, ENERGY), "QMP-HER, earlier reach");
+    }
+
+    #[test]
+    fn a_digest_is_sixteen_hex_digits_of_sha256() {
+        let f = Fixture::new("digest");
+        let path = f.root.join("abc");
+        std::fs::write(&path, "abc").unwrap();
+        assert_eq!(manifest_digest(&path).unwrap(), "ba7816bf8f01cfea");
+    }
+
+    #[test]
+    fn missing_or_bad_files_say_what_to_do() {
+        let f = Fixture::new("errors");
+        let dir = f.root.join("old");
+        std::fs::create_dir_all(&dir).unwrap();
+        let e = label(&dir, &f.shipped).unwrap_err().to_string();
+        assert!(
+            e.contains("no run.json") && e.contains("python3 lab/scripts/write_run_records.py"),
+            "{e}"
+        );
+        let e = label(&f.root.join("absent"), &f.shipped).unwrap_err();
+        assert!(matches!(e, Error::Io { .. }), "{e}");
+        std::fs::write(dir.join(RECORD_FILE), "{}").unwrap();
+        let e = label(&dir, &f.shipped).unwrap_err().to_string();
+        assert!(e.contains("run.json: not a run record"), "{e}");
+        let bad = ENERGY.replace("energy", "greedy");
+        let e = label(&f.write("bad", |_| {}, &bad), &f.shipped)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("config.toml: not a run configuration") && e.contains("greedy"),
+            "{e}"
+        );
+    }
+}

@@ -1,0 +1,179 @@
+//! The embedded run: every role in this process, in the paper's order.
+//!
+//! Collect an episode with the method's behaviour (the actor's code), hand
+//! it to the learner (store, update, and at a cycle's end test with the
+//! actor's code and checkpoint), repeat. The distributed run wires the same
+//! two sides over the network instead (`qmp_learner::net`, `qmp_actor::net`).
+
+use anyhow::Result;
+use qmp_actor::agent::{behaviour, test_success};
+use qmp_actor::{ActorConfig, Method, QmpSwitch, run_episodes};
+use std::path::Path;
+
+use qmp_learner::checkpoint::TrainState;
+use qmp_learner::{Observer, Received, Run, Tester};
+use qmp_nets::Policy;
+use qmp_proto::ProgressRow;
+use qmp_sim::{Task, VecEnv};
+use rand::RngCore;
+
+use crate::observer::CliObserver;
+use crate::run_dir::{self, Acting, Opened, TrainArgs};
+
+/// A run whose acting happens here.
+pub struct Embedded {
+    /// The learner's side.
+    pub run: Run,
+    method: Method,
+    actor: ActorConfig,
+    switch: Option<QmpSwitch>,
+}
+
+impl Embedded {
+    /// The run `opened` (with [`crate::run_dir::Acting::Here`]), acted here.
+    pub fn new(opened: Opened) -> Embedded {
+        Embedded {
+            run: opened.run,
+            method: opened.method,
+            actor: opened.actor,
+            switch: opened.switch,
+        }
+    }
+
+    /// Trains until `cycles` cycles are complete: the random warm-up first
+    /// (skipped when done), then cycle after cycle.
+    pub fn train(&mut self, cycles: u64, obs: &mut dyn Observer) -> Result<()> {
+        self.warmup(obs)?;
+        while self.run.state.cycle < cycles {
+            self.cycle(obs)?;
+        }
+        Ok(())
+    }
+
+    /// Random-action episodes until `warmup_steps` environment steps.
+    pub fn warmup(&mut self, obs: &mut dyn Observer) -> Result<()> {
+        let mut envs = self.envs();
+        while self.run.in_warmup() {
+            self.episode(&mut envs, true, obs)?;
+        }
+        Ok(())
+    }
+
+    /// Episodes until the learner completes a cycle; its progress row.
+    pub fn cycle(&mut self, obs: &mut dyn Observer) -> Result<ProgressRow> {
+        let mut envs = self.envs();
+        loop {
+            let warmup = self.run.in_warmup();
+            if let Received::Cycle(row) = self.episode(&mut envs, warmup, obs)? {
+                return Ok(row);
+            }
+        }
+    }
+
+    fn envs(&self) -> VecEnv {
+        VecEnv::new(self.run.state.task, 1).with_grasped_starts(self.actor.grasped_starts)
+    }
+
+    /// One episode with the current networks, handed to the learner.
+    fn episode(&mut self, envs: &mut VecEnv, warmup: bool, obs: &mut dyn Observer) -> Result<Received> {
+        let rng = &mut self.run.state.actor_rng;
+        let seed = rng.next_u64();
+        let agent = &self.run.learner.agent;
+        let (policy, target) = (agent.policy(), agent.target_policy());
+        let b = behaviour(self.method, self.switch.as_ref(), &self.actor, &policy, &target, warmup);
+        let episode = run_episodes(envs, &[seed], &b, rng)?.remove(0).episode;
+        let mut tester = |task: Task, seed: u64, cycle: u64, episodes: usize, p: &Policy| {
+            test_success(task, seed, cycle, episodes, p).map_err(|e| e.to_string())
+        };
+        Ok(self.run.receive(&episode, &b.source_names(), true, &mut tester, obs)?)
+    }
+}
+
+/// Runs `qmp train`: opens the run, trains it here, ends with one JSON line.
+pub fn command(args: &TrainArgs) -> Result<()> {
+    let opened = run_dir::open(args, Acting::Here)?;
+    let target = opened.target;
+    let mut embedded = Embedded::new(opened);
+    let state = &embedded.run.state;
+    let dir = embedded.run.dir().to_path_buf();
+    // The switch's kernel changes a run's numbers (docs/qmp.md): say which.
+    let switch = match state.record.switch.as_str() {
+        qmp_proto::record::switch::NONE => String::new(),
+        k => format!(", switch {k}"),
+    };
+    eprintln!(
+        "training {} with {} into {} (cycles {}..={target}{switch})",
+        state.task,
+        state.record.method,
+        dir.display(),
+        state.cycle + 1
+    );
+    let mut obs = CliObserver::new(&dir);
+    embedded.train(target, &mut obs)?;
+    obs.finish();
+    println!("{}", summary(&embedded.run.state, &dir));
+    Ok(())
+}
+
+/// The test episodes of a cycle, as the actor runs them.
+pub struct ActorTests;
+
+impl Tester for ActorTests {
+    fn success(&mut self, task: Task, seed: u64, cycle: u64, episodes: usize, policy: &Policy) -> Result<f64, String> {
+        test_success(task, seed, cycle, episodes, policy).map_err(|e| e.to_string())
+    }
+}
+
+/// The JSON line a finished `qmp train` or `qmp learner` ends with.
+pub fn summary(state: &TrainState, dir: &Path) -> serde_json::Value {
+    let last = state.progress.last().map_or(0.0, |r| r.success_rate);
+    serde_json::json!({
+        "task": state.task.name(), "method": state.record.method, "cycles": state.cycle,
+        "success_rate": last, "run": dir.display().to_string(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use std::path::PathBuf;
+
+    use super::*;
+    use crate::run_dir::MethodArg;
+
+    /// A short end-to-end run: DDPG + HER must learn Reach, embedded.
+    #[test]
+    fn her_learns_reach_within_a_few_short_cycles() {
+        let dir = std::env::temp_dir().join(format!("qmp-learns-reach-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        // The paper's networks and update; a shorter protocol so that CI can afford it.
+        let set = [
+            "warmup_steps=500",
+            "episodes_per_cycle=10",
+            "batch_size=128",
+            "test_episodes=50",
+        ];
+        let args = TrainArgs {
+            task: Some(Task::Reach),
+            method: Some(MethodArg::Her),
+            config: None,
+            set: set.iter().map(|s| s.to_string()).collect(),
+            cycles: Some(8),
+            seed: 1,
+            out: Some(dir.clone()),
+            resume: None,
+            primitives: Vec::new(),
+            primitives_dir: PathBuf::from("primitives"),
+        };
+        let mut e = Embedded::new(run_dir::open(&args, Acting::Here).unwrap());
+        e.warmup(&mut qmp_learner::Quiet).unwrap();
+        let mut best = 0.0;
+        for _ in 0..8 {
+            best = e.cycle(&mut qmp_learner::Quiet).unwrap().success_rate;
+            if best >= 0.8 {
+                break;
+            }
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+        assert!(best >= 0.8, "reach success after {} cycles: {best}", e.run.state.cycle);
+    }
+}

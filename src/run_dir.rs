@@ -1,0 +1,287 @@
+//! Opening a run directory: a new run from a task's configuration, or a
+//! resumed one from its checkpoint, with the record of what made it.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use qmp_actor::agent::{local_switch, primitive_specs};
+use qmp_actor::{ActorConfig, Method, QmpSwitch};
+use qmp_learner::{Run, StartOptions};
+use qmp_proto::record::switch;
+use qmp_proto::{PrimitiveRecord, RunRecord};
+use qmp_sim::Task;
+
+use crate::config::RunConfig;
+
+/// Training methods.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum MethodArg {
+    /// DDPG + HER, the paper's baseline.
+    Her,
+    /// QMP-HER: the critic picks among primitive candidates and its own actor.
+    Qmp,
+    /// "PickPlace&HER": a fixed schedule of primitive stages, then HER.
+    Curriculum,
+}
+
+impl From<MethodArg> for Method {
+    fn from(m: MethodArg) -> Self {
+        match m {
+            MethodArg::Her => Method::Her,
+            MethodArg::Qmp => Method::Qmp,
+            MethodArg::Curriculum => Method::Curriculum,
+        }
+    }
+}
+
+/// Arguments of `qmp train` (and of `qmp learner`).
+#[derive(clap::Args, Debug)]
+pub struct TrainArgs {
+    /// reach, push, pick-and-place, pick-obstacle or pick-and-throw.
+    pub task: Option<Task>,
+    /// Training method [default: qmp when the task's config lists primitives, else her].
+    #[arg(long, value_enum)]
+    pub method: Option<MethodArg>,
+    /// TOML file of hyperparameters and QMP set-up, replacing the task's
+    /// shipped configs/<task>.toml (keys: crates/learner/src/config.rs and
+    /// crates/actor/src/config.rs).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Override one hyperparameter, e.g. --set batch_size=64 (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+    /// Train until this many cycles are complete (default 50; on resume, the run's last cycle).
+    #[arg(long)]
+    pub cycles: Option<u64>,
+    /// Run seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Run directory (default runs/<task>-<method>-s<seed>).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Continue the run in this directory from its last checkpoint.
+    #[arg(long, value_name = "DIR", conflicts_with_all = ["out", "seed"])]
+    pub resume: Option<PathBuf>,
+    /// QMP / curriculum: use this primitive (repeatable; default: the task config's list).
+    #[arg(long = "primitive", value_name = "NAME")]
+    pub primitives: Vec<String>,
+    /// Where primitives live: DIR/<name>/policy.json.
+    #[arg(long, default_value = "primitives")]
+    pub primitives_dir: PathBuf,
+}
+
+/// Who acts for a run: this process (with this switch kernel), or actors.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Acting {
+    /// The embedded run.
+    Here,
+    /// The distributed learner: its actors choose their kernels.
+    Actors,
+}
+
+/// An opened run, with what acting needs of it.
+pub struct Opened {
+    /// The learner's side.
+    pub run: Run,
+    /// Train until this cycle.
+    pub target: u64,
+    /// The run's method.
+    pub method: Method,
+    /// The actor's configuration.
+    pub actor: ActorConfig,
+    /// The switch over primitives loaded into this process (QMP and
+    /// curriculum acting here).
+    pub switch: Option<QmpSwitch>,
+}
+
+/// Opens the run `args` describe (new or resumed) and records this invocation.
+pub fn open(args: &TrainArgs, acting: Acting) -> Result<Opened> {
+    let mut opened = match &args.resume {
+        Some(dir) => resume(args, dir, acting)?,
+        None => start(args, acting)?,
+    };
+    if acting == Acting::Here {
+        qmp_nets::amx::select(opened.actor.switch_kernel)?;
+    }
+    let kernel = match acting {
+        _ if !opened.method.uses_primitives() => switch::NONE,
+        Acting::Here => qmp_nets::amx::kernel_name(),
+        Acting::Actors => switch::ACTORS,
+    };
+    let run = &mut opened.run;
+    if args.resume.is_some() {
+        run.state.record.invoked(kernel, &git_commit());
+    } else {
+        run.state.record.switch = kernel.to_string();
+    }
+    run.state.save_record(run.dir())?;
+    record_command(run.dir())?;
+    Ok(opened)
+}
+
+fn resume(args: &TrainArgs, dir: &Path, acting: Acting) -> Result<Opened> {
+    if args.config.is_some() || !args.set.is_empty() || !args.primitives.is_empty() {
+        bail!("--resume continues with the run's own configuration; --config, --set and --primitive do not apply");
+    }
+    let run = Run::resume(dir, args.task).with_context(|| format!("cannot resume {}", dir.display()))?;
+    let record = &run.state.record;
+    let method = Method::from_name(&record.method).with_context(|| {
+        format!(
+            "{}: unknown method `{}` in the checkpoint",
+            dir.display(),
+            record.method
+        )
+    })?;
+    let actor: ActorConfig = toml::from_str(&run.state.actor_config)
+        .with_context(|| format!("{}: the checkpoint's actor configuration", dir.display()))?;
+    let switch = match acting {
+        Acting::Here => {
+            let prims = Path::new(&record.primitives_dir);
+            local_switch(method, &actor, run.state.task, prims, &run.state.primitive_choices)?
+        }
+        Acting::Actors => None,
+    };
+    let target = args.cycles.unwrap_or(run.state.cycle.max(1));
+    Ok(Opened {
+        run,
+        target,
+        method,
+        actor,
+        switch,
+    })
+}
+
+fn start(args: &TrainArgs, acting: Acting) -> Result<Opened> {
+    let task = args
+        .task
+        .context("name a task (e.g. `qmp train push`), or continue a run with --resume DIR")?;
+    let load = |method| RunConfig::for_task(task, args.config.as_deref(), method, &args.set);
+    let method = match args.method {
+        Some(m) => m.into(),
+        None if load(None)?.actor.qmp.primitives.is_empty() => Method::Her,
+        None => Method::Qmp,
+    };
+    let config = load(Some(method))?;
+    // Primitives that cannot be loaded are refused before a run is made of them.
+    let switch = match acting {
+        Acting::Here => local_switch(method, &config.actor, task, &args.primitives_dir, &args.primitives)?,
+        Acting::Actors => None,
+    };
+    let specs = primitive_specs(method, &config.actor, task, &args.primitives)?;
+    let dir = &args.primitives_dir;
+    let record = RunRecord {
+        task: task.name().to_string(),
+        method: method.name().to_string(),
+        seed: args.seed,
+        switch: switch::NONE.to_string(),
+        primitives_dir: dir.display().to_string(),
+        primitives: specs
+            .iter()
+            .map(|s| PrimitiveRecord {
+                name: s.name.clone(),
+                digest: qmp_report::manifest_digest(&dir.join(&s.name).join("manifest.json")).ok(),
+            })
+            .collect(),
+        commits: vec![git_commit()],
+    };
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(format!("runs/{task}-{}-s{}", method.name(), args.seed)));
+    let run = Run::start(&StartOptions {
+        task,
+        config: config.learner.clone(),
+        actor_config: toml::to_string(&config.actor).expect("config serialises"),
+        record,
+        primitive_choices: args.primitives.clone(),
+        out: out.clone(),
+    })?;
+    let path = out.join("config.toml");
+    std::fs::write(&path, config.to_toml()).with_context(|| format!("cannot write {}", path.display()))?;
+    Ok(Opened {
+        run,
+        target: args.cycles.unwrap_or(50),
+        method,
+        actor: config.actor,
+        switch,
+    })
+}
+
+/// The commit of the source tree this binary runs in, if it is a git
+/// checkout (`+dirty` with uncommitted changes); `unknown` elsewhere.
+pub fn git_commit() -> String {
+    let git = |args: &[&str]| std::process::Command::new("git").args(args).output().ok();
+    let Some(out) = git(&["rev-parse", "--short=12", "HEAD"]).filter(|o| o.status.success()) else {
+        return "unknown".into();
+    };
+    let mut commit = String::from_utf8_lossy(&out.stdout).trim().to_string();
+    if git(&["status", "--porcelain", "--untracked-files=no"]).is_some_and(|o| !o.stdout.is_empty()) {
+        commit.push_str("+dirty");
+    }
+    commit
+}
+
+/// Appends this invocation to DIR/commands.txt (commit and command line),
+/// so that a run's provenance travels with it.
+fn record_command(dir: &Path) -> Result<()> {
+    use std::io::Write;
+    let path = dir.join("commands.txt");
+    let line = format!("{}\t{}\n", git_commit(), std::env::args().collect::<Vec<_>>().join(" "));
+    std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&path)
+        .and_then(|mut f| f.write_all(line.as_bytes()))
+        .with_context(|| format!("cannot write {}", path.display()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `qmp train push` (and `qmp learner push`) resolve the method's table
+    /// of the shipped config: the default method (QMP-HER) samples replay
+    /// uniformly, HER by energy, and `--set` wins over the table; the run
+    /// records what made it.
+    #[test]
+    fn a_run_takes_its_methods_keys_and_records_them() {
+        use qmp_learner::Prioritization;
+        let root = std::env::temp_dir().join(format!("qmp-method-keys-{}", std::process::id()));
+        let open = |name: &str, method: Option<MethodArg>, set: &[&str]| {
+            let args = TrainArgs {
+                task: Some(Task::Push),
+                method,
+                config: None,
+                set: set.iter().map(|s| s.to_string()).collect(),
+                cycles: Some(0),
+                seed: 0,
+                out: Some(root.join(name)),
+                resume: None,
+                primitives: Vec::new(),
+                primitives_dir: PathBuf::from("primitives"),
+            };
+            let o = super::open(&args, Acting::Actors).unwrap();
+            let saved = std::fs::read_to_string(root.join(name).join("config.toml")).unwrap();
+            assert!(!saved.contains("[method"), "{saved}");
+            let record: RunRecord =
+                serde_json::from_str(&std::fs::read_to_string(root.join(name).join("run.json")).unwrap()).unwrap();
+            assert_eq!(record, o.run.state.record);
+            (o.method, o.run.learner.config.prioritization, record)
+        };
+        let (m, p, r) = open("default", None, &[]);
+        assert_eq!((m, p), (Method::Qmp, Prioritization::Uniform));
+        assert_eq!((r.method.as_str(), r.switch.as_str()), ("qmp", switch::ACTORS));
+        assert_eq!(r.primitives.len(), 1);
+        assert_eq!(r.primitives[0].name, "reach");
+        assert!(r.primitives[0].digest.is_some(), "the shipped manifest is digested");
+        let (m, p, r) = open("her", Some(MethodArg::Her), &[]);
+        assert_eq!(
+            (m, p, r.switch.as_str()),
+            (Method::Her, Prioritization::Energy, switch::NONE)
+        );
+        assert!(r.primitives.is_empty());
+        let (m, p, _) = open("set", Some(MethodArg::Qmp), &["prioritization=energy"]);
+        assert_eq!((m, p), (Method::Qmp, Prioritization::Energy));
+        std::fs::remove_dir_all(&root).unwrap();
+    }
+}
