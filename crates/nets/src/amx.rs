@@ -322,48 +322,71 @@ fn pack_int8(src: &[f32], k: usize, n: usize, kb: usize, w: &mut [u8]) -> Option
     unsafe { quantize_int8(src, k, n, kb, &mut scale, w) }.then_some(scale)
 }
 
-/// The body of [`pack_int8`]: first every column's largest magnitude, in one
-/// pass over the rows for each eight blocks of 16 columns (512 bytes of
-/// every row; two passes for the 256-wide hidden layers), so that the
-/// weights, which come cold from the DDPG update, are read in long runs the
-/// prefetchers stream well and are left in cache; then the tiles of four
-/// column blocks at a time, k block by k block, so that each input row's
-/// four 64-byte pieces are read together. Tile row `i` of tile (column
-/// block, k block) holds, for each column `c`, `round(w[r][c] * 127 /
-/// max[c])` for its four input rows `r` as bytes `4c..4c + 4` (zero past
-/// `k` and past `n`: those bytes are not written, and `w` comes zeroed).
-/// False if a weight is not finite, found before any tile is written.
+/// The body of [`pack_int8`]: first every column's largest magnitude
+/// ([`column_maxima`]), then each column's scale ([`column_scales`]), then
+/// the tiles ([`int8_tiles`]). Tile row `i` of tile (column block, k block)
+/// holds, for each column `c`, `round(w[r][c] * 127 / max[c])` for its four
+/// input rows `r` as bytes `4c..4c + 4` (zero past `k` and past `n`: those
+/// bytes are not written, and `w` comes zeroed). False if a weight is not
+/// finite, found before any tile is written.
 ///
 /// # Safety
 /// AVX-512 F must be available; `src` holds k x n weights, `scale` n rounded
 /// up to 16, `w` (n / 16 rounded up) x `kb` tiles, and `kb` x 64 >= k.
 #[target_feature(enable = "avx512f")]
 unsafe fn quantize_int8(src: &[f32], k: usize, n: usize, kb: usize, scale: &mut [f32], w: &mut [u8]) -> bool {
-    /// Column blocks whose maxima one pass over the rows keeps in registers.
-    const SWEEP: usize = 8;
+    // SAFETY: as the caller promises.
+    let max = unsafe { column_maxima(src, k, n) };
+    if !max[..n].iter().all(|m| m.is_finite()) {
+        return false;
+    }
+    let inv = column_scales(&max[..n], max.len(), scale);
+    // SAFETY: as the caller promises; `inv` holds as many values as `max`,
+    // whole groups of [`SWEEP`] blocks, so whole groups of [`PASS`] too.
+    unsafe { int8_tiles(src, k, n, kb, &inv, w) };
+    true
+}
+
+/// Column blocks whose maxima one pass over the rows keeps in registers.
+const SWEEP: usize = 8;
+/// Column blocks whose tiles one pass over the rows writes.
+const PASS: usize = 4;
+// The inverses come in groups of `SWEEP` blocks and are read in groups of `PASS`.
+const _: () = assert!(SWEEP.is_multiple_of(PASS));
+
+/// Column block `b`'s mask of real columns and its offset in a row of `n`
+/// weights (at most `n`: a block past `n` has no real columns).
+fn column_block(b: usize, n: usize) -> (__mmask16, usize) {
+    let c0 = b * TILE_N;
+    let mask = (1u32 << n.saturating_sub(c0).min(TILE_N)).wrapping_sub(1) as __mmask16;
+    (mask, c0.min(n))
+}
+
+/// Every column's largest magnitude, for whole groups of [`SWEEP`] blocks
+/// of 16 columns (zero past `n`): one pass over the rows for each group
+/// (512 bytes of every row; two passes for the 256-wide hidden layers), so
+/// that the weights, which come cold from the DDPG update, are read in long
+/// runs the prefetchers stream well and are left in cache. The magnitudes
+/// are compared as integers: for floats without sign, the bit patterns
+/// order as the values do, and those of infinity and NaN come above every
+/// finite one.
+///
+/// # Safety
+/// AVX-512 F must be available; `src` holds k x n weights.
+#[target_feature(enable = "avx512f")]
+unsafe fn column_maxima(src: &[f32], k: usize, n: usize) -> Vec<f32> {
     let nb = n.div_ceil(TILE_N);
-    // A column block's mask of real columns and its offset in a row (at most
-    // `n`: a block past `n` has no real columns).
-    let block = |b: usize| {
-        let c0 = b * TILE_N;
-        let mask = (1u32 << n.saturating_sub(c0).min(TILE_N)).wrapping_sub(1) as __mmask16;
-        (mask, c0.min(n))
-    };
     // SAFETY: every load from `src` is masked to the real columns of a real
     // input row (`r < k`; no lanes at all for a block past `n`, whose
-    // address is then at most one past the end); `max` and `inv` hold whole
-    // groups of eight blocks, so the 16-lane loads and stores of theirs for
-    // the blocks of a group stay inside them; every store to `w` is one
-    // 64-byte row of a tile of a real block inside it.
+    // address is then at most one past the end); `max` holds whole groups
+    // of eight blocks, so the 16-lane stores for the blocks of a group stay
+    // inside it.
     unsafe {
-        let (byte, magnitude) = (_mm512_set1_epi32(0xff), _mm512_set1_epi32(0x7fff_ffff));
-        // The magnitudes compared as integers: for floats without sign, the
-        // bit patterns order as the values do, and those of infinity and NaN
-        // come above every finite one.
+        let magnitude = _mm512_set1_epi32(0x7fff_ffff);
         let mut max = vec![0.0f32; nb.div_ceil(SWEEP) * SWEEP * TILE_N];
         for b0 in (0..nb).step_by(SWEEP) {
             // Each block's mask and offset in a row, found once per group.
-            let cols: [(__mmask16, usize); SWEEP] = std::array::from_fn(|j| block(b0 + j));
+            let cols: [(__mmask16, usize); SWEEP] = std::array::from_fn(|j| column_block(b0 + j, n));
             let mut m = [_mm512_setzero_si512(); SWEEP];
             for r in 0..k {
                 let row = src.as_ptr().add(r * n);
@@ -376,26 +399,47 @@ unsafe fn quantize_int8(src: &[f32], k: usize, n: usize, kb: usize, scale: &mut 
                 _mm512_storeu_ps(max.as_mut_ptr().add((b0 + j) * TILE_N), _mm512_castsi512_ps(*m));
             }
         }
-        if !max[..n].iter().all(|m| m.is_finite()) {
-            return false;
+        max
+    }
+}
+
+/// Each column's scale (`max / 127`, into `scale`) and `len` inverses for
+/// quantizing (`127 / max`; zero past `max`, and for a column too small for
+/// its inverse to be finite: it packs as zeros, its scale stays zero).
+#[target_feature(enable = "avx512f")]
+fn column_scales(max: &[f32], len: usize, scale: &mut [f32]) -> Vec<f32> {
+    let mut inv = vec![0.0f32; len];
+    for (c, &m) in max.iter().enumerate() {
+        let i = 127.0 / m;
+        if i.is_finite() {
+            inv[c] = i;
+            scale[c] = m / 127.0;
         }
-        // The scales, and their inverses for quantizing (zero for a column
-        // too small for its inverse to be finite: it packs as zeros).
-        let mut inv = vec![0.0f32; max.len()];
-        for (c, &m) in max[..n].iter().enumerate() {
-            let i = 127.0 / m;
-            if i.is_finite() {
-                inv[c] = i;
-                scale[c] = m / 127.0;
-            }
-        }
-        // Then the tiles of four column blocks at a time: each input row's
-        // four 64-byte pieces are read together, once.
-        const PASS: usize = 4;
+    }
+    inv
+}
+
+/// The s8 tiles (layout: [`quantize_int8`]) of [`PASS`] column blocks at a
+/// time, k block by k block, so that each input row's four 64-byte pieces
+/// are read together, once.
+///
+/// # Safety
+/// AVX-512 F must be available; `src` holds k x n weights, `inv` whole
+/// groups of [`PASS`] blocks of 16 inverses, `w` (n / 16 rounded up) x `kb`
+/// tiles, and `kb` x 64 >= k.
+#[target_feature(enable = "avx512f")]
+unsafe fn int8_tiles(src: &[f32], k: usize, n: usize, kb: usize, inv: &[f32], w: &mut [u8]) {
+    let nb = n.div_ceil(TILE_N);
+    // SAFETY: every load from `src` is masked to the real columns of a real
+    // input row (as in `column_maxima`); the 16-lane loads of `inv` for the
+    // blocks of a group stay inside it; every store to `w` is one 64-byte
+    // row of a tile of a real block inside it.
+    unsafe {
+        let byte = _mm512_set1_epi32(0xff);
         for b0 in (0..nb).step_by(PASS) {
             let blocks = (nb - b0).min(PASS);
             let invs: [__m512; PASS] = std::array::from_fn(|j| _mm512_loadu_ps(inv.as_ptr().add((b0 + j) * TILE_N)));
-            let cols: [(__mmask16, usize); PASS] = std::array::from_fn(|j| block(b0 + j));
+            let cols: [(__mmask16, usize); PASS] = std::array::from_fn(|j| column_block(b0 + j, n));
             for kblock in 0..kb {
                 for i in 0..TILE_ROWS {
                     let r0 = kblock * TILE_K_INT8 + 4 * i;
@@ -428,7 +472,6 @@ unsafe fn quantize_int8(src: &[f32], k: usize, n: usize, kb: usize, scale: &mut 
             }
         }
     }
-    true
 }
 
 /// The packed form of `mlp`, from the cache when its weights are the same
