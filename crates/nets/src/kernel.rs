@@ -13,6 +13,7 @@ use std::fmt;
 use std::str::FromStr;
 use std::sync::OnceLock;
 
+use serde::de::IntoDeserializer;
 use serde::{Deserialize, Serialize};
 
 use crate::{NetError, Result};
@@ -61,19 +62,14 @@ impl fmt::Display for SwitchKernel {
     }
 }
 
-/// Error for an unknown switch kernel name.
-#[derive(Debug, thiserror::Error)]
-#[error("unknown switch kernel `{0}`: expected one of f32, amx-int8, amx-bf16")]
-pub struct UnknownSwitchKernel(pub String);
-
 impl FromStr for SwitchKernel {
-    type Err = UnknownSwitchKernel;
+    /// Says which names there are: ``unknown variant `int8`, expected one
+    /// of `f32`, `amx-int8`, `amx-bf16` ``.
+    type Err = serde::de::value::Error;
 
+    /// The serde names, so that a command line reads what a config file does.
     fn from_str(s: &str) -> std::result::Result<Self, Self::Err> {
-        SwitchKernel::ALL
-            .into_iter()
-            .find(|k| k.name() == s)
-            .ok_or_else(|| UnknownSwitchKernel(s.to_string()))
+        Self::deserialize(s.into_deserializer())
     }
 }
 
@@ -136,7 +132,10 @@ mod tests {
             assert_eq!(serde_json::from_str::<SwitchKernel>(&json).unwrap(), k);
         }
         let err = "int8".parse::<SwitchKernel>().unwrap_err().to_string();
-        assert!(err.contains("`int8`") && err.contains("amx-int8"), "{err}");
+        assert_eq!(
+            err,
+            "unknown variant `int8`, expected one of `f32`, `amx-int8`, `amx-bf16`"
+        );
         assert!(serde_json::from_str::<SwitchKernel>("\"amx\"").is_err());
     }
 

@@ -50,10 +50,12 @@ pub mod policy;
 mod tensor;
 
 pub use adam::Adam;
-pub use kernel::{SwitchKernel, UnknownSwitchKernel};
+pub use kernel::SwitchKernel;
 pub use mlp::{Activation, Grads, Mlp, MlpState, Trace};
 pub use normalizer::{InputNormalizer, Normalizer};
 pub use policy::{FORMAT_VERSION, Policy, PolicyMeta, SavedPolicy};
+
+use std::path::Path;
 
 /// Errors of this crate.
 #[derive(Debug, thiserror::Error)]
@@ -98,6 +100,26 @@ pub enum NetError {
         /// The kernel asked for.
         asked: SwitchKernel,
     },
+}
+
+impl NetError {
+    /// For `map_err`: an I/O error on `path`
+    /// (`std::fs::read(p).map_err(NetError::io(p))`).
+    pub fn io(path: &Path) -> impl FnOnce(std::io::Error) -> NetError + '_ {
+        move |cause| NetError::Io {
+            path: path.display().to_string(),
+            cause,
+        }
+    }
+
+    /// A file at `path` that does not hold what it should; `reason` says
+    /// what is wrong and what to do.
+    pub fn bad_file(path: &Path, reason: impl Into<String>) -> NetError {
+        NetError::BadFile {
+            path: path.display().to_string(),
+            reason: reason.into(),
+        }
+    }
 }
 
 /// Result alias of this crate.

@@ -8,6 +8,7 @@
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
+use safetensors::tensor::TensorView;
 use safetensors::{Dtype, SafeTensors, View};
 use serde::{Deserialize, Serialize};
 
@@ -189,26 +190,12 @@ fn f64_raw(data: &[f64], shape: Vec<usize>) -> Raw {
     }
 }
 
-fn io(path: &Path) -> impl FnOnce(std::io::Error) -> NetError + '_ {
-    move |source| NetError::Io {
-        path: path.display().to_string(),
-        cause: source,
-    }
-}
-
-fn bad(path: &Path, reason: impl Into<String>) -> NetError {
-    NetError::BadFile {
-        path: path.display().to_string(),
-        reason: reason.into(),
-    }
-}
-
 /// Writes `bytes` to `path` through a temporary file and a rename, so a
 /// crash never leaves a half-written file behind.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, bytes).map_err(io(&tmp))?;
-    std::fs::rename(&tmp, path).map_err(io(path))
+    std::fs::write(&tmp, bytes).map_err(NetError::io(&tmp))?;
+    std::fs::rename(&tmp, path).map_err(NetError::io(path))
 }
 
 impl SavedPolicy {
@@ -236,15 +223,13 @@ impl SavedPolicy {
         }
         let meta = serde_json::to_string(&self.meta).expect("metadata serialises");
         let header = HashMap::from([("qmp".to_string(), meta)]);
-        safetensors::serialize(raws.iter().map(|(n, r)| (n.as_str(), r)), Some(header)).map_err(|e| NetError::BadFile {
-            path: "<memory>".into(),
-            reason: format!("cannot serialise: {e}"),
-        })
+        safetensors::serialize(raws.iter().map(|(n, r)| (n.as_str(), r)), Some(header))
+            .map_err(|e| NetError::bad_file(Path::new("<memory>"), format!("cannot serialise: {e}")))
     }
 
     /// Writes `dir/policy.safetensors` and `dir/policy.json`.
     pub fn save(&self, dir: &Path) -> Result<()> {
-        std::fs::create_dir_all(dir).map_err(io(dir))?;
+        std::fs::create_dir_all(dir).map_err(NetError::io(dir))?;
         write_atomic(&dir.join(WEIGHTS_FILE), &self.to_bytes()?)?;
         let json = serde_json::to_vec_pretty(&self.meta).expect("metadata serialises");
         write_atomic(&dir.join(META_FILE), &json)
@@ -253,23 +238,23 @@ impl SavedPolicy {
     /// Reads a policy directory written by [`SavedPolicy::save`].
     pub fn load(dir: &Path) -> Result<Self> {
         let meta_path = dir.join(META_FILE);
-        let text = std::fs::read_to_string(&meta_path).map_err(io(&meta_path))?;
+        let text = std::fs::read_to_string(&meta_path).map_err(NetError::io(&meta_path))?;
         let meta = parse_meta(&text, &meta_path)?;
         let path: PathBuf = dir.join(WEIGHTS_FILE);
-        let bytes = std::fs::read(&path).map_err(io(&path))?;
+        let bytes = std::fs::read(&path).map_err(NetError::io(&path))?;
         decode(&bytes, meta, &path)
     }
 
     /// Reads what [`SavedPolicy::to_bytes`] wrote (`origin` names the source in errors).
     pub fn from_bytes(bytes: &[u8], origin: &str) -> Result<Self> {
         let path = Path::new(origin);
-        let (_, header) =
-            SafeTensors::read_metadata(bytes).map_err(|e| bad(path, format!("not a safetensors file: {e}")))?;
+        let (_, header) = SafeTensors::read_metadata(bytes)
+            .map_err(|e| NetError::bad_file(path, format!("not a safetensors file: {e}")))?;
         let text = header
             .metadata()
             .as_ref()
             .and_then(|m| m.get("qmp"))
-            .ok_or_else(|| bad(path, "no `qmp` metadata in the safetensors header"))?;
+            .ok_or_else(|| NetError::bad_file(path, "no `qmp` metadata in the safetensors header"))?;
         let meta = parse_meta(text, path)?;
         decode(bytes, meta, path)
     }
@@ -277,57 +262,97 @@ impl SavedPolicy {
 
 /// Parses policy metadata, refusing other format versions.
 fn parse_meta(text: &str, path: &Path) -> Result<PolicyMeta> {
-    let version: serde_json::Value = serde_json::from_str(text).map_err(|e| bad(path, format!("not JSON: {e}")))?;
+    let version: serde_json::Value =
+        serde_json::from_str(text).map_err(|e| NetError::bad_file(path, format!("not JSON: {e}")))?;
     let found = version.get("format_version").and_then(|v| v.as_u64());
     if found != Some(FORMAT_VERSION as u64) {
-        return Err(bad(
+        return Err(NetError::bad_file(
             path,
             format!(
                 "policy format version {found:?}, this build reads {FORMAT_VERSION}: re-export the policy with this build"
             ),
         ));
     }
-    serde_json::from_str(text).map_err(|e| bad(path, e.to_string()))
+    serde_json::from_str(text).map_err(|e| NetError::bad_file(path, e.to_string()))
 }
 
 /// The networks of a safetensors file, checked against `meta`.
 fn decode(bytes: &[u8], meta: PolicyMeta, path: &Path) -> Result<SavedPolicy> {
-    let st = SafeTensors::deserialize(bytes).map_err(|e| bad(path, format!("not a safetensors file: {e}")))?;
-    let f32s = |name: &str| -> Result<(Vec<f32>, Vec<usize>)> {
-        let t = st
+    let st = SafeTensors::deserialize(bytes)
+        .map_err(|e| NetError::bad_file(path, format!("not a safetensors file: {e}")))?;
+    let file = Tensors { st, path };
+    let input = meta.obs_dim + meta.goal_dim;
+    // Layer widths: the input, the hidden layers, the output.
+    let sizes = |first: usize, last: usize| [&[first][..], &meta.hidden, &[last]].concat();
+    let actor = file.mlp("actor", &sizes(input, meta.action_dim), Activation::Tanh)?;
+    let critic = if meta.has_critic {
+        Some(file.mlp("critic", &sizes(input + meta.action_dim, 1), Activation::Linear)?)
+    } else {
+        None
+    };
+    let norm = InputNormalizer {
+        obs: file.normalizer("obs", meta.obs_dim)?,
+        goal: file.normalizer("goal", meta.goal_dim)?,
+    };
+    Ok(SavedPolicy {
+        meta,
+        policy: Policy { actor, critic, norm },
+    })
+}
+
+/// The tensors of a safetensors file, read by name and checked (errors name
+/// `path`).
+struct Tensors<'a> {
+    st: SafeTensors<'a>,
+    path: &'a Path,
+}
+
+impl<'a> Tensors<'a> {
+    /// Tensor `name`, which must hold `dtype` values.
+    fn get(&self, name: &str, dtype: Dtype) -> Result<TensorView<'a>> {
+        let t = self
+            .st
             .tensor(name)
-            .map_err(|_| bad(path, format!("missing tensor `{name}`")))?;
-        if t.dtype() != Dtype::F32 {
-            return Err(bad(path, format!("tensor `{name}` is {:?}, expected F32", t.dtype())));
+            .map_err(|_| NetError::bad_file(self.path, format!("missing tensor `{name}`")))?;
+        if t.dtype() != dtype {
+            return Err(NetError::bad_file(
+                self.path,
+                format!("tensor `{name}` is {:?}, expected {dtype:?}", t.dtype()),
+            ));
         }
+        Ok(t)
+    }
+
+    /// The values of f32 tensor `name`, and its shape.
+    fn f32s(&self, name: &str) -> Result<(Vec<f32>, Vec<usize>)> {
+        let t = self.get(name, Dtype::F32)?;
         let v = t
             .data()
             .chunks_exact(4)
             .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
             .collect();
         Ok((v, t.shape().to_vec()))
-    };
-    let f64s = |name: &str| -> Result<Vec<f64>> {
-        let t = st
-            .tensor(name)
-            .map_err(|_| bad(path, format!("missing tensor `{name}`")))?;
-        if t.dtype() != Dtype::F64 {
-            return Err(bad(path, format!("tensor `{name}` is {:?}, expected F64", t.dtype())));
-        }
-        Ok(t.data()
+    }
+
+    /// The values of f64 tensor `name`.
+    fn f64s(&self, name: &str) -> Result<Vec<f64>> {
+        Ok(self
+            .get(name, Dtype::F64)?
+            .data()
             .chunks_exact(8)
             .map(|c| f64::from_le_bytes(c.try_into().unwrap()))
             .collect())
-    };
-    let input = meta.obs_dim + meta.goal_dim;
-    let load_net = |prefix: &str, sizes: Vec<usize>, out: Activation| -> Result<Mlp> {
+    }
+
+    /// Network `prefix` (`actor`, `critic`) with layer widths `sizes`.
+    fn mlp(&self, prefix: &str, sizes: &[usize], out: Activation) -> Result<Mlp> {
         let mut layers = Vec::new();
         for (i, s) in sizes.windows(2).enumerate() {
-            let (w, ws) = f32s(&format!("{prefix}.{i}.w"))?;
-            let (b, bs) = f32s(&format!("{prefix}.{i}.b"))?;
+            let (w, ws) = self.f32s(&format!("{prefix}.{i}.w"))?;
+            let (b, bs) = self.f32s(&format!("{prefix}.{i}.b"))?;
             if ws != [s[0], s[1]] || bs != [s[1]] {
-                return Err(bad(
-                    path,
+                return Err(NetError::bad_file(
+                    self.path,
                     format!("{prefix} layer {i} has shape {ws:?}, metadata says {:?}", [s[0], s[1]]),
                 ));
             }
@@ -337,43 +362,29 @@ fn decode(bytes: &[u8], meta: PolicyMeta, path: &Path) -> Result<SavedPolicy> {
             });
         }
         Ok(Mlp { layers, out })
-    };
-    let mut actor_sizes = vec![input];
-    actor_sizes.extend(&meta.hidden);
-    actor_sizes.push(meta.action_dim);
-    let actor = load_net("actor", actor_sizes, Activation::Tanh)?;
-    let critic = if meta.has_critic {
-        let mut sizes = vec![input + meta.action_dim];
-        sizes.extend(&meta.hidden);
-        sizes.push(1);
-        Some(load_net("critic", sizes, Activation::Linear)?)
-    } else {
-        None
-    };
-    let norm_part = |part: &str, dim: usize| -> Result<Normalizer> {
+    }
+
+    /// Normaliser `part` (`obs`, `goal`) of width `dim`.
+    fn normalizer(&self, part: &str, dim: usize) -> Result<Normalizer> {
         let n = Normalizer {
-            mean: f32s(&format!("norm.{part}.mean"))?.0,
-            std: f32s(&format!("norm.{part}.std"))?.0,
-            sum: f64s(&format!("norm.{part}.sum"))?,
-            sumsq: f64s(&format!("norm.{part}.sumsq"))?,
-            count: f64s(&format!("norm.{part}.count"))?.first().copied().unwrap_or(0.0),
+            mean: self.f32s(&format!("norm.{part}.mean"))?.0,
+            std: self.f32s(&format!("norm.{part}.std"))?.0,
+            sum: self.f64s(&format!("norm.{part}.sum"))?,
+            sumsq: self.f64s(&format!("norm.{part}.sumsq"))?,
+            count: self
+                .f64s(&format!("norm.{part}.count"))?
+                .first()
+                .copied()
+                .unwrap_or(0.0),
         };
         if n.dim() != dim || n.mean.len() != dim || n.std.len() != dim {
-            return Err(bad(
-                path,
+            return Err(NetError::bad_file(
+                self.path,
                 format!("normaliser `{part}` has width {}, metadata says {dim}", n.dim()),
             ));
         }
         Ok(n)
-    };
-    let norm = InputNormalizer {
-        obs: norm_part("obs", meta.obs_dim)?,
-        goal: norm_part("goal", meta.goal_dim)?,
-    };
-    Ok(SavedPolicy {
-        meta,
-        policy: Policy { actor, critic, norm },
-    })
+    }
 }
 
 #[cfg(test)]
@@ -486,6 +497,22 @@ mod tests {
         let mut cut = p.to_bytes().unwrap();
         cut.truncate(cut.len() / 2);
         assert!(SavedPolicy::from_bytes(&cut, "msg").is_err());
+    }
+
+    #[test]
+    fn networks_that_do_not_match_the_metadata_are_refused() {
+        let mut p = policy();
+        p.meta.hidden = vec![8, 9];
+        let err = SavedPolicy::from_bytes(&p.to_bytes().unwrap(), "msg")
+            .unwrap_err()
+            .to_string();
+        assert_eq!(err, "msg: actor layer 1 has shape [8, 8], metadata says [8, 9]");
+        let mut p = policy();
+        p.meta.obs_dim = 4;
+        let err = SavedPolicy::from_bytes(&p.to_bytes().unwrap(), "msg")
+            .unwrap_err()
+            .to_string();
+        assert_eq!(err, "msg: actor layer 0 has shape [5, 8], metadata says [6, 8]");
     }
 
     #[test]
