@@ -25,51 +25,52 @@ pub trait Message: Serialize + DeserializeOwned {
     }
 }
 
-impl Message for EpisodeMsg {
-    const KIND: u8 = 1;
+/// `impl Message` for each message type: its kind byte, its size limit
+/// and, where there is one, the check beyond decoding.
+macro_rules! messages {
+    ($($t:ty => $kind:literal, $max:expr $(, $validate:path)?;)*) => {$(
+        impl Message for $t {
+            const KIND: u8 = $kind;
+            const MAX_BYTES: usize = $max;
+            $(fn validate(&self) -> Result<(), String> {
+                $validate(self)
+            })?
+        }
+    )*};
+}
+
+messages! {
     // Pick-obstacle episodes are about 12 KB; leave room for longer tasks.
-    const MAX_BYTES: usize = 1 << 20;
-    fn validate(&self) -> Result<(), String> {
-        let e = &self.episode;
-        if !e.is_consistent() || e.len == 0 {
-            return Err("episode arrays do not match its widths".into());
-        }
-        if e.sources.iter().any(|&s| s as usize >= self.source_names.len()) {
-            return Err("source id without a name".into());
-        }
-        Ok(())
-    }
-}
-
-impl Message for Weights {
-    const KIND: u8 = 2;
+    EpisodeMsg => 1, 1 << 20, validate_episode;
     // Paper networks are about 2 MB per publication; 3 x 1024 hidden would be ~30 MB.
-    const MAX_BYTES: usize = 64 << 20;
+    Weights => 2, 64 << 20;
+    CandidateRequest => 3, 4 << 20, validate_request;
+    CandidateReply => 4, 4 << 20;
+    Control => 5, 64 << 10;
 }
 
-impl Message for CandidateRequest {
-    const KIND: u8 = 3;
-    const MAX_BYTES: usize = 4 << 20;
-    fn validate(&self) -> Result<(), String> {
-        let od = self.obs_dim as usize;
-        for q in &self.queries {
-            let rows = q.obs.len().checked_div(od).unwrap_or(0);
-            if od == 0 || q.obs.len() % od != 0 || q.goals.len() != rows * q.per_obs as usize * 3 {
-                return Err(format!("query for `{}`: array lengths do not agree", q.primitive));
-            }
-        }
-        Ok(())
+/// An episode's arrays agree with its widths, and each source has a name.
+fn validate_episode(m: &EpisodeMsg) -> Result<(), String> {
+    let e = &m.episode;
+    if !e.is_consistent() || e.len == 0 {
+        return Err("episode arrays do not match its widths".into());
     }
+    if e.sources.iter().any(|&s| s as usize >= m.source_names.len()) {
+        return Err("source id without a name".into());
+    }
+    Ok(())
 }
 
-impl Message for CandidateReply {
-    const KIND: u8 = 4;
-    const MAX_BYTES: usize = 4 << 20;
-}
-
-impl Message for Control {
-    const KIND: u8 = 5;
-    const MAX_BYTES: usize = 64 << 10;
+/// Each query's observations and goals agree in length.
+fn validate_request(r: &CandidateRequest) -> Result<(), String> {
+    let od = r.obs_dim as usize;
+    for q in &r.queries {
+        let rows = q.obs.len().checked_div(od).unwrap_or(0);
+        if od == 0 || q.obs.len() % od != 0 || q.goals.len() != rows * q.per_obs as usize * 3 {
+            return Err(format!("query for `{}`: array lengths do not agree", q.primitive));
+        }
+    }
+    Ok(())
 }
 
 /// Why bytes were refused.
@@ -191,6 +192,37 @@ mod tests {
             ..Default::default()
         });
         assert_eq!(decode::<Control>(&encode(&c)).unwrap(), c);
+    }
+
+    /// Each type has its own kind byte, and a candidate request whose
+    /// arrays do not agree is refused as an episode is.
+    #[test]
+    fn kinds_differ_and_requests_are_checked() {
+        let kinds = [
+            EpisodeMsg::KIND,
+            Weights::KIND,
+            CandidateRequest::KIND,
+            CandidateReply::KIND,
+            Control::KIND,
+        ];
+        assert_eq!(kinds, [1, 2, 3, 4, 5]);
+        let query = |goals: usize| crate::PrimitiveQuery {
+            primitive: "reach".into(),
+            obs: vec![0.0; 4],
+            goals: vec![0.0; goals],
+            per_obs: 2,
+        };
+        let request = |goals: usize| CandidateRequest {
+            task: "push".into(),
+            obs_dim: 2,
+            queries: vec![query(goals)],
+        };
+        assert_eq!(decode::<CandidateRequest>(&encode(&request(12))).unwrap(), request(12));
+        let err = decode::<CandidateRequest>(&encode(&request(11))).unwrap_err();
+        assert_eq!(
+            err,
+            DecodeError::Malformed("query for `reach`: array lengths do not agree".into())
+        );
     }
 
     #[test]
