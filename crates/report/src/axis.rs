@@ -68,15 +68,15 @@ impl Axis {
     /// A y axis over `range` where it is a range, else fitted to the data
     /// and rounded out to whole steps, so its ends carry labels.
     pub fn y(range: Option<(f64, f64)>, ys: impl Iterator<Item = f64>) -> Axis {
-        let (lo, hi) = match range {
-            Some((lo, hi)) if lo.is_finite() && hi.is_finite() && lo < hi => (lo, hi),
+        let (lo, hi, step) = match range {
+            Some((lo, hi)) if lo.is_finite() && hi.is_finite() && lo < hi => (lo, hi, nice_step((hi - lo) / 5.0)),
             _ => {
                 let (lo, hi) = bounds(ys);
                 let step = nice_step((hi - lo) / 5.0);
-                ((lo / step).floor() * step, (hi / step).ceil() * step)
+                ((lo / step).floor() * step, (hi / step).ceil() * step, step)
             }
         };
-        let ticks = ((hi - lo) / nice_step((hi - lo) / 5.0)).round() as usize + 1;
+        let ticks = ((hi - lo) / step).round() as usize + 1;
         Axis::new(lo, hi, ticks)
     }
 

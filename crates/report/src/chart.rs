@@ -98,7 +98,7 @@ impl Chart {
 
     fn draw(&self, rgb: &mut [u8], size: (u32, u32)) -> Result<(), String> {
         let root = Canvas(BitMapBackend::with_buffer(rgb, size)).into_drawing_area();
-        root.fill(&WHITE).map_err(text)?;
+        root.fill(&WHITE).map_err(reason)?;
         let (plot, _) = root.split_vertically(HEIGHT);
         let data: Vec<Finite> = self.series.iter().map(finite).collect();
         let (x, y) = self.axes(&data);
@@ -109,7 +109,7 @@ impl Chart {
             .x_label_area_size(48)
             .y_label_area_size(y.tick_labels().iter().map(|l| text_width(l)).max().unwrap_or(0) + 46)
             .build_cartesian_2d(x.lo..x.hi, y.lo..y.hi)
-            .map_err(text)?;
+            .map_err(reason)?;
         let (x_tick, y_tick) = (|v: &f64| x.label(*v), |v: &f64| y.label(*v));
         chart
             .configure_mesh()
@@ -125,15 +125,15 @@ impl Chart {
             .x_desc(&self.x_label)
             .y_desc(&self.y_label)
             .draw()
-            .map_err(text)?;
+            .map_err(reason)?;
         let (px, py) = chart.plotting_area().get_pixel_range();
         let frame = [(px.start, py.start), (px.end - 1, py.end - 1)];
-        root.draw(&Rectangle::new(frame, FRAME)).map_err(text)?;
+        root.draw(&Rectangle::new(frame, FRAME)).map_err(reason)?;
         // Bands first, so no band covers another series' line.
         let dot_width = (x.hi - x.lo) * DOT_RADIUS as f64 / (px.end - px.start).max(1) as f64;
         for (i, (_, band)) in data.iter().enumerate() {
             let fill = PALETTE[i % PALETTE.len()].mix(BAND_ALPHA).filled();
-            chart.draw_series(band_shape(band, dot_width, fill)).map_err(text)?;
+            chart.draw_series(band_shape(band, dot_width, fill)).map_err(reason)?;
         }
         // Lines in pixels on the whole image, not clipped to the plot area,
         // so that a curve along its edge (success 1.0) is not cut in half.
@@ -144,10 +144,10 @@ impl Chart {
                 [p] => root.draw(&Circle::new(*p, DOT_RADIUS, colour.filled())),
                 line => root.draw(&PathElement::new(line.to_vec(), colour.stroke_width(LINE_WIDTH))),
             }
-            .map_err(text)?;
+            .map_err(reason)?;
         }
         self.draw_legend(&root, (px.start, px.end, py.end))?;
-        root.present().map_err(text)
+        root.present().map_err(reason)
     }
 
     /// The axes fitted to the data.
@@ -197,8 +197,8 @@ impl Chart {
             (plot.1 - 12 - w, plot.2 - 12 - h)
         };
         let corners = [(x0, y0), (x0 + w, y0 + h)];
-        root.draw(&Rectangle::new(corners, WHITE.filled())).map_err(text)?;
-        root.draw(&Rectangle::new(corners, FRAME)).map_err(text)?;
+        root.draw(&Rectangle::new(corners, WHITE.filled())).map_err(reason)?;
+        root.draw(&Rectangle::new(corners, FRAME)).map_err(reason)?;
         let font = (FONT, TICK_SIZE)
             .into_font()
             .color(&INK)
@@ -209,12 +209,12 @@ impl Chart {
             if !s.band.is_empty() {
                 let swatch = [(x0 + 10, cy - 7), (x0 + 36, cy + 7)];
                 root.draw(&Rectangle::new(swatch, colour.mix(BAND_ALPHA).filled()))
-                    .map_err(text)?;
+                    .map_err(reason)?;
             }
             let line = [(x0 + 10, cy - 1), (x0 + 36, cy + 1)];
-            root.draw(&Rectangle::new(line, colour.filled())).map_err(text)?;
+            root.draw(&Rectangle::new(line, colour.filled())).map_err(reason)?;
             root.draw(&Text::new(s.label.as_str(), (x0 + 44, cy), &font))
-                .map_err(text)?;
+                .map_err(reason)?;
         }
         Ok(())
     }
@@ -249,7 +249,7 @@ fn text_width(s: &str) -> u32 {
     crate::text::text_width(s, TICK_SIZE)
 }
 
-fn text(e: impl std::fmt::Display) -> String {
+fn reason(e: impl std::fmt::Display) -> String {
     e.to_string()
 }
 
