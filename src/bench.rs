@@ -281,6 +281,7 @@ fn cycle_seconds(task: Task, threads: usize, method: crate::run_dir::MethodArg) 
         seed: 0,
         out: Some(dir.clone()),
         resume: None,
+        continue_run: false,
         primitives: Vec::new(),
         primitives_dir: "primitives".into(),
     };
@@ -420,7 +421,6 @@ fn qmp_cost(
     let mut timings = SwitchTimings::new(len);
     let bar = crate::progress(steps as u64, &format!("switch, {n} env"));
     let (mut t, mut episode) = (0, 0u64);
-    let mut check = 0u64;
     while t < steps {
         let seeds: Vec<u64> = (0..n as u64).map(|i| episode * n as u64 + i).collect();
         let steps_here = len.min(steps - t);
@@ -428,11 +428,9 @@ fn qmp_cost(
         t += steps_here;
         bar.set_position(t as u64);
         bench.replay_alone(&seeds, &end, &mut timings)?;
-        check = end.iter().flat_map(|o| o.observation.iter()).fold(check, |c, x| c.wrapping_mul(31).wrapping_add(x.to_bits() as u64));
         episode += 1;
     }
     bar.finish_and_clear();
-    eprintln!("CHECK rng={} obs={check}", bench.rng.random::<u64>());
     println!("{}", timings.json(&bench, steps));
     Ok(())
 }

@@ -206,7 +206,7 @@ impl Metrics {
             run: roles.run.clone(),
             listen: Some(vec![qmp_proto::session::EPHEMERAL_ENDPOINT.into()]),
             connect: Some(vec![roles.learner_endpoint.clone(), roles.server_endpoint.clone()]),
-            zenoh_config: None,
+            ..Default::default()
         };
         let session = net.open(&[], &[])?;
         let seen: Arc<Mutex<Vec<Value>>> = Arc::default();

@@ -161,6 +161,7 @@ mod tests {
             seed: 1,
             out: Some(dir.clone()),
             resume: None,
+            continue_run: false,
             primitives: Vec::new(),
             primitives_dir: PathBuf::from("primitives"),
         };

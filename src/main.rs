@@ -92,6 +92,10 @@ enum Command {
     /// Live metrics of a run (cycle, success, env steps/s, updates/s, policy
     /// lag, actors alive, primitive shares).
     Tap(roles::TapCli),
+    /// Distributed: a Zenoh router (Zenoh's own router mode). Roles started
+    /// with `--mode client --connect tcp/HOST:7447` reach each other through
+    /// it, so a machine that adds actors needs only its address.
+    Router(roles::RouterCli),
     /// Measure a trained run's or exported policy's deterministic success.
     ///
     /// Ends with one JSON line: {"task":..,"episodes":..,"success_rate":..}.
@@ -156,6 +160,14 @@ fn main() -> Result<()> {
         // SAFETY: no other thread exists yet.
         unsafe { std::env::set_var("RAYON_NUM_THREADS", "1") };
     }
+    // An empty QMP_* variable counts as unset, so that a compose file can
+    // pass every variable through whether the user set it or not.
+    for (key, value) in std::env::vars_os() {
+        if key.to_str().is_some_and(|k| k.starts_with("QMP_")) && value.is_empty() {
+            // SAFETY: no other thread exists yet.
+            unsafe { std::env::remove_var(&key) };
+        }
+    }
     match Cli::parse().command {
         Command::Expert {
             task,
@@ -186,6 +198,7 @@ fn main() -> Result<()> {
         Command::Actor(args) => roles::actor(args),
         Command::PrimitiveServer(args) => roles::primitive_server(args),
         Command::Tap(args) => roles::tap(args),
+        Command::Router(args) => roles::router(args),
         Command::Eval { dir, episodes, seed } => policy::eval(&dir, episodes, seed),
         Command::Episodes { dir } => episodes::run(&dir),
         Command::ExportPrimitive { dir, out } => policy::export_primitive(&dir, &out),

@@ -6,7 +6,7 @@
 use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::sync::Arc;
-use std::sync::atomic::AtomicBool;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use anyhow::{Context, Result};
@@ -16,23 +16,32 @@ use crate::embedded::{ActorTests, summary};
 use crate::observer::CliObserver;
 use crate::run_dir::{self, Acting, TrainArgs};
 
-/// Where a role finds the others.
+/// Where a role finds the others. Every flag can be given as the
+/// environment variable named after it (`QMP_RUN`, `QMP_CONNECT`, ...; lists
+/// comma-separated), which is how the compose deployment configures roles.
 #[derive(clap::Args, Debug)]
 pub struct NetCli {
     /// Run id: all traffic lives under qmp/<run>/ (runs sharing a network stay apart).
-    #[arg(long, default_value = "default")]
+    #[arg(long, env = "QMP_RUN", default_value = "default")]
     run: String,
     /// Zenoh endpoint to listen on, e.g. tcp/0.0.0.0:7447 (repeatable; default per role, loopback).
-    #[arg(long, value_name = "ENDPOINT")]
+    #[arg(long, env = "QMP_LISTEN", value_name = "ENDPOINT", value_delimiter = ',')]
     listen: Vec<String>,
     /// Zenoh endpoint to connect to, e.g. tcp/10.0.0.2:7447 (repeatable; default: the learner
     /// at tcp/127.0.0.1:7447 and the primitive-server at tcp/127.0.0.1:7448).
-    #[arg(long, value_name = "ENDPOINT")]
+    #[arg(long, env = "QMP_CONNECT", value_name = "ENDPOINT", value_delimiter = ',')]
     connect: Vec<String>,
+    /// `peer`: roles reach each other directly (the default, one machine);
+    /// `client`: every role talks through the `qmp router` it connects to.
+    #[arg(long, env = "QMP_MODE", value_name = "MODE")]
+    mode: Option<String>,
     /// Zenoh configuration file (JSON5) for routers, clients or many machines;
     /// --listen and --connect still override its endpoints.
-    #[arg(long, value_name = "FILE")]
+    #[arg(long, env = "QMP_ZENOH_CONFIG", value_name = "FILE")]
     zenoh_config: Option<PathBuf>,
+    /// Write this file once the role is ready for work (removed at start): a health check.
+    #[arg(long, env = "QMP_READY_FILE", value_name = "FILE")]
+    ready_file: Option<PathBuf>,
 }
 
 impl NetCli {
@@ -43,8 +52,24 @@ impl NetCli {
             listen: some(&self.listen),
             connect: some(&self.connect),
             zenoh_config: self.zenoh_config.clone(),
+            mode: self.mode.clone(),
+            ready_file: self.ready_file.clone(),
         }
     }
+}
+
+/// Arguments of `qmp router`.
+#[derive(clap::Args, Debug)]
+pub struct RouterCli {
+    /// Zenoh endpoint to listen on (repeatable; default tcp/0.0.0.0:7447).
+    #[arg(long, env = "QMP_LISTEN", value_name = "ENDPOINT", value_delimiter = ',')]
+    listen: Vec<String>,
+    /// Zenoh configuration file (JSON5): TLS, access control, ...
+    #[arg(long, env = "QMP_ZENOH_CONFIG", value_name = "FILE")]
+    zenoh_config: Option<PathBuf>,
+    /// Write this file once the router listens (removed at start): a health check.
+    #[arg(long, env = "QMP_READY_FILE", value_name = "FILE")]
+    ready_file: Option<PathBuf>,
 }
 
 /// Arguments of `qmp learner`.
@@ -56,13 +81,13 @@ pub struct LearnerCli {
     net: NetCli,
     /// Let actors run free: store episodes as they come and train as fast as
     /// possible, instead of the paper's 20 updates per received episode.
-    #[arg(long)]
+    #[arg(long, env = "QMP_FREE_RUN")]
     free_run: bool,
     /// Publish weights after this many updates.
-    #[arg(long, default_value_t = 20)]
+    #[arg(long, env = "QMP_PUBLISH_EVERY", default_value_t = 20)]
     publish_every: u64,
     /// Instance id in metrics and liveliness.
-    #[arg(long, default_value = "learner")]
+    #[arg(long, env = "QMP_LEARNER_ID", default_value = "learner")]
     id: String,
 }
 
@@ -71,20 +96,21 @@ pub struct LearnerCli {
 pub struct ActorCli {
     #[command(flatten)]
     net: NetCli,
-    /// Actor id, unique in the run (default: actor-<pid>).
-    #[arg(long)]
+    /// Actor id, unique in the run (default: actor-<host>-<pid>, unique per
+    /// container and per process); a second live actor with the same id is refused.
+    #[arg(long, env = "QMP_ACTOR_ID")]
     id: Option<String>,
     /// Simulators stepped in lock-step; the candidate query of a step covers all of them.
-    #[arg(long, default_value_t = 4)]
+    #[arg(long, env = "QMP_ENVS", default_value_t = 4)]
     envs: usize,
     /// Seed of resets and exploration (default: derived from the id).
-    #[arg(long)]
+    #[arg(long, env = "QMP_ACTOR_SEED")]
     seed: Option<u64>,
     /// Pause while this many episodes wait at the learner.
-    #[arg(long, default_value_t = 4)]
+    #[arg(long, env = "QMP_MAX_BACKLOG", default_value_t = 4)]
     max_backlog: u64,
     /// Milliseconds a candidate query may take before the step goes on without primitives.
-    #[arg(long, default_value_t = 200)]
+    #[arg(long, env = "QMP_CANDIDATE_TIMEOUT_MS", default_value_t = 200)]
     candidate_timeout_ms: u64,
 }
 
@@ -94,10 +120,10 @@ pub struct ServerCli {
     #[command(flatten)]
     net: NetCli,
     /// Directory whose subdirectories are exported policies (DIR/<name>/policy.json).
-    #[arg(long, default_value = "primitives")]
+    #[arg(long, env = "QMP_PRIMITIVES_DIR", default_value = "primitives")]
     primitives_dir: PathBuf,
     /// Instance id in metrics and liveliness.
-    #[arg(long, default_value = "primitives")]
+    #[arg(long, env = "QMP_SERVER_ID", default_value = "primitives")]
     id: String,
 }
 
@@ -131,8 +157,50 @@ fn init_logging() {
         .try_init();
 }
 
-fn never() -> Arc<AtomicBool> {
-    Arc::new(AtomicBool::new(false))
+/// A flag that SIGTERM or SIGINT sets: the role finishes what it holds
+/// (an actor its finished episodes, the learner its last metrics) and exits.
+fn stop_on_signal() -> Result<Arc<AtomicBool>> {
+    let stop = Arc::new(AtomicBool::new(false));
+    let flag = stop.clone();
+    ctrlc::set_handler(move || {
+        if flag.swap(true, Ordering::SeqCst) {
+            // A second signal: the user means it.
+            std::process::exit(130);
+        }
+        tracing::info!("signal received: finishing and stopping");
+    })
+    .context("cannot install the SIGTERM handler")?;
+    Ok(stop)
+}
+
+/// Runs `qmp router` until SIGTERM.
+pub fn router(args: RouterCli) -> Result<()> {
+    init_logging();
+    let stop = stop_on_signal()?;
+    let net = NetArgs {
+        listen: (!args.listen.is_empty()).then(|| args.listen.clone()),
+        zenoh_config: args.zenoh_config,
+        ready_file: args.ready_file,
+        ..Default::default()
+    };
+    let session = net.router().context("router")?;
+    tracing::info!(zid = %session.zid(), "router ready");
+    net.ready();
+    while !stop.load(Ordering::Relaxed) {
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    drop(session);
+    Ok(())
+}
+
+/// This machine's name: a container's is its id, so ids made from it are
+/// unique per replica.
+fn host_name() -> String {
+    std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .map(|h| h.trim().to_string())
+        .ok()
+        .filter(|h| !h.is_empty())
+        .unwrap_or_else(|| "host".into())
 }
 
 /// Runs `qmp learner`.
@@ -157,11 +225,14 @@ pub fn learner(args: LearnerCli) -> Result<()> {
         id: args.id,
     };
     let mut obs = CliObserver::new(&dir);
-    let (state, m) = qmp_learner::net::run(run, target, &largs, &mut ActorTests, &mut obs, never())?;
+    let (state, m) = qmp_learner::net::run(run, target, &largs, &mut ActorTests, &mut obs, stop_on_signal()?)?;
     obs.finish();
     let mut line = summary(&state, &dir);
     line["received"] = m.received.into();
     line["bad_messages"] = serde_json::to_value(&m.bad_messages)?;
+    line["received_by_actor"] = serde_json::to_value(&m.received_by_actor)?;
+    line["lost_episodes"] = serde_json::to_value(&m.lost_episodes)?;
+    line["duplicate_episodes"] = serde_json::to_value(&m.duplicate_episodes)?;
     println!("{line}");
     Ok(())
 }
@@ -169,7 +240,9 @@ pub fn learner(args: LearnerCli) -> Result<()> {
 /// Runs `qmp actor`; ends with its final metrics as one JSON line.
 pub fn actor(args: ActorCli) -> Result<()> {
     init_logging();
-    let id = args.id.unwrap_or_else(|| format!("actor-{}", std::process::id()));
+    let id = args
+        .id
+        .unwrap_or_else(|| format!("actor-{}-{}", host_name(), std::process::id()));
     let seed = args.seed.unwrap_or_else(|| {
         // FNV-1a of the id: distinct actors explore differently by default.
         id.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
@@ -184,7 +257,7 @@ pub fn actor(args: ActorCli) -> Result<()> {
         max_backlog: args.max_backlog,
         candidate_timeout: Duration::from_millis(args.candidate_timeout_ms),
     };
-    let m = qmp_actor::net::run(&aargs, never())?;
+    let m = qmp_actor::net::run(&aargs, stop_on_signal()?)?;
     println!("{}", serde_json::to_string(&m)?);
     Ok(())
 }
@@ -197,7 +270,7 @@ pub fn primitive_server(args: ServerCli) -> Result<()> {
         primitives_dir: args.primitives_dir,
         id: args.id,
     };
-    qmp_primitive_server::serve(&sargs, never()).context("primitive-server")?;
+    qmp_primitive_server::serve(&sargs, stop_on_signal()?).context("primitive-server")?;
     Ok(())
 }
 
@@ -211,6 +284,6 @@ pub fn tap(args: TapCli) -> Result<()> {
         every: args.every,
         test: args.test,
     };
-    qmp_tap::run(&targs, &mut std::io::stdout(), never())?;
+    qmp_tap::run(&targs, &mut std::io::stdout(), stop_on_signal()?)?;
     Ok(())
 }

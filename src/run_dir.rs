@@ -35,38 +35,44 @@ impl From<MethodArg> for Method {
 }
 
 /// Arguments of `qmp train` (and of `qmp learner`).
-#[derive(clap::Args, Debug)]
+#[derive(clap::Args, Clone, Debug)]
 pub struct TrainArgs {
     /// reach, push, pick-and-place, pick-obstacle or pick-and-throw.
+    #[arg(env = "QMP_TASK")]
     pub task: Option<Task>,
     /// Training method [default: qmp when the task's config lists primitives, else her].
-    #[arg(long, value_enum)]
+    #[arg(long, env = "QMP_METHOD", value_enum)]
     pub method: Option<MethodArg>,
     /// TOML file of hyperparameters and QMP set-up, replacing the task's
     /// shipped configs/<task>.toml (keys: crates/learner/src/config.rs and
     /// crates/actor/src/config.rs).
-    #[arg(long)]
+    #[arg(long, env = "QMP_CONFIG")]
     pub config: Option<PathBuf>,
-    /// Override one hyperparameter, e.g. --set batch_size=64 (repeatable).
-    #[arg(long = "set", value_name = "KEY=VALUE")]
+    /// Override one hyperparameter, e.g. --set batch_size=64 (repeatable;
+    /// QMP_SET takes several separated by `;`).
+    #[arg(long = "set", env = "QMP_SET", value_name = "KEY=VALUE", value_delimiter = ';')]
     pub set: Vec<String>,
     /// Train until this many cycles are complete (default 50; on resume, the run's last cycle).
-    #[arg(long)]
+    #[arg(long, env = "QMP_CYCLES")]
     pub cycles: Option<u64>,
     /// Run seed.
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, env = "QMP_SEED", default_value_t = 0)]
     pub seed: u64,
     /// Run directory (default runs/<task>-<method>-s<seed>).
-    #[arg(long)]
+    #[arg(long, env = "QMP_OUT")]
     pub out: Option<PathBuf>,
     /// Continue the run in this directory from its last checkpoint.
     #[arg(long, value_name = "DIR", conflicts_with_all = ["out", "seed"])]
     pub resume: Option<PathBuf>,
+    /// Continue the run in --out if it holds one, else start it there (what
+    /// a restarted container wants); the run's own configuration then applies.
+    #[arg(long = "continue", env = "QMP_CONTINUE", conflicts_with = "resume")]
+    pub continue_run: bool,
     /// QMP / curriculum: use this primitive (repeatable; default: the task config's list).
-    #[arg(long = "primitive", value_name = "NAME")]
+    #[arg(long = "primitive", env = "QMP_PRIMITIVES", value_name = "NAME", value_delimiter = ',')]
     pub primitives: Vec<String>,
     /// Where primitives live: DIR/<name>/policy.json.
-    #[arg(long, default_value = "primitives")]
+    #[arg(long, env = "QMP_PRIMITIVES_DIR", default_value = "primitives")]
     pub primitives_dir: PathBuf,
 }
 
@@ -96,7 +102,22 @@ pub struct Opened {
 
 /// Opens the run `args` describe (new or resumed) and records this invocation.
 pub fn open(args: &TrainArgs, acting: Acting) -> Result<Opened> {
-    let mut opened = match &args.resume {
+    let held = args
+        .out
+        .as_ref()
+        .filter(|d| args.continue_run && d.join(qmp_learner::checkpoint::STATE_FILE).exists());
+    let resumed = args.resume.as_ref().or(held);
+    let mut opened = match resumed {
+        Some(dir) if held.is_some() => {
+            eprintln!("{} holds a run: continuing it with its own configuration", dir.display());
+            let continuing = TrainArgs {
+                config: None,
+                set: Vec::new(),
+                primitives: Vec::new(),
+                ..args.clone()
+            };
+            resume(&continuing, dir, acting)?
+        }
         Some(dir) => resume(args, dir, acting)?,
         None => start(args, acting)?,
     };
@@ -109,7 +130,7 @@ pub fn open(args: &TrainArgs, acting: Acting) -> Result<Opened> {
         Acting::Actors => switch::ACTORS,
     };
     let run = &mut opened.run;
-    if args.resume.is_some() {
+    if resumed.is_some() {
         run.state.record.invoked(kernel, &git_commit());
     } else {
         run.state.record.switch = kernel.to_string();
@@ -257,6 +278,7 @@ mod tests {
                 seed: 0,
                 out: Some(root.join(name)),
                 resume: None,
+                continue_run: false,
                 primitives: Vec::new(),
                 primitives_dir: PathBuf::from("primitives"),
             };

@@ -82,6 +82,7 @@ pub fn serve(args: &ServerArgs, stop: Arc<AtomicBool>) -> Result<()> {
         })
         .wait()?;
     tracing::info!(primitives = ?library.names(), "primitive-server ready");
+    args.net.ready();
     let metrics_key = keys.metrics("primitive-server", &args.id);
     let mut last = (0u64, 0u64, 0u64, Instant::now());
     while !stop.load(Ordering::Relaxed) {

@@ -174,6 +174,14 @@ pub struct LearnerMetrics {
     pub bad_messages: BTreeMap<String, u64>,
     /// Still in warm-up.
     pub warmup: bool,
+    /// Episodes received, by actor.
+    pub received_by_actor: BTreeMap<String, u64>,
+    /// Episodes an actor published that never arrived (gaps in its
+    /// sequence numbers), by actor.
+    pub lost_episodes: BTreeMap<String, u64>,
+    /// Episodes that arrived again (a sequence number already seen), by
+    /// actor; they are not stored twice.
+    pub duplicate_episodes: BTreeMap<String, u64>,
 }
 
 /// Actor metrics (JSON at `qmp/<run>/metrics/actor/<id>`).

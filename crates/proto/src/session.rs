@@ -60,7 +60,16 @@ pub struct NetArgs {
     /// A Zenoh configuration file (JSON5) used instead of the defaults;
     /// `--listen` / `--connect` still override its endpoints.
     pub zenoh_config: Option<PathBuf>,
+    /// Zenoh mode: `peer` (the default: roles reach each other directly) or
+    /// `client` (every role talks through the router it connects to).
+    pub mode: Option<String>,
+    /// A file written once the role is ready for work and removed at start
+    /// (a container's health check).
+    pub ready_file: Option<PathBuf>,
 }
+
+/// Default endpoint a router listens on: every address, Zenoh's port.
+pub const ROUTER_ENDPOINT: &str = "tcp/0.0.0.0:7447";
 
 impl NetArgs {
     /// The run's key expressions.
@@ -70,12 +79,32 @@ impl NetArgs {
 
     /// Opens a session with the role's default endpoints unless given.
     pub fn open(&self, listen: &[&str], connect: &[&str]) -> Result<Session> {
+        let mode = self.mode.as_deref().unwrap_or("peer");
+        if !["peer", "client"].contains(&mode) {
+            return Err(NetError::Usage(format!(
+                "--mode {mode}: a role is a `peer` or a `client` of a router (`qmp router` is the router)"
+            )));
+        }
+        // A client reaches everything through its router and listens on nothing.
+        let listen: &[&str] = if mode == "client" { &[] } else { listen };
+        self.open_as(mode, listen, connect)
+    }
+
+    /// A Zenoh router (Zenoh's own routing, no relay of ours): listens on
+    /// `--listen` (default every address, port 7447) and routes between
+    /// every session that connects to it.
+    pub fn router(&self) -> Result<Session> {
+        self.open_as("router", &[ROUTER_ENDPOINT], &[])
+    }
+
+    fn open_as(&self, mode: &str, listen: &[&str], connect: &[&str]) -> Result<Session> {
+        self.not_ready();
         let mut config = match &self.zenoh_config {
             Some(path) => zenoh::Config::from_file(path)
                 .map_err(|e| NetError::Usage(format!("zenoh config {}: {e}", path.display())))?,
             None => {
                 let mut c = zenoh::Config::default();
-                set(&mut c, "mode", r#""peer""#)?;
+                set(&mut c, "mode", &format!("\"{mode}\""))?;
                 set(&mut c, "scouting/multicast/enabled", "false")?;
                 set(
                     &mut c,
@@ -99,11 +128,29 @@ impl NetArgs {
         }
         zenoh::open(config).wait().map_err(|e| {
             NetError::Zenoh(format!(
-                "{e} (is another process listening on the same endpoint? pick another with --listen)"
+                "{e} (is another process listening on the same endpoint? pick another with --listen; a client needs its router up: --connect tcp/HOST:7447)"
             ))
         })
     }
+
+    /// Marks the role ready for work (writes `ready_file`, if any).
+    pub fn ready(&self) {
+        if let Some(path) = &self.ready_file
+            && let Err(e) = std::fs::write(path, b"ready\n")
+        {
+            tracing::warn!("cannot write the ready file {}: {e}", path.display());
+        }
+    }
+
+    fn not_ready(&self) {
+        if let Some(path) = &self.ready_file {
+            let _ = std::fs::remove_file(path);
+        }
+    }
 }
+
+/// How long a joining role asks whether its id is taken.
+const JOIN_TIMEOUT: std::time::Duration = std::time::Duration::from_millis(500);
 
 /// A role's membership in a run: its session, the run's keys, and the
 /// liveliness token `qmp/<run>/alive/<role>/<id>` others see it by (gone
@@ -120,10 +167,19 @@ pub struct Member {
 
 impl NetArgs {
     /// Opens a session with the role's default endpoints (unless given) and
-    /// declares the role alive as `role`/`id`.
+    /// declares the role alive as `role`/`id`, refusing an id that a live
+    /// member of the run already has.
     pub fn join(&self, role: &str, id: &str, listen: &[&str], connect: &[&str]) -> Result<Member> {
         let keys = self.keys()?;
         let session = self.open(listen, connect)?;
+        let alive = session.liveliness().get(keys.alive(role, id)).timeout(JOIN_TIMEOUT).wait()?;
+        if alive.recv().is_ok() {
+            return Err(NetError::Usage(format!(
+                "another {role} with id `{id}` is alive in run `{}`: give each {role} its own id (or leave it unset); \
+                 one that just died is forgotten within 10 s",
+                self.run
+            )));
+        }
         let token = session.liveliness().declare_token(keys.alive(role, id)).wait()?;
         Ok(Member {
             keys,

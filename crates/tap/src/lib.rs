@@ -57,6 +57,7 @@ pub fn run(args: &TapArgs, out: &mut dyn Write, stop: Arc<AtomicBool>) -> Result
             }
         })
         .wait()?;
+    args.net.ready();
     if let Some(episodes) = args.test {
         return ask_for_tests(&session, &keys, episodes, args.count.max(1), out);
     }

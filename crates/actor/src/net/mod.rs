@@ -94,10 +94,6 @@ impl<'a> Edge<'a> {
         Ok((edge, subscriptions))
     }
 
-    fn stopped(&self, stop: &AtomicBool) -> bool {
-        stop.load(Ordering::Relaxed) || self.mail.stop_reason().is_some()
-    }
-
     /// Runs and publishes the test episodes the tap asked for.
     fn run_tests(&self, a: &Acting) -> Result<()> {
         for (request, episodes, seed) in self.mail.take_tests() {
@@ -175,7 +171,7 @@ pub fn run(args: &ActorArgs, stop: Arc<AtomicBool>) -> Result<ActorMetrics> {
         if s.pace.must_wait(status.as_ref(), args.max_backlog) {
             std::thread::sleep(Duration::from_millis(2));
             s.pace.waited += Duration::from_millis(2);
-        } else if !act(&edge, &mut s, &stop)? {
+        } else if !act(&edge, &mut s)? {
             break;
         }
         if let Some((dt, steps)) = s.window.close_if_due() {
@@ -198,6 +194,7 @@ fn receive_weights(edge: &Edge, s: &mut State, w: qmp_proto::Weights, joined: In
     let fresh = s.acting.as_ref().is_none_or(|a| a.learner != w.learner);
     if s.acting.is_none() {
         s.metrics.first_weights_s = joined.elapsed().as_secs_f64();
+        edge.args.net.ready();
     }
     let a = Acting::adopt(w, s.acting.take(), &edge.runner)?;
     if fresh {
@@ -214,14 +211,16 @@ fn receive_weights(edge: &Edge, s: &mut State, w: qmp_proto::Weights, joined: In
 }
 
 /// One batch of episodes, published; `false` when a stop came meanwhile.
-fn act(edge: &Edge, s: &mut State, stop: &AtomicBool) -> Result<bool> {
+fn act(edge: &Edge, s: &mut State) -> Result<bool> {
     let a = s.acting.as_ref().expect("called with weights");
     let seeds: Vec<u64> = (0..edge.args.envs).map(|_| s.rng.next_u64()).collect();
     let b = behaviour(a.method, a.switch.as_ref(), &a.config, &a.policy, &a.target, a.warmup);
     let names = b.source_names();
     let env = s.envs.as_mut().expect("built with the weights");
     let results = run_episodes(env, &seeds, &b, &mut s.rng)?;
-    if edge.stopped(stop) {
+    // A finished run takes no more episodes; a signal still hands over the
+    // finished ones (the loop then stops).
+    if edge.mail.stop_reason().is_some() {
         return Ok(false);
     }
     for r in results {

@@ -1,7 +1,7 @@
 //! What arrives at the learner: episodes (decoded on Zenoh's thread and
 //! queued for the training loop) and the actors' liveliness.
 
-use std::collections::BTreeSet;
+use std::collections::{BTreeMap, BTreeSet};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, mpsc};
 
@@ -19,6 +19,45 @@ pub struct Inbox {
     arrived: AtomicU64,
     actors: Mutex<BTreeSet<String>>,
     new_actor: AtomicBool,
+    delivery: Mutex<Delivery>,
+}
+
+/// Per-actor sequence numbers: what every actor published is received, or
+/// counted as lost (a gap) or duplicated (a number seen again).
+#[derive(Default)]
+pub struct Delivery {
+    /// The next sequence number expected from each actor.
+    next: BTreeMap<String, u64>,
+    /// Episodes never received, by actor.
+    pub lost: BTreeMap<String, u64>,
+    /// Episodes received twice, by actor.
+    pub duplicate: BTreeMap<String, u64>,
+    /// Episodes received (once), by actor.
+    pub received: BTreeMap<String, u64>,
+}
+
+impl Delivery {
+    /// Counts `seq` from `actor`; `false` for a duplicate, which is not stored.
+    pub fn check(&mut self, actor: &str, seq: u64) -> bool {
+        let next = self.next.entry(actor.to_string()).or_insert(0);
+        if seq < *next {
+            *self.duplicate.entry(actor.to_string()).or_default() += 1;
+            tracing::warn!(actor, seq, "duplicate episode dropped");
+            return false;
+        }
+        if seq > *next {
+            *self.lost.entry(actor.to_string()).or_default() += seq - *next;
+            tracing::warn!(actor, lost = seq - *next, "episodes lost on the way");
+        }
+        *next = seq + 1;
+        *self.received.entry(actor.to_string()).or_default() += 1;
+        true
+    }
+
+    /// An actor whose liveliness ended: a new one with its id starts from 0.
+    fn forget(&mut self, actor: &str) {
+        self.next.remove(actor);
+    }
 }
 
 /// The subscriptions that fill an [`Inbox`]; dropping them unsubscribes.
@@ -37,8 +76,10 @@ impl Inbox {
         let (tx, rx) = mpsc::channel::<EpisodeMsg>();
         let i = self.clone();
         let episodes = member.subscribe(member.keys.episodes(), "episodes", move |m: EpisodeMsg| {
-            i.arrived.fetch_add(1, Ordering::SeqCst);
-            let _ = tx.send(m);
+            if i.delivery.lock().expect("not poisoned").check(&m.actor, m.seq) {
+                i.arrived.fetch_add(1, Ordering::SeqCst);
+                let _ = tx.send(m);
+            }
         })?;
         let i = self.clone();
         let alive = member
@@ -62,6 +103,8 @@ impl Inbox {
             self.new_actor.store(true, Ordering::SeqCst);
         } else {
             actors.remove(key);
+            let id = key.rsplit('/').next().unwrap_or(key);
+            self.delivery.lock().expect("not poisoned").forget(id);
         }
     }
 
@@ -75,8 +118,35 @@ impl Inbox {
         self.actors.lock().expect("not poisoned").len()
     }
 
+    /// Received, lost and duplicated episodes so far, by actor.
+    pub fn delivery(&self) -> [BTreeMap<String, u64>; 3] {
+        let d = self.delivery.lock().expect("not poisoned");
+        [d.received.clone(), d.lost.clone(), d.duplicate.clone()]
+    }
+
     /// Whether an actor appeared since the last call.
     pub fn take_new_actor(&self) -> bool {
         self.new_actor.swap(false, Ordering::SeqCst)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn gaps_count_as_lost_and_repeats_as_duplicates_per_actor() {
+        let mut d = Delivery::default();
+        assert!(d.check("a", 0) && d.check("a", 1) && d.check("b", 0));
+        assert!(d.check("a", 4), "a gap is counted, the episode kept");
+        assert!(!d.check("a", 2), "behind the expected number: a duplicate");
+        assert!(!d.check("b", 0));
+        assert_eq!(d.lost, BTreeMap::from([("a".to_string(), 2)]));
+        assert_eq!(
+            d.duplicate,
+            BTreeMap::from([("a".to_string(), 1), ("b".to_string(), 1)])
+        );
+        d.forget("b");
+        assert!(d.check("b", 0), "a new actor with the id starts again");
     }
 }

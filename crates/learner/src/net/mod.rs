@@ -100,6 +100,7 @@ struct Edge<'a> {
 impl Edge<'_> {
     /// The totals every metrics message carries; rates are filled in per window.
     fn totals(&self, run: &Run, version: u64) -> LearnerMetrics {
+        let [received_by_actor, lost_episodes, duplicate_episodes] = self.inbox.delivery();
         LearnerMetrics {
             cycle: run.state.cycle,
             success_rate: self.last_success,
@@ -111,6 +112,9 @@ impl Edge<'_> {
             actors_alive: self.inbox.actors_alive(),
             bad_messages: self.member.bad.snapshot(),
             warmup: run.in_warmup(),
+            received_by_actor,
+            lost_episodes,
+            duplicate_episodes,
             ..Default::default()
         }
     }
@@ -156,6 +160,7 @@ pub fn run(
     let inbox = Arc::new(Inbox::default());
     let (_subscriptions, rx) = inbox.subscribe(&member)?;
     let mut weights = WeightsOut::open(&member.session, &member.keys, &run)?;
+    args.net.ready();
     let mut edge = Edge {
         args,
         last_success: run.state.progress.last().map_or(0.0, |r| r.success_rate),
