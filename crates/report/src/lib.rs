@@ -9,6 +9,8 @@
 //! draws with `plotters` and a font embedded in the binary, so a chart looks
 //! the same on every machine.
 
+#![warn(missing_docs)]
+
 mod axis;
 mod chart;
 mod compare;
