@@ -7,14 +7,16 @@
 use crate::env::GoalObs;
 use crate::task::*;
 
-/// Observation slices of the block tasks.
+/// Where the fields the experts read start in the block tasks' observation.
 mod idx {
-    pub const GRIP: usize = 0;
-    pub const BLOCK: usize = 3;
-    pub const FINGERS: usize = 9;
-    pub const BLOCK_VEL_REL: usize = 14;
-    pub const FINGER_VEL: usize = 23;
-    pub const GRIP_VEL: usize = 20;
+    use crate::task::{BLOCK_OBSERVATION as OBS, field_offset as at};
+
+    pub const GRIP: usize = at(OBS, "grip_pos");
+    pub const BLOCK: usize = at(OBS, "block_pos");
+    pub const FINGERS: usize = at(OBS, "finger_pos");
+    pub const BLOCK_VEL_REL: usize = at(OBS, "block_velp");
+    pub const FINGER_VEL: usize = at(OBS, "finger_vel");
+    pub const GRIP_VEL: usize = at(OBS, "grip_velp");
 }
 
 /// Gravity used for throw predictions, m/s².
@@ -259,30 +261,34 @@ mod tests {
         ok as f32 / episodes as f32
     }
 
+    /// One test per task (they run in parallel): the expert's success rate
+    /// over 100 seeds reaches the task's bar.
+    macro_rules! expert_bars {
+        ($($name:ident: $task:ident >= $bar:literal;)*) => {$(
+            #[test]
+            fn $name() {
+                assert!(success_rate(Task::$task, 100) >= $bar);
+            }
+        )*};
+    }
+
     // The bars over 200 episodes; here 100 seeds not used by the CLI default.
-    #[test]
-    fn reach_expert() {
-        assert!(success_rate(Task::Reach, 100) >= 0.99);
+    expert_bars! {
+        reach_expert: Reach >= 0.99;
+        push_expert: Push >= 0.90;
+        pick_and_place_expert: PickAndPlace >= 0.95;
+        pick_obstacle_expert: PickObstacle >= 0.90;
+        pick_and_throw_expert: PickAndThrow >= 0.40;
     }
 
+    /// The offsets, as they were written out before they came from the field table.
     #[test]
-    fn push_expert() {
-        assert!(success_rate(Task::Push, 100) >= 0.90);
-    }
-
-    #[test]
-    fn pick_and_place_expert() {
-        assert!(success_rate(Task::PickAndPlace, 100) >= 0.95);
-    }
-
-    #[test]
-    fn pick_obstacle_expert() {
-        assert!(success_rate(Task::PickObstacle, 100) >= 0.90);
-    }
-
-    #[test]
-    fn pick_and_throw_expert() {
-        assert!(success_rate(Task::PickAndThrow, 100) >= 0.40);
+    fn fields_are_where_they_were() {
+        use idx::*;
+        assert_eq!(
+            [GRIP, BLOCK, FINGERS, BLOCK_VEL_REL, FINGER_VEL, GRIP_VEL],
+            [0, 3, 9, 14, 23, 20]
+        );
     }
 
     #[test]

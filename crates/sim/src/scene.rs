@@ -221,11 +221,16 @@ mod tests {
                 env.step(&[0.0, 0.0, -1.0, 0.0]).unwrap();
                 lowest = lowest.min(gripper_bottom(env.snapshot().unwrap().grip));
             }
-            let penetration = TABLE_TOP_Z - lowest;
-            eprintln!("{task}: gripper {penetration:+.4} m into the table");
-            assert!(penetration <= 0.005, "{task}: {penetration} m into the table");
-            assert!(penetration > -0.01, "{task}: never reached the table ({lowest})");
+            stopped_at(TABLE_TOP_Z - lowest, &format!("{task}: the table"));
         }
+    }
+
+    /// A gripper driven into a surface went at most 5 mm into it
+    /// (`penetration` metres) and came within 1 cm of it.
+    fn stopped_at(penetration: f32, surface: &str) {
+        eprintln!("{surface}: gripper {penetration:+.4} m into it");
+        assert!(penetration <= 0.005, "{surface}: {penetration} m into it");
+        assert!(penetration > -0.01, "{surface}: never reached it ({penetration} m)");
     }
 
     #[test]
@@ -247,10 +252,7 @@ mod tests {
             let finger = s.finger_right[1] - 2.0 * FINGER_HALF[1];
             nearest = nearest.min(palm.min(finger));
         }
-        let penetration = wall_face - nearest;
-        eprintln!("gripper {penetration:+.4} m into the wall");
-        assert!(penetration <= 0.005, "{penetration} m into the wall");
-        assert!(penetration > -0.01, "never reached the wall ({nearest})");
+        stopped_at(wall_face - nearest, "the wall");
     }
 
     #[test]

@@ -45,6 +45,53 @@ pub const BIN_CENTRES_Y: [f32; 4] = [0.4875, 0.6625, 0.8375, 1.0125];
 /// Goal height of PickObstacle and PickAndThrow (table top level).
 pub const FLOOR_GOAL_Z: f32 = 0.40;
 
+/// The observation of the tasks with a block, field by field: names and
+/// widths, in order (SPEC section 2).
+pub const BLOCK_OBSERVATION: &[(&str, usize)] = &[
+    ("grip_pos", 3),
+    ("block_pos", 3),
+    ("block_rel_pos", 3),
+    ("finger_pos", 2),
+    ("block_rot", 3),
+    ("block_velp", 3),
+    ("block_velr", 3),
+    ("grip_velp", 3),
+    ("finger_vel", 2),
+];
+/// The observation of Reach, as [`BLOCK_OBSERVATION`].
+pub const REACH_OBSERVATION: &[(&str, usize)] =
+    &[("grip_pos", 3), ("finger_pos", 2), ("grip_velp", 3), ("finger_vel", 2)];
+
+/// Where field `name` starts in an observation of `fields`. A name not
+/// among them is a compile error where a constant asks (a panic elsewhere).
+pub const fn field_offset(fields: &[(&str, usize)], name: &str) -> usize {
+    let mut i = 0;
+    let mut start = 0;
+    while i < fields.len() {
+        if same_bytes(fields[i].0.as_bytes(), name.as_bytes()) {
+            return start;
+        }
+        start += fields[i].1;
+        i += 1;
+    }
+    panic!("no such observation field");
+}
+
+/// `a == b`, in a constant.
+const fn same_bytes(a: &[u8], b: &[u8]) -> bool {
+    if a.len() != b.len() {
+        return false;
+    }
+    let mut i = 0;
+    while i < a.len() {
+        if a[i] != b[i] {
+            return false;
+        }
+        i += 1;
+    }
+    true
+}
+
 /// One of the five Fetch tasks of the paper.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -119,19 +166,11 @@ impl Task {
 
     /// Names and widths of the observation's fields, in order (SPEC section 2).
     pub fn observation_fields(self) -> &'static [(&'static str, usize)] {
-        const BLOCK: &[(&str, usize)] = &[
-            ("grip_pos", 3),
-            ("block_pos", 3),
-            ("block_rel_pos", 3),
-            ("finger_pos", 2),
-            ("block_rot", 3),
-            ("block_velp", 3),
-            ("block_velr", 3),
-            ("grip_velp", 3),
-            ("finger_vel", 2),
-        ];
-        const REACH: &[(&str, usize)] = &[("grip_pos", 3), ("finger_pos", 2), ("grip_velp", 3), ("finger_vel", 2)];
-        if self.has_block() { BLOCK } else { REACH }
+        if self.has_block() {
+            BLOCK_OBSERVATION
+        } else {
+            REACH_OBSERVATION
+        }
     }
 
     /// Whether the task has a block (all but Reach).
@@ -212,6 +251,15 @@ mod tests {
             let total: usize = t.observation_fields().iter().map(|f| f.1).sum();
             assert_eq!(total, t.spec().obs_dim, "{t}");
         }
+    }
+
+    #[test]
+    fn fields_are_found_where_they_start() {
+        assert_eq!(field_offset(BLOCK_OBSERVATION, "grip_pos"), 0);
+        assert_eq!(field_offset(BLOCK_OBSERVATION, "block_velp"), 14);
+        assert_eq!(field_offset(BLOCK_OBSERVATION, "finger_vel"), 23);
+        assert_eq!(field_offset(REACH_OBSERVATION, "grip_velp"), 5);
+        assert!(std::panic::catch_unwind(|| field_offset(REACH_OBSERVATION, "grip")).is_err());
     }
 
     #[test]
