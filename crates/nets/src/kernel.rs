@@ -122,13 +122,17 @@ pub fn kernel_name() -> &'static str {
 mod tests {
     use super::*;
 
+    /// The names are the ones config files and command lines spell, for
+    /// serde as for `FromStr`.
     #[test]
-    fn names_round_trip_through_from_str_and_serde() {
-        for k in SwitchKernel::ALL {
-            assert_eq!(k.name().parse::<SwitchKernel>().unwrap(), k);
-            assert_eq!(k.to_string(), k.name());
+    fn names_are_the_serde_names_and_parse() {
+        let names = SwitchKernel::ALL.map(SwitchKernel::name);
+        assert_eq!(names, ["f32", "amx-int8", "amx-bf16"]);
+        for (k, name) in SwitchKernel::ALL.into_iter().zip(names) {
+            assert_eq!(k.to_string(), name);
+            assert_eq!(name.parse::<SwitchKernel>(), Ok(k));
             let json = serde_json::to_string(&k).unwrap();
-            assert_eq!(json, format!("\"{}\"", k.name()));
+            assert_eq!(json, format!("\"{name}\""));
             assert_eq!(serde_json::from_str::<SwitchKernel>(&json).unwrap(), k);
         }
         let err = "int8".parse::<SwitchKernel>().unwrap_err().to_string();
@@ -137,6 +141,7 @@ mod tests {
             "unknown variant `int8`, expected one of `f32`, `amx-int8`, `amx-bf16`"
         );
         assert!(serde_json::from_str::<SwitchKernel>("\"amx\"").is_err());
+        assert_eq!(SwitchKernel::default(), SwitchKernel::F32);
     }
 
     /// The rules of [`select`], on a cell of the test's own (the process's
