@@ -9,6 +9,7 @@
 
 mod bench;
 mod bench_distributed;
+mod bench_qmp;
 mod config;
 mod embedded;
 mod episodes;

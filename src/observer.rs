@@ -40,7 +40,7 @@ impl Observer for CliObserver {
             row.cycle, row.success_rate, row.q_loss, row.mean_q, row.env_steps, row.seconds
         ));
         let table = self.dir.join("progress.csv");
-        if let Err(e) = qmp_report::write_progress(&table, &TMP_rows(&state.progress)) {
+        if let Err(e) = qmp_report::write_progress(&table, &state.progress) {
             self.say(format!("warning: could not write {}: {e}", table.display()));
         }
         if let Err(e) = success_chart(state).write_png(&self.dir.join("success.png")) {
@@ -92,19 +92,3 @@ fn success_chart(state: &TrainState) -> Chart {
     }
 }
 
-#[allow(non_snake_case)]
-fn TMP_rows(r: &[ProgressRow]) -> Vec<qmp_report::ProgressRow> {
-    r.iter()
-        .map(|r| qmp_report::ProgressRow {
-            cycle: r.cycle,
-            episodes: r.episodes,
-            env_steps: r.env_steps,
-            success_rate: r.success_rate,
-            q_loss: r.q_loss,
-            pi_loss: r.pi_loss,
-            mean_q: r.mean_q,
-            seconds: r.seconds,
-            shares: r.shares.clone(),
-        })
-        .collect()
-}

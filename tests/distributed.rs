@@ -234,6 +234,7 @@ fn bad_bytes_on_every_topic_are_counted_and_nothing_else_is_lost() {
     let mut ep = qmp_proto::Episode::with_capacity(1, 3, 4, 1);
     (ep.obs, ep.achieved, ep.goal, ep.actions, ep.len) = (vec![0.0; 2], vec![0.0; 6], vec![0.0; 3], vec![0.0; 4], 1);
     let episode = qmp_proto::encode(&qmp_proto::EpisodeMsg {
+        incarnation: 0,
         actor: "x".into(),
         seq: 0,
         policy_version: 0,

@@ -14,6 +14,9 @@ use crate::Episode;
 pub struct EpisodeMsg {
     /// The actor's id.
     pub actor: String,
+    /// Random number of the actor's process: a restarted actor with the
+    /// same id numbers its episodes from 0 again.
+    pub incarnation: u64,
     /// Sequence number of this episode among the actor's (from 0).
     pub seq: u64,
     /// Version of the weights that chose its actions.

@@ -174,6 +174,7 @@ mod tests {
         e.sources = vec![1];
         e.len = 1;
         EpisodeMsg {
+            incarnation: 1,
             actor: "a0".into(),
             seq: 3,
             policy_version: 7,

@@ -21,7 +21,8 @@ mod text;
 pub use chart::{Chart, HEIGHT, Series, WIDTH};
 pub use compare::plot_runs;
 pub use label::{label, manifest_digest};
-pub use table::{ProgressRow, read_progress, write_progress};
+pub use qmp_proto::ProgressRow;
+pub use table::{read_progress, write_progress};
 
 use std::path::{Path, PathBuf};
 

@@ -4,7 +4,7 @@
 use std::path::Path;
 use std::str::FromStr;
 
-use serde::{Deserialize, Serialize};
+use qmp_proto::ProgressRow;
 
 use crate::{Error, Result, io_error, write_atomic};
 
@@ -23,50 +23,25 @@ const COLUMNS: [&str; 8] = [
 /// Prefix of a share column's name; the source's name follows it.
 const SHARE_PREFIX: &str = "share_";
 
-/// One completed cycle.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct ProgressRow {
-    /// Cycle number, from 1.
-    pub cycle: u64,
-    /// Training episodes so far (warm-up included).
-    pub episodes: u64,
-    /// Environment steps so far (warm-up included, test episodes excluded).
-    pub env_steps: u64,
-    /// Deterministic test success rate after the cycle.
-    pub success_rate: f64,
-    /// Mean critic loss over the cycle's updates.
-    pub q_loss: f64,
-    /// Mean actor loss.
-    pub pi_loss: f64,
-    /// Mean Q of the actor's actions.
-    pub mean_q: f64,
-    /// Wall seconds of the cycle (collection, updates, tests).
-    pub seconds: f64,
-    /// Share of executed actions per source (QMP diagnostics), by name.
-    pub shares: Vec<(String, f64)>,
-}
-
-impl ProgressRow {
-    /// The row's cells under a header with share columns `names`. The
-    /// formats are those of every committed table, which are compared digit
-    /// for digit: keep them.
-    fn cells(&self, names: &[&str]) -> Vec<String> {
-        let mut cells = vec![
-            self.cycle.to_string(),
-            self.episodes.to_string(),
-            self.env_steps.to_string(),
-            format!("{:.4}", self.success_rate),
-            format!("{:.6}", self.q_loss),
-            format!("{:.6}", self.pi_loss),
-            format!("{:.4}", self.mean_q),
-            format!("{:.3}", self.seconds),
-        ];
-        for name in names {
-            let share = self.shares.iter().find(|(k, _)| k == name).map_or(0.0, |(_, v)| *v);
-            cells.push(format!("{share:.4}"));
-        }
-        cells
+/// The cells of `row` under a header with share columns `names`. The
+/// formats are those of every committed table, which are compared digit
+/// for digit: keep them.
+fn cells(row: &ProgressRow, names: &[&str]) -> Vec<String> {
+    let mut cells = vec![
+        row.cycle.to_string(),
+        row.episodes.to_string(),
+        row.env_steps.to_string(),
+        format!("{:.4}", row.success_rate),
+        format!("{:.6}", row.q_loss),
+        format!("{:.6}", row.pi_loss),
+        format!("{:.4}", row.mean_q),
+        format!("{:.3}", row.seconds),
+    ];
+    for name in names {
+        let share = row.shares.iter().find(|(k, _)| k == name).map_or(0.0, |(_, v)| *v);
+        cells.push(format!("{share:.4}"));
     }
+    cells
 }
 
 /// Source names over all rows, in the order first seen.
@@ -96,7 +71,7 @@ pub fn write_progress(path: &Path, rows: &[ProgressRow]) -> Result<()> {
     let header: Vec<String> = COLUMNS.iter().map(|c| c.to_string()).chain(shares).collect();
     out.write_record(&header).map_err(bad)?;
     for row in rows {
-        out.write_record(row.cells(&names)).map_err(bad)?;
+        out.write_record(cells(row, &names)).map_err(bad)?;
     }
     let bytes = out.into_inner().map_err(|e| Error::Bad {
         path: path.to_path_buf(),

@@ -54,6 +54,8 @@ pub struct ActorArgs {
 /// The actor's end of the network.
 struct Edge<'a> {
     args: &'a ActorArgs,
+    /// This process's number among actors with its id.
+    incarnation: u64,
     member: Member,
     mail: Arc<Mailbox>,
     episodes: Publisher<'static>,
@@ -86,6 +88,7 @@ impl<'a> Edge<'a> {
         ));
         let edge = Edge {
             args,
+            incarnation: rand::rng().next_u64(),
             member,
             mail,
             episodes,
@@ -227,6 +230,7 @@ fn act(edge: &Edge, s: &mut State) -> Result<bool> {
         let steps = r.episode.len as u64;
         let msg = EpisodeMsg {
             actor: edge.args.id.clone(),
+            incarnation: edge.incarnation,
             seq: s.metrics.published,
             policy_version: a.version,
             source_names: names.clone(),

@@ -26,8 +26,8 @@ pub struct Inbox {
 /// counted as lost (a gap) or duplicated (a number seen again).
 #[derive(Default)]
 pub struct Delivery {
-    /// The next sequence number expected from each actor.
-    next: BTreeMap<String, u64>,
+    /// The next sequence number expected from each actor process (id, incarnation).
+    next: BTreeMap<(String, u64), u64>,
     /// Episodes never received, by actor.
     pub lost: BTreeMap<String, u64>,
     /// Episodes received twice, by actor.
@@ -37,9 +37,10 @@ pub struct Delivery {
 }
 
 impl Delivery {
-    /// Counts `seq` from `actor`; `false` for a duplicate, which is not stored.
-    pub fn check(&mut self, actor: &str, seq: u64) -> bool {
-        let next = self.next.entry(actor.to_string()).or_insert(0);
+    /// Counts episode `seq` of `actor`'s process `incarnation`; `false` for
+    /// a duplicate, which is not stored.
+    pub fn check(&mut self, actor: &str, incarnation: u64, seq: u64) -> bool {
+        let next = self.next.entry((actor.to_string(), incarnation)).or_insert(0);
         if seq < *next {
             *self.duplicate.entry(actor.to_string()).or_default() += 1;
             tracing::warn!(actor, seq, "duplicate episode dropped");
@@ -54,10 +55,6 @@ impl Delivery {
         true
     }
 
-    /// An actor whose liveliness ended: a new one with its id starts from 0.
-    fn forget(&mut self, actor: &str) {
-        self.next.remove(actor);
-    }
 }
 
 /// The subscriptions that fill an [`Inbox`]; dropping them unsubscribes.
@@ -76,7 +73,7 @@ impl Inbox {
         let (tx, rx) = mpsc::channel::<EpisodeMsg>();
         let i = self.clone();
         let episodes = member.subscribe(member.keys.episodes(), "episodes", move |m: EpisodeMsg| {
-            if i.delivery.lock().expect("not poisoned").check(&m.actor, m.seq) {
+            if i.delivery.lock().expect("not poisoned").check(&m.actor, m.incarnation, m.seq) {
                 i.arrived.fetch_add(1, Ordering::SeqCst);
                 let _ = tx.send(m);
             }
@@ -103,8 +100,6 @@ impl Inbox {
             self.new_actor.store(true, Ordering::SeqCst);
         } else {
             actors.remove(key);
-            let id = key.rsplit('/').next().unwrap_or(key);
-            self.delivery.lock().expect("not poisoned").forget(id);
         }
     }
 
@@ -137,16 +132,16 @@ mod tests {
     #[test]
     fn gaps_count_as_lost_and_repeats_as_duplicates_per_actor() {
         let mut d = Delivery::default();
-        assert!(d.check("a", 0) && d.check("a", 1) && d.check("b", 0));
-        assert!(d.check("a", 4), "a gap is counted, the episode kept");
-        assert!(!d.check("a", 2), "behind the expected number: a duplicate");
-        assert!(!d.check("b", 0));
+        assert!(d.check("a", 7, 0) && d.check("a", 7, 1) && d.check("b", 7, 0));
+        assert!(d.check("a", 7, 4), "a gap is counted, the episode kept");
+        assert!(!d.check("a", 7, 2), "behind the expected number: a duplicate");
+        assert!(!d.check("b", 7, 0));
         assert_eq!(d.lost, BTreeMap::from([("a".to_string(), 2)]));
         assert_eq!(
             d.duplicate,
             BTreeMap::from([("a".to_string(), 1), ("b".to_string(), 1)])
         );
-        d.forget("b");
-        assert!(d.check("b", 0), "a new actor with the id starts again");
+        assert!(d.check("b", 8, 0), "a restarted actor with the id starts again");
+        assert_eq!(d.received["b"], 2);
     }
 }
