@@ -789,6 +789,40 @@ unsafe fn zero_accumulators() {
     };
 }
 
+/// `$body` for each of `$kb` k blocks, with `$ka` the block's byte offset
+/// in a row of inputs (64 bytes a tile row) and `$kw` in a column block's
+/// weights (a tile each). A loop written out where it is used (a closure
+/// changes how the pass around it is compiled).
+macro_rules! for_k_blocks {
+    ($kb:expr, |$ka:ident, $kw:ident| $body:block) => {
+        for k in 0..$kb {
+            let ($ka, $kw) = (k * 64, k * TILE_BYTES);
+            $body
+        }
+    };
+}
+
+/// `tileloadd $tile, [$p + $stride]`, then the tile product `$dp
+/// $operands` that reads it, as one asm block.
+macro_rules! load_then_dp {
+    ($dp:literal, $tile:literal, $operands:literal, $p:expr, $stride:expr) => {
+        asm!(
+            concat!("tileloadd ", $tile, ", [{p} + {s}*1]"),
+            concat!($dp, " ", $operands),
+            p = in(reg) $p,
+            s = in(reg) $stride,
+            options(nostack, readonly),
+        )
+    };
+}
+
+/// `tilestored [$c + $stride], $tile`.
+macro_rules! store_tile {
+    ($tile:literal, $c:expr, $stride:expr) => {
+        asm!(concat!("tilestored [{c} + {s}*1], ", $tile), c = in(reg) $c, s = in(reg) $stride, options(nostack))
+    };
+}
+
 /// Defines `$name(a, l, c, mp)`: `c = a * w` for `a` (mp rows of `l.kp`
 /// inputs, row-major), `l.w` packed, `c` (mp x np sums, row-major), with
 /// `$dp` as the tile product: two row tiles by two column tiles at a time
@@ -825,30 +859,8 @@ macro_rules! tile_matmul {
                     // flight instead of two.
                     while !two_m && n + 4 <= nb {
                         let b = l.w.as_ptr().add(n * kb * TILE_BYTES);
-                        let bs = kb * TILE_BYTES;
                         zero_accumulators();
-                        for k in 0..kb {
-                            let (ka, kw) = (k * 64, k * TILE_BYTES);
-                            asm!(
-                                "tileloadd tmm4, [{a0} + {sa}*1]",
-                                "tileloadd tmm5, [{b0} + {sb}*1]",
-                                "tileloadd tmm6, [{b1} + {sb}*1]",
-                                concat!($dp, " tmm0, tmm4, tmm5"),
-                                "tileloadd tmm7, [{b2} + {sb}*1]",
-                                concat!($dp, " tmm1, tmm4, tmm6"),
-                                "tileloadd tmm5, [{b3} + {sb}*1]",
-                                concat!($dp, " tmm2, tmm4, tmm7"),
-                                concat!($dp, " tmm3, tmm4, tmm5"),
-                                a0 = in(reg) a0.add(ka),
-                                b0 = in(reg) b.add(kw),
-                                b1 = in(reg) b.add(bs + kw),
-                                b2 = in(reg) b.add(2 * bs + kw),
-                                b3 = in(reg) b.add(3 * bs + kw),
-                                sa = in(reg) a_stride,
-                                sb = in(reg) 64usize,
-                                options(nostack, readonly),
-                            );
-                        }
+                        one_by_four(a0, b, kb, a_stride);
                         let c0 = c.add(m * TILE_ROWS * l.np + n * TILE_N);
                         asm!(
                             "tilestored [{c0} + {s}*1], tmm0",
@@ -869,60 +881,103 @@ macro_rules! tile_matmul {
                         let b0 = l.w.as_ptr().add(n * kb * TILE_BYTES);
                         let b1 = l.w.as_ptr().add((n + usize::from(two_n)) * kb * TILE_BYTES);
                         zero_accumulators();
-                        for k in 0..kb {
-                            let (ka, kw) = (k * 64, k * TILE_BYTES);
-                            asm!(
-                                "tileloadd tmm4, [{a0} + {sa}*1]",
-                                "tileloadd tmm6, [{b0} + {sb}*1]",
-                                concat!($dp, " tmm0, tmm4, tmm6"),
-                                a0 = in(reg) a0.add(ka),
-                                b0 = in(reg) b0.add(kw),
-                                sa = in(reg) a_stride,
-                                sb = in(reg) 64usize,
-                                options(nostack, readonly),
-                            );
-                            if two_m {
-                                asm!(
-                                    "tileloadd tmm5, [{a1} + {sa}*1]",
-                                    concat!($dp, " tmm2, tmm5, tmm6"),
-                                    a1 = in(reg) a1.add(ka),
-                                    sa = in(reg) a_stride,
-                                    options(nostack, readonly),
-                                );
-                            }
-                            if two_n {
-                                asm!(
-                                    "tileloadd tmm7, [{b1} + {sb}*1]",
-                                    concat!($dp, " tmm1, tmm4, tmm7"),
-                                    b1 = in(reg) b1.add(kw),
-                                    sb = in(reg) 64usize,
-                                    options(nostack, readonly),
-                                );
-                                if two_m {
-                                    asm!(concat!($dp, " tmm3, tmm5, tmm7"), options(nostack, nomem));
-                                }
-                            }
-                        }
+                        two_by_two([a0, a1], [b0, b1], (two_m, two_n), kb, a_stride);
                         let c0 = c.add(m * TILE_ROWS * l.np + n * TILE_N);
                         // Only stored to with a second row tile, so only then inside `c`.
                         let c1 = c.wrapping_add((m + 1) * TILE_ROWS * l.np + n * TILE_N);
                         let s = c_stride;
-                        asm!("tilestored [{c0} + {s}*1], tmm0", c0 = in(reg) c0, s = in(reg) s, options(nostack));
+                        store_tile!("tmm0", c0, s);
                         if two_n {
-                            let c0 = c0.add(TILE_N);
-                            asm!("tilestored [{c0} + {s}*1], tmm1", c0 = in(reg) c0, s = in(reg) s, options(nostack));
+                            store_tile!("tmm1", c0.add(TILE_N), s);
                         }
                         if two_m {
-                            asm!("tilestored [{c1} + {s}*1], tmm2", c1 = in(reg) c1, s = in(reg) s, options(nostack));
+                            store_tile!("tmm2", c1, s);
                             if two_n {
-                                let c1 = c1.add(TILE_N);
-                                asm!("tilestored [{c1} + {s}*1], tmm3", c1 = in(reg) c1, s = in(reg) s, options(nostack));
+                                store_tile!("tmm3", c1.add(TILE_N), s);
                             }
                         }
                         n += if two_n { 2 } else { 1 };
                     }
                     m += if two_m { 2 } else { 1 };
                 }
+            }
+
+            /// The products of one row tile (`a0`, through `tmm4`) by the
+            /// four column tiles of `kb` weight tiles each from `b` (through
+            /// `tmm5`-`tmm7`), into `tmm0`-`tmm3`.
+            ///
+            /// # Safety
+            /// As for the whole product, for these addresses.
+            #[inline(always)]
+            unsafe fn one_by_four(a0: *const u8, b: *const u8, kb: usize, a_stride: usize) {
+                let bs = kb * TILE_BYTES;
+                for_k_blocks!(kb, |ka, kw| {
+                    // SAFETY: as the caller promises.
+                    unsafe {
+                        asm!(
+                            "tileloadd tmm4, [{a0} + {sa}*1]",
+                            "tileloadd tmm5, [{b0} + {sb}*1]",
+                            "tileloadd tmm6, [{b1} + {sb}*1]",
+                            concat!($dp, " tmm0, tmm4, tmm5"),
+                            "tileloadd tmm7, [{b2} + {sb}*1]",
+                            concat!($dp, " tmm1, tmm4, tmm6"),
+                            "tileloadd tmm5, [{b3} + {sb}*1]",
+                            concat!($dp, " tmm2, tmm4, tmm7"),
+                            concat!($dp, " tmm3, tmm4, tmm5"),
+                            a0 = in(reg) a0.add(ka),
+                            b0 = in(reg) b.add(kw),
+                            b1 = in(reg) b.add(bs + kw),
+                            b2 = in(reg) b.add(2 * bs + kw),
+                            b3 = in(reg) b.add(3 * bs + kw),
+                            sa = in(reg) a_stride,
+                            sb = in(reg) 64usize,
+                            options(nostack, readonly),
+                        )
+                    };
+                });
+            }
+
+            /// The products of row tiles `a` (through `tmm4`, and `tmm5`
+            /// where `two_m`) by the column tiles of `kb` weight tiles each
+            /// from `b` (through `tmm6`, and `tmm7` where `two_n`), into
+            /// `tmm0` (`tmm1` for the second column tile, `tmm2`-`tmm3` for
+            /// the second row tile).
+            ///
+            /// # Safety
+            /// As for the whole product, for these addresses; a second row or
+            /// column tile is read only where `two_m` or `two_n`.
+            #[inline(always)]
+            unsafe fn two_by_two(
+                [a0, a1]: [*const u8; 2],
+                [b0, b1]: [*const u8; 2],
+                (two_m, two_n): (bool, bool),
+                kb: usize,
+                a_stride: usize,
+            ) {
+                for_k_blocks!(kb, |ka, kw| {
+                    // SAFETY: as the caller promises.
+                    unsafe {
+                        asm!(
+                            "tileloadd tmm4, [{a0} + {sa}*1]",
+                            "tileloadd tmm6, [{b0} + {sb}*1]",
+                            concat!($dp, " tmm0, tmm4, tmm6"),
+                            a0 = in(reg) a0.add(ka),
+                            b0 = in(reg) b0.add(kw),
+                            sa = in(reg) a_stride,
+                            sb = in(reg) 64usize,
+                            options(nostack, readonly),
+                        );
+                        if two_m {
+                            load_then_dp!($dp, "tmm5", "tmm2, tmm5, tmm6", a1.add(ka), a_stride);
+                        }
+                        if two_n {
+                            load_then_dp!($dp, "tmm7", "tmm1, tmm4, tmm7", b1.add(kw), 64usize);
+                            if two_m {
+                                asm!(concat!($dp, " tmm3, tmm5, tmm7"), options(nostack, nomem));
+                            }
+                        }
+                    }
+                });
             }
         }
     };
@@ -939,11 +994,15 @@ mod tests {
     use super::*;
     use crate::tensor::from_vec;
 
-    /// The AMX kernels this CPU can run.
+    /// The AMX kernels this machine runs; none without AMX, where the
+    /// tests that loop over them check nothing and pass.
     fn kernels() -> Vec<SwitchKernel> {
-        let mut k = vec![SwitchKernel::AmxBf16];
-        if int8_available() {
-            k.push(SwitchKernel::AmxInt8);
+        let k: Vec<_> = [SwitchKernel::AmxBf16, SwitchKernel::AmxInt8]
+            .into_iter()
+            .filter(|&k| missing(k).is_none())
+            .collect();
+        if k.is_empty() {
+            eprintln!("no AMX here: nothing to compare");
         }
         k
     }
@@ -1008,13 +1067,9 @@ mod tests {
 
     /// Networks of the switch's shapes (odd widths, both outputs) and batch
     /// sizes that are not multiples of the tiles: each kernel's pass agrees
-    /// with the f32 pass to its precision. Skipped (passes) without AMX.
+    /// with the f32 pass to its precision. Checks nothing without AMX.
     #[test]
     fn amx_forward_matches_f32() {
-        if !available() {
-            eprintln!("no AMX here: nothing to compare");
-            return;
-        }
         for kernel in kernels() {
             let mut rng = ChaCha8Rng::seed_from_u64(7);
             for (sizes, out, rows) in [
@@ -1070,9 +1125,6 @@ mod tests {
     /// f32 scores tell the top two apart by more than the kernel's rounding.
     #[test]
     fn kernels_pick_the_candidate_f32_picks() {
-        if !available() {
-            return;
-        }
         let mut rng = ChaCha8Rng::seed_from_u64(11);
         let critic = Mlp::new(&[32, 256, 256, 256, 1], Activation::Linear, &mut rng).unwrap();
         let (states, cands) = (300, 8);
@@ -1125,12 +1177,10 @@ mod tests {
     /// row says so.
     #[test]
     fn non_finite_weights_give_what_f32_gives() {
-        if !available() {
-            return;
-        }
         let mut rng = ChaCha8Rng::seed_from_u64(5);
         let base = Mlp::new(&[3, 32, 32, 32, 1], Activation::Linear, &mut rng).unwrap();
         let x = [0.5, -1.0, 2.0];
+        let kernels = kernels();
         for bad in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
             for layer in 0..4 {
                 let (k, n) = (base.layers[layer].w.dims()[0], base.layers[layer].w.dims()[1]);
@@ -1145,7 +1195,7 @@ mod tests {
                     l.w = from_vec(w, &[k, n]).unwrap();
                     let exact = mlp.forward(&from_vec(x.to_vec(), &[1, 3]).unwrap()).unwrap();
                     let exact: f32 = exact.flatten_all().unwrap().to_vec1().unwrap()[0];
-                    for kernel in kernels() {
+                    for &kernel in &kernels {
                         let fast = forward_with(kernel, &mlp, &x, 1).unwrap()[0];
                         // A score that f32 finds not finite never looks
                         // finite here (it could win the switch). The other
@@ -1165,9 +1215,6 @@ mod tests {
 
     #[test]
     fn networks_whose_widths_do_not_chain_are_refused() {
-        if !available() {
-            return;
-        }
         let mut rng = ChaCha8Rng::seed_from_u64(9);
         let mut mlp = Mlp::new(&[3, 40, 2], Activation::Linear, &mut rng).unwrap();
         mlp.layers[1] = Mlp::new(&[70, 2], Activation::Linear, &mut rng)
@@ -1181,9 +1228,6 @@ mod tests {
 
     #[test]
     fn new_weights_are_packed_anew() {
-        if !available() {
-            return;
-        }
         let mut rng = ChaCha8Rng::seed_from_u64(8);
         let base = Mlp::new(&[3, 32, 1], Activation::Linear, &mut rng).unwrap();
         let x = [0.5, -1.0, 2.0];
