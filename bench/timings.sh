@@ -15,15 +15,19 @@ out=${1:-lab/logs/timings-$(hostname -s)-$(date +%F).log}
   echo "# $(date -u +%FT%TZ) $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2-) x $(nproc), commit $(git describe --always --dirty)"
   "$qmp" bench sim --steps 50000
   "$qmp" bench learner
-  # The switch on each kernel, three times (the default is int8 on AMX),
-  # and HER's noisy actor in its place.
+  # The switch on each kernel, three times, and HER's noisy actor in its
+  # place. The AMX kernels are an opt-in (`--switch-kernel`, default f32);
+  # on a CPU without AMX only f32 is measured. The rest (the cycles and the
+  # distributed bench) runs the switch in f32.
+  kernels=(f32) fast=f32
+  if grep -q amx_tile /proc/cpuinfo; then kernels=(amx-int8 amx-bf16 f32) fast=amx-int8; fi
   for _ in 1 2 3; do
-    "$qmp" bench qmp --task push
-    QMP_AMX=bf16 "$qmp" bench qmp --task push
-    QMP_AMX=0 "$qmp" bench qmp --task push
+    for k in "${kernels[@]}"; do
+      "$qmp" bench qmp --task push --switch-kernel "$k"
+    done
     "$qmp" bench qmp --task push --behaviour her
   done
-  "$qmp" bench qmp --task push --envs 32 --random-eps 0
+  "$qmp" bench qmp --task push --envs 32 --random-eps 0 --switch-kernel "$fast"
   for tm in "pick-obstacle qmp" "pick-obstacle her" "pick-obstacle curriculum" \
             "pick-and-throw qmp" "pick-and-throw her" "pick-and-throw curriculum"; do
     # shellcheck disable=SC2086 # two words: task and method

@@ -7,12 +7,17 @@
 //! update does); and what a distributed actor does when it adopts a weights
 //! message (decoding, then the first passes, which pack; `rows` 0).
 //!
-//! `cargo run --release --manifest-path lab/Cargo.toml --example amx_passes` uses the default
-//! kernel (int8 hidden layers where the CPU has AMX-INT8); prefix
-//! `QMP_AMX=bf16` for the bf16 kernel. Prints one JSON line per pass, in
-//! microseconds: the best of 30 rounds of 500 passes, since the machines
-//! this project runs on share their cores and the mean wanders. Needs a CPU
-//! with AMX (Linux, x86-64).
+//! `cargo run --release --manifest-path lab/Cargo.toml --example amx_passes`
+//! measures the AMX kernel the program selects at start with
+//! `qmp_nets::amx::select(SwitchKernel)` (`AmxInt8`: int8 hidden layers;
+//! `AmxBf16`: every layer in bf16): AMX is an opt-in, and without a
+//! selection the passes are f32 and there is nothing to measure. Until
+//! 2026-12-18 the `QMP_AMX` variable chose the kernel instead (int8 by
+//! default where the CPU has AMX-INT8, `QMP_AMX=bf16` for bf16), as in the
+//! logs of 2026-12-15; it was replaced by the `switch_kernel` key. Prints
+//! one JSON line per pass, in microseconds: the best of 30 rounds of 500
+//! passes, since the machines this project runs on share their cores and
+//! the mean wanders. Needs a CPU with AMX (Linux, x86-64).
 
 #[cfg(all(target_arch = "x86_64", target_os = "linux"))]
 fn main() {

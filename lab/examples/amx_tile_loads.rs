@@ -5,6 +5,10 @@
 //! `cargo run --release --manifest-path lab/Cargo.toml --example amx_tile_loads` prints one line
 //! per buffer size and alignment, in nanoseconds per 1 KB tile (a tile load
 //! and a `TDPBF16PS` that uses it). Needs a CPU with AMX (Linux, x86-64).
+//! It drives the tiles itself, so it needs no kernel selection
+//! (`qmp_nets::amx::select`); the `QMP_AMX=0` that turned it off until
+//! 2026-12-18, when the variable was replaced by the `switch_kernel` key,
+//! no longer applies.
 
 #[cfg(all(target_arch = "x86_64", target_os = "linux"))]
 fn main() {
