@@ -7,7 +7,7 @@
 //! update does); and what a distributed actor does when it adopts a weights
 //! message (decoding, then the first passes, which pack; `rows` 0).
 //!
-//! `cargo run --release --manifest-path lab/Cargo.toml --example amx_passes`
+//! `cargo run --release --manifest-path lab/Cargo.toml --example amx_passes [-- amx-bf16]`
 //! measures the AMX kernel the program selects at start with
 //! `qmp_nets::amx::select(SwitchKernel)` (`AmxInt8`: int8 hidden layers;
 //! `AmxBf16`: every layer in bf16): AMX is an opt-in, and without a
@@ -26,8 +26,15 @@ fn main() {
     use qmp_nets::mlp::{Activation, Mlp};
     use rand::SeedableRng;
 
+    // The kernel to measure: `amx-int8` (the default) or `amx-bf16` as the argument.
+    let choice = std::env::args().nth(1).unwrap_or_else(|| "amx-int8".into());
+    let choice: qmp_nets::SwitchKernel = choice.parse().expect("amx-int8 or amx-bf16");
+    if let Err(e) = qmp_nets::amx::select(choice) {
+        eprintln!("{e}: nothing to measure");
+        return;
+    }
     let Some(kernel) = qmp_nets::amx::kernel() else {
-        eprintln!("this CPU has no AMX (or QMP_AMX=0): nothing to measure");
+        eprintln!("this CPU has no AMX: nothing to measure");
         return;
     };
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);

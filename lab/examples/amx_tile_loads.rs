@@ -18,7 +18,7 @@ fn main() {
     #[repr(C, align(64))]
     struct Config([u8; 64]);
     if !qmp_nets::amx::available() {
-        eprintln!("this CPU has no AMX (or QMP_AMX=0): nothing to measure");
+        eprintln!("this CPU has no AMX: nothing to measure");
         return;
     }
     let mut c = [0u8; 64];

@@ -165,6 +165,10 @@ pub struct LearnerMetrics {
     pub updates_per_s: f64,
     /// Latest weights version.
     pub version: u64,
+    /// Weights publications per second (last interval); each actor receives every one.
+    pub weights_per_s: f64,
+    /// Size of the last weights publication, bytes.
+    pub weights_bytes: u64,
     /// Mean publications between the weights that acted and the current ones (last interval).
     pub policy_lag: f64,
     /// The same lag in gradient updates.

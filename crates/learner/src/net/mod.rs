@@ -46,16 +46,18 @@ struct Window {
     lag: u64,
     episodes: u64,
     updates: u64,
+    publications: u64,
 }
 
 impl Window {
-    fn new(updates: u64) -> Window {
+    fn new(updates: u64, publications: u64) -> Window {
         Window {
             at: Instant::now(),
             steps: 0,
             lag: 0,
             episodes: 0,
             updates,
+            publications,
         }
     }
 
@@ -66,7 +68,13 @@ impl Window {
     }
 
     /// The window's rates once it is a second long, added to `totals`; restarts it.
-    fn close_if_due(&mut self, run: &Run, publish_every: u64, totals: LearnerMetrics) -> Option<LearnerMetrics> {
+    fn close_if_due(
+        &mut self,
+        run: &Run,
+        publish_every: u64,
+        weights: &WeightsOut,
+        totals: LearnerMetrics,
+    ) -> Option<LearnerMetrics> {
         let secs = self.at.elapsed().as_secs_f64();
         if secs < 1.0 {
             return None;
@@ -78,9 +86,11 @@ impl Window {
             policy_lag: per_episode / publish_every as f64,
             policy_lag_updates: per_episode,
             shares: run.cycle_shares().into_iter().collect(),
+            weights_per_s: (weights.published - self.publications) as f64 / secs,
+            weights_bytes: weights.bytes as u64,
             ..totals
         };
-        *self = Window::new(run.updates());
+        *self = Window::new(run.updates(), weights.published);
         Some(m)
     }
 }
@@ -169,7 +179,7 @@ pub fn run(
         processed: 0,
         status_at: Instant::now(),
     };
-    let mut window = Window::new(run.updates());
+    let mut window = Window::new(run.updates(), weights.published);
     tracing::info!(run = edge.member.keys.run(), cycle = run.state.cycle, "learner ready");
     while run.state.cycle < cycles && !stop.load(Ordering::Relaxed) {
         let msg = if args.free_run && !run.in_warmup() {
@@ -197,7 +207,8 @@ pub fn run(
         }
         weights.publish_if_due(&run, args.publish_every, || edge.inbox.take_new_actor())?;
         edge.status_if_due(&run, weights.version);
-        if let Some(m) = window.close_if_due(&run, args.publish_every, edge.totals(&run, weights.version)) {
+        let totals = edge.totals(&run, weights.version);
+        if let Some(m) = window.close_if_due(&run, args.publish_every, &weights, totals) {
             edge.put_metrics(&m);
         }
     }

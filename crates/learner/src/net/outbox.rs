@@ -31,6 +31,10 @@ pub struct WeightsOut {
     last: (u64, bool, Instant),
     /// Version of the last publication.
     pub version: u64,
+    /// Publications so far.
+    pub published: u64,
+    /// Size of the last publication, bytes.
+    pub bytes: usize,
 }
 
 impl WeightsOut {
@@ -67,6 +71,8 @@ impl WeightsOut {
             info,
             last: (0, false, Instant::now()),
             version: 0,
+            published: 0,
+            bytes: 0,
         };
         out.publish(run)?;
         Ok(out)
@@ -112,9 +118,11 @@ impl WeightsOut {
             target_actor: target.to_bytes().map_err(|e| TrainError::Usage(e.to_string()))?,
         };
         let bytes = qmp_proto::encode(&w);
+        self.bytes = bytes.len();
         *self.latest.lock().expect("not poisoned") = bytes.clone();
         self.publisher.put(bytes).wait()?;
         self.version = w.version;
+        self.published += 1;
         self.last = (run.updates(), run.in_warmup(), Instant::now());
         Ok(())
     }

@@ -1,0 +1,66 @@
+#!/usr/bin/env bash
+# What containers cost: env steps/s with 1, 2 and 4 actor replicas in
+# containers (deploy/compose.yaml, actors running free) against the same
+# roles as plain processes (`qmp bench distributed`), in one run; and the
+# bytes of weights each actor receives per second at the paper's pace.
+#
+#   deploy/bench.sh [SECONDS]       # needs deploy/build.sh first; one JSON line per measurement
+set -uo pipefail
+cd "$(dirname "$0")/.."
+secs=${1:-15}
+qmp=${QMP_BIN:-${CARGO_TARGET_DIR:-target}/release/qmp}
+if docker compose version >/dev/null 2>&1; then dc() { docker compose "$@"; }; else dc() { docker-compose "$@"; }; fi
+P=qmpb$$
+port=$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')
+export QMP_ROUTER_PORT=$port QMP_RUN=bench$$ QMP_TASK=push QMP_CYCLES=1000 QMP_ENVS=4
+A() { dc -p "$P" -f deploy/compose.yaml "$@"; }
+trap 'A down -v --remove-orphans -t 5 >/dev/null 2>&1' EXIT
+
+# The learner's metrics over `secs` seconds once warm-up is over, through the router's port.
+window() {
+  timeout $((secs + 180)) "$qmp" tap --json --run "$QMP_RUN" --mode client --connect "tcp/127.0.0.1:$port" 2>/dev/null |
+    python3 -c '
+import json, sys, time
+secs, start, rows = float(sys.argv[1]), None, []
+for line in sys.stdin:
+    m = json.loads(line)
+    if m.get("role") != "learner" or m.get("warmup", True):
+        continue
+    start = start or time.time() + 2            # two seconds for the rates to settle
+    if time.time() >= start:
+        rows.append(m)
+    if start and time.time() >= start + secs:
+        break
+steps = [r["env_steps_per_s"] for r in rows]
+print(json.dumps({"env_steps_per_s": round(sum(steps) / max(len(steps), 1)),
+                  "updates_per_s": round(sum(r["updates_per_s"] for r in rows) / max(len(rows), 1), 1),
+                  "weights_per_s": round(sum(r.get("weights_per_s", 0) for r in rows) / max(len(rows), 1), 2),
+                  "weights_bytes": rows[-1].get("weights_bytes", 0) if rows else 0}))' "$secs"
+}
+
+for n in 1 2 4; do
+  QMP_FREE_RUN=${FREE:-true} QMP_ACTORS=$n A up -d >/dev/null 2>&1
+  c=$(window)
+  A down -v -t 5 >/dev/null 2>&1
+  p=$("$qmp" bench distributed --actors "$n" --seconds "$secs" --envs 4 2>/dev/null | tail -n 1)
+  python3 -c '
+import json, sys
+n, c, p = int(sys.argv[1]), json.loads(sys.argv[2]), json.loads(sys.argv[3])
+cost = 1 - c["env_steps_per_s"] / p["env_steps_per_s"]
+print(json.dumps({"bench": "containers", "actors": n, "containers_env_steps_per_s": c["env_steps_per_s"],
+                  "processes_env_steps_per_s": p["env_steps_per_s"], "containers_cost": round(cost, 3)}))' "$n" "$c" "$p"
+done
+
+# The paper's pace (20 updates per episode): what weights cost each actor, and
+# how many episodes per second one learner can take.
+QMP_FREE_RUN= QMP_ACTORS=2 A up -d >/dev/null 2>&1
+w=$(window)
+python3 -c '
+import json, sys
+w = json.loads(sys.argv[1])
+episodes_per_s = w["updates_per_s"] / 20
+print(json.dumps({"bench": "weights", "actors": 2, "updates_per_s": w["updates_per_s"],
+                  "weights_per_s": w["weights_per_s"], "weights_bytes": w["weights_bytes"],
+                  "weights_bytes_per_s_per_actor": round(w["weights_per_s"] * w["weights_bytes"]),
+                  "episodes_per_s_the_learner_takes": round(episodes_per_s, 2),
+                  "env_steps_per_s_the_learner_takes": round(episodes_per_s * 50)}))' "$w"

@@ -1,0 +1,158 @@
+#!/usr/bin/env bash
+# The deployment against real containers (deploy/compose.yaml, deploy/actors.yaml):
+# training across containers, an actor killed, the learner killed and
+# restarted, an actor cut off the network for 10 s, actors of a second
+# project that reach only the router's published port, stop and up again.
+#
+#   tests/containers.sh            # needs the qmp:latest image (deploy/build.sh)
+#
+# Everything it starts is its own (project names with this shell's PID) and
+# is removed on exit; every wait is bounded. Ends with "N passed, M failed".
+set -uo pipefail
+cd "$(dirname "$0")/.."
+
+qmp=${QMP_BIN:-${CARGO_TARGET_DIR:-target}/release/qmp}
+[ -x "$qmp" ] || { echo "no $qmp: cargo build --release first" >&2; exit 1; }
+docker image inspect "${QMP_IMAGE:-qmp:latest}" >/dev/null 2>&1 || { echo "no image: deploy/build.sh first" >&2; exit 1; }
+
+if docker compose version >/dev/null 2>&1; then dc() { docker compose "$@"; }; else dc() { docker-compose "$@"; }; fi
+P=qmpt$$
+X=qmpx$$
+port=$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')
+export QMP_ROUTER_PORT=$port QMP_RUN=ci$$ QMP_TASK=reach QMP_METHOD=her QMP_CYCLES=${QMP_TEST_CYCLES:-12} QMP_ACTORS=3 QMP_ENVS=2
+A() { dc -p "$P" -f deploy/compose.yaml "$@"; }
+B() { dc -p "$X" -f deploy/actors.yaml "$@"; }
+out=/runs/reach-$QMP_RUN-s0
+
+cleanup() {
+  B down -v --remove-orphans -t 5 >/dev/null 2>&1
+  A down -v --remove-orphans -t 5 >/dev/null 2>&1
+}
+trap cleanup EXIT
+
+passed=0 failed=0
+check() { # name, then a command that must succeed
+  local name=$1; shift
+  if "$@"; then echo "ok - $name"; passed=$((passed + 1)); else echo "not ok - $name"; failed=$((failed + 1)); fi
+}
+# Runs "$2..." every 2 s until it succeeds or $1 seconds pass.
+within() {
+  local until=$((SECONDS + $1)); shift
+  until "$@"; do [ $SECONDS -lt "$until" ] || return 1; sleep 2; done
+}
+# The run's metrics for a few seconds, one JSON object a line, read through
+# the router's published port as any tool elsewhere would.
+metrics() {
+  timeout 20 "$qmp" tap --json --count "${1:-30}" --run "$QMP_RUN" --mode client \
+    --connect "tcp/127.0.0.1:$port" 2>/dev/null
+}
+learner() { metrics 40 | python3 -c '
+import json, sys
+rows = [json.loads(l) for l in sys.stdin if "\"role\":\"learner\"" in l]
+print(json.dumps(rows[-1]) if rows else "{}")'; }
+field() { python3 -c "import json,sys; v=json.load(sys.stdin); print(v.get('$1', 0))"; }
+cycle() { learner | field cycle; }
+actors_seen() { metrics 60 | python3 -c '
+import json, sys
+print(len({json.loads(l)["id"] for l in sys.stdin if "\"role\":\"actor\"" in l}))'; }
+container() { A ps -q "$1" | sed -n "${2:-1}p"; }
+cycle_above() { test "$(cycle)" -gt "$1"; }
+actors_at_least() { test "$(actors_seen)" -ge "$1"; }
+logs_say() { docker logs --since "$2" "$1" 2>&1 | grep -q "$3"; }
+now() { date -u +%Y-%m-%dT%H:%M:%S; }
+progress() { A exec -T learner cat "$out/progress.csv" 2>/dev/null || A run --rm -T --no-deps --entrypoint cat learner "$out/progress.csv"; }
+cycles_continuous() { progress | python3 -c '
+import sys
+c = [int(l.split(",")[0]) for l in sys.stdin.read().split()[1:]]
+sys.exit(0 if c and c == list(range(1, len(c) + 1)) else 1)'; }
+
+echo "== compose up: reach with 3 actor replicas (router on port $port)"
+A up -d >/dev/null 2>&1 || { A logs --tail 50; exit 1; }
+check "the tap sees 3 distinct actors" within 120 actors_at_least 3
+check "training passes cycle 1" within 300 cycle_above 0
+
+echo "== kill an actor"
+victim=$(container actor 1)
+t=$(now)
+docker kill "$victim" >/dev/null
+# Its replacement: compose brings the service back to its replicas.
+A up -d --no-recreate >/dev/null 2>&1
+fresh_weights() { # the restarted actor's first weights came within 1 s of its start
+  logs_say "$victim" "$t" "acting with the learner's weights" || return 1
+  metrics 40 | python3 -c '
+import json, sys
+host = sys.argv[1][:12]
+rows = [json.loads(l) for l in sys.stdin if "\"role\":\"actor\"" in l and host in l]
+sys.exit(0 if rows and 0 < rows[-1]["first_weights_s"] <= 1.0 else 1)' "$victim"
+}
+check "the killed actor's replacement has weights within 1 s" within 60 fresh_weights
+before=$(cycle)
+check "training goes on after the kill" within 300 cycle_above "$before"
+
+echo "== kill the learner and start it again"
+t=$(now)
+docker kill "$(container learner)" >/dev/null
+A up -d --no-recreate >/dev/null 2>&1   # started again, it continues the run in the volume
+check "the restarted learner continues the run" within 120 logs_say "$(container learner)" "$t" "holds a run: continuing"
+before=$(cycle)
+check "cycles go on after the restart" within 300 cycle_above "$before"
+check "cycle numbers continue without gaps" cycles_continuous
+
+echo "== cut an actor off the network for 10 s"
+cut=$(container actor 2)
+net=$(docker inspect -f '{{range $k, $v := .NetworkSettings.Networks}}{{$k}} {{end}}' "$cut" | awk '{print $1}')
+docker network disconnect "$net" "$cut"
+sleep 10
+docker network connect "$net" "$cut"
+steps_of() { metrics 40 | python3 -c '
+import json, sys
+rows = [json.loads(l) for l in sys.stdin if "\"role\":\"actor\"" in l and sys.argv[1][:12] in l]
+print(rows[-1]["env_steps"] if rows else 0)' "$cut"; }
+s0=$(steps_of)
+steps_above() { test "$(steps_of)" -gt "$1"; }
+check "the cut-off actor rejoins by itself" within 90 steps_above "$s0"
+published_of() { metrics 40 | python3 -c '
+import json, sys
+rows = [json.loads(l) for l in sys.stdin if "\"role\":\"actor\"" in l and sys.argv[1][:12] in l]
+print(rows[-1]["published"] if rows else 0)' "$cut"; }
+accounted() { # received + lost at the learner covers every episode published so far
+  learner | python3 -c '
+import json, sys
+m, host, published = json.load(sys.stdin), sys.argv[1][:12], int(sys.argv[2])
+ids = [k for k in m.get("received_by_actor", {}) if host in k]
+got = sum(m["received_by_actor"][k] + m.get("lost_episodes", {}).get(k, 0) for k in ids)
+lost = sum(m.get("lost_episodes", {}).get(k, 0) for k in ids)
+print(f"  published {published}, received + lost {got} (lost {lost})", file=sys.stderr)
+sys.exit(0 if got >= published > 0 else 1)' "$cut" "$1"; }
+p=$(published_of)
+check "every episode the cut-off actor published is received or counted lost" within 60 accounted "$p"
+
+echo "== actors of a second project, reaching only the router's published port"
+QMP_CONNECT=tcp/host.docker.internal:$port QMP_ACTORS=1 B up -d >/dev/null 2>&1
+other=$(B ps -q actor | head -c 12)
+contributed() { learner | python3 -c '
+import json, sys
+got = json.load(sys.stdin).get("received_by_actor", {})
+sys.exit(0 if any(sys.argv[1] in k and n > 0 for k, n in got.items()) else 1)' "$other"; }
+check "the other machine's actor contributes episodes" within 120 contributed
+
+echo "== stop, then up: the run continues"
+A stop -t 20 >/dev/null 2>&1
+code=$(docker inspect -f '{{.State.ExitCode}}' "$(container learner)")
+check "the learner stopped cleanly on SIGTERM (exit $code)" test "$code" = 0
+before=$(progress | tail -n 1 | cut -d, -f1)
+A up -d >/dev/null 2>&1
+check "after up the learner continues after cycle $before" within 300 cycle_above "$before"
+
+echo "== the run completes"
+finished() { [ "$(docker inspect -f '{{.State.Status}}' "$(container learner)")" = exited ]; }
+within 900 finished
+summary=$(docker logs "$(container learner)" 2>/dev/null | grep '^{' | tail -n 1)
+echo "learner: $summary"
+check "reach reaches 0.9 test success" python3 -c '
+import json, sys
+sys.exit(0 if json.loads(sys.argv[1])["success_rate"] >= 0.9 else 1)' "$summary"
+check "cycle numbers continue without gaps to the end" cycles_continuous
+
+echo "$passed passed, $failed failed"
+[ "$failed" = 0 ]
