@@ -23,7 +23,10 @@ pub struct Inbox {
 }
 
 /// Per-actor sequence numbers: what every actor published is received, or
-/// counted as lost (a gap) or duplicated (a number seen again).
+/// counted as lost (a gap) or duplicated (a number seen again). Counting
+/// starts at the first episode this learner process receives from an actor
+/// process: what an actor published before (to an earlier learner, or to
+/// none) is not this learner's to count.
 #[derive(Default)]
 pub struct Delivery {
     /// The next sequence number expected from each actor process (id, incarnation).
@@ -40,7 +43,7 @@ impl Delivery {
     /// Counts episode `seq` of `actor`'s process `incarnation`; `false` for
     /// a duplicate, which is not stored.
     pub fn check(&mut self, actor: &str, incarnation: u64, seq: u64) -> bool {
-        let next = self.next.entry((actor.to_string(), incarnation)).or_insert(0);
+        let next = self.next.entry((actor.to_string(), incarnation)).or_insert(seq);
         if seq < *next {
             *self.duplicate.entry(actor.to_string()).or_default() += 1;
             tracing::warn!(actor, seq, "duplicate episode dropped");
@@ -143,5 +146,7 @@ mod tests {
         );
         assert!(d.check("b", 8, 0), "a restarted actor with the id starts again");
         assert_eq!(d.received["b"], 2);
+        assert!(d.check("c", 1, 5) && d.check("c", 1, 6), "counting starts at the first seen");
+        assert!(!d.lost.contains_key("c"));
     }
 }
