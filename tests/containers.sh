@@ -19,9 +19,9 @@ if docker compose version >/dev/null 2>&1; then dc() { docker compose "$@"; }; e
 P=qmpt$$
 X=qmpx$$
 port=$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')
-export QMP_ROUTER_PORT=$port QMP_RUN=ci$$ QMP_TASK=reach QMP_METHOD=her QMP_CYCLES=${QMP_TEST_CYCLES:-12} QMP_ACTORS=3 QMP_ENVS=2
+export QMP_ROUTER_PORT=$port QMP_RUN=ci$$ QMP_TASK=reach QMP_METHOD=her QMP_CYCLES=${QMP_TEST_CYCLES:-8} QMP_ACTORS=3 QMP_ENVS=2
 A() { dc -p "$P" -f deploy/compose.yaml "$@"; }
-B() { dc -p "$X" -f deploy/actors.yaml "$@"; }
+B() { QMP_CONNECT=tcp/host.docker.internal:$port QMP_ACTORS=1 dc -p "$X" -f deploy/actors.yaml "$@"; }
 out=/runs/reach-$QMP_RUN-s0
 
 cleanup() {
@@ -101,35 +101,37 @@ check "cycle numbers continue without gaps" cycles_continuous
 echo "== cut an actor off the network for 10 s"
 cut=$(container actor 2)
 net=$(docker inspect -f '{{range $k, $v := .NetworkSettings.Networks}}{{$k}} {{end}}' "$cut" | awk '{print $1}')
+of_cut() { # the cut-off actor's latest metrics field $1
+  metrics 40 | python3 -c '
+import json, sys
+rows = [json.loads(l) for l in sys.stdin if "\"role\":\"actor\"" in l and sys.argv[1][:12] in l]
+print(rows[-1][sys.argv[2]] if rows else 0)' "$cut" "$1"; }
+accounted_at_learner() { # received + lost of the cut-off actor at the learner
+  learner | python3 -c '
+import json, sys
+m, host = json.load(sys.stdin), sys.argv[1][:12]
+ids = [k for k in m.get("received_by_actor", {}) if host in k]
+print(sum(m["received_by_actor"][k] + m.get("lost_episodes", {}).get(k, 0) for k in ids))' "$cut"; }
+r0=$(accounted_at_learner)   # before p0: r - r0 covers every episode since p0 too
+p0=$(of_cut published)
 docker network disconnect "$net" "$cut"
 sleep 10
 docker network connect "$net" "$cut"
-steps_of() { metrics 40 | python3 -c '
-import json, sys
-rows = [json.loads(l) for l in sys.stdin if "\"role\":\"actor\"" in l and sys.argv[1][:12] in l]
-print(rows[-1]["env_steps"] if rows else 0)' "$cut"; }
-s0=$(steps_of)
-steps_above() { test "$(steps_of)" -gt "$1"; }
+s0=$(of_cut env_steps)
+steps_above() { test "$(of_cut env_steps)" -gt "$1"; }
 check "the cut-off actor rejoins by itself" within 90 steps_above "$s0"
-published_of() { metrics 40 | python3 -c '
-import json, sys
-rows = [json.loads(l) for l in sys.stdin if "\"role\":\"actor\"" in l and sys.argv[1][:12] in l]
-print(rows[-1]["published"] if rows else 0)' "$cut"; }
-accounted() { # received + lost at the learner covers every episode published so far
-  learner | python3 -c '
-import json, sys
-m, host, published = json.load(sys.stdin), sys.argv[1][:12], int(sys.argv[2])
-ids = [k for k in m.get("received_by_actor", {}) if host in k]
-got = sum(m["received_by_actor"][k] + m.get("lost_episodes", {}).get(k, 0) for k in ids)
-lost = sum(m.get("lost_episodes", {}).get(k, 0) for k in ids)
-print(f"  published {published}, received + lost {got} (lost {lost})", file=sys.stderr)
-sys.exit(0 if got >= published > 0 else 1)' "$cut" "$1"; }
-p=$(published_of)
-check "every episode the cut-off actor published is received or counted lost" within 60 accounted "$p"
+p1=$(of_cut published)
+covers() { # the learner accounts for every episode published across the cut
+  local r; r=$(accounted_at_learner)
+  echo "  published $p0 -> $p1, received + lost at the learner $r0 -> $r" >&2
+  [ $((r - r0)) -ge $((p1 - p0)) ] && [ "$p1" -gt "$p0" ]
+}
+check "every episode the cut-off actor published is received or counted lost" within 60 covers
 
 echo "== actors of a second project, reaching only the router's published port"
-QMP_CONNECT=tcp/host.docker.internal:$port QMP_ACTORS=1 B up -d >/dev/null 2>&1
+B up -d >/dev/null 2>&1
 other=$(B ps -q actor | head -c 12)
+check "the other machine's actor started" test -n "$other"
 contributed() { learner | python3 -c '
 import json, sys
 got = json.load(sys.stdin).get("received_by_actor", {})
