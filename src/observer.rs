@@ -91,4 +91,3 @@ fn success_chart(state: &TrainState) -> Chart {
         y_range: Some((0.0, 1.0)),
     }
 }
-

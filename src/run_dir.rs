@@ -69,7 +69,12 @@ pub struct TrainArgs {
     #[arg(long = "continue", env = "QMP_CONTINUE", conflicts_with = "resume")]
     pub continue_run: bool,
     /// QMP / curriculum: use this primitive (repeatable; default: the task config's list).
-    #[arg(long = "primitive", env = "QMP_PRIMITIVES", value_name = "NAME", value_delimiter = ',')]
+    #[arg(
+        long = "primitive",
+        env = "QMP_PRIMITIVES",
+        value_name = "NAME",
+        value_delimiter = ','
+    )]
     pub primitives: Vec<String>,
     /// Where primitives live: DIR/<name>/policy.json.
     #[arg(long, env = "QMP_PRIMITIVES_DIR", default_value = "primitives")]
@@ -109,7 +114,10 @@ pub fn open(args: &TrainArgs, acting: Acting) -> Result<Opened> {
     let resumed = args.resume.as_ref().or(held);
     let mut opened = match resumed {
         Some(dir) if held.is_some() => {
-            eprintln!("{} holds a run: continuing it with its own configuration", dir.display());
+            eprintln!(
+                "{} holds a run: continuing it with its own configuration",
+                dir.display()
+            );
             let continuing = TrainArgs {
                 config: None,
                 set: Vec::new(),

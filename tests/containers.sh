@@ -71,6 +71,14 @@ A up -d >/dev/null 2>&1 || { A logs --tail 50; exit 1; }
 check "the tap sees 3 distinct actors" within 120 actors_at_least 3
 check "training passes cycle 1" within 300 cycle_above 0
 
+echo "== a second actor with a live actor's id is refused"
+taken=$(metrics 30 | python3 -c '
+import json, sys
+ids = [json.loads(l)["id"] for l in sys.stdin if "\"role\":\"actor\"" in l]
+print(ids[0] if ids else "none")')
+refused() { A run --rm -T --no-deps actor actor --id "$taken" 2>&1 | grep -q "another actor with id \`$taken\` is alive"; }
+check "a duplicate actor id ($taken) is refused with a clear message" refused
+
 echo "== kill an actor"
 victim=$(container actor 1)
 t=$(now)

@@ -172,7 +172,11 @@ impl NetArgs {
     pub fn join(&self, role: &str, id: &str, listen: &[&str], connect: &[&str]) -> Result<Member> {
         let keys = self.keys()?;
         let session = self.open(listen, connect)?;
-        let alive = session.liveliness().get(keys.alive(role, id)).timeout(JOIN_TIMEOUT).wait()?;
+        let alive = session
+            .liveliness()
+            .get(keys.alive(role, id))
+            .timeout(JOIN_TIMEOUT)
+            .wait()?;
         if alive.recv().is_ok() {
             return Err(NetError::Usage(format!(
                 "another {role} with id `{id}` is alive in run `{}`: give each {role} its own id (or leave it unset); \

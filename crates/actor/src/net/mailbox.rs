@@ -6,8 +6,8 @@ use std::time::{Duration, Instant};
 
 use qmp_proto::session::{Member, decode_counted};
 use qmp_proto::{Control, LearnerStatus, Weights};
-use zenoh::pubsub::Subscriber;
 use zenoh::Wait;
+use zenoh::pubsub::Subscriber;
 
 use crate::Result;
 

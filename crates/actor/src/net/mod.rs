@@ -17,14 +17,16 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use qmp_proto::session::{EPHEMERAL_ENDPOINT, LEARNER_ENDPOINT, Member, NetArgs, NetError, SERVER_ENDPOINT, percentiles, put_metrics};
+use qmp_proto::session::{
+    EPHEMERAL_ENDPOINT, LEARNER_ENDPOINT, Member, NetArgs, NetError, SERVER_ENDPOINT, percentiles, put_metrics,
+};
 use qmp_proto::{ActorMetrics, EpisodeMsg};
 use qmp_sim::VecEnv;
 use rand::{RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use zenoh::Wait;
 use zenoh::pubsub::Publisher;
 use zenoh::qos::{CongestionControl, Priority};
-use zenoh::Wait;
 
 use self::acting::Acting;
 use self::mailbox::{Mailbox, Subscriptions};
@@ -236,7 +238,10 @@ fn act(edge: &Edge, s: &mut State) -> Result<bool> {
             source_names: names.clone(),
             episode: r.episode,
         };
-        edge.episodes.put(qmp_proto::encode(&msg)).wait().map_err(NetError::from)?;
+        edge.episodes
+            .put(qmp_proto::encode(&msg))
+            .wait()
+            .map_err(NetError::from)?;
         s.metrics.published += 1;
         s.pace.published();
         s.metrics.env_steps += steps;

@@ -5,11 +5,11 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, mpsc};
 
-use qmp_proto::session::Member;
 use qmp_proto::EpisodeMsg;
+use qmp_proto::session::Member;
+use zenoh::Wait;
 use zenoh::pubsub::Subscriber;
 use zenoh::sample::SampleKind;
-use zenoh::Wait;
 
 use crate::run::TrainError;
 
@@ -57,7 +57,6 @@ impl Delivery {
         *self.received.entry(actor.to_string()).or_default() += 1;
         true
     }
-
 }
 
 /// The subscriptions that fill an [`Inbox`]; dropping them unsubscribes.
@@ -76,7 +75,11 @@ impl Inbox {
         let (tx, rx) = mpsc::channel::<EpisodeMsg>();
         let i = self.clone();
         let episodes = member.subscribe(member.keys.episodes(), "episodes", move |m: EpisodeMsg| {
-            if i.delivery.lock().expect("not poisoned").check(&m.actor, m.incarnation, m.seq) {
+            if i.delivery
+                .lock()
+                .expect("not poisoned")
+                .check(&m.actor, m.incarnation, m.seq)
+            {
                 i.arrived.fetch_add(1, Ordering::SeqCst);
                 let _ = tx.send(m);
             }
@@ -146,7 +149,10 @@ mod tests {
         );
         assert!(d.check("b", 8, 0), "a restarted actor with the id starts again");
         assert_eq!(d.received["b"], 2);
-        assert!(d.check("c", 1, 5) && d.check("c", 1, 6), "counting starts at the first seen");
+        assert!(
+            d.check("c", 1, 5) && d.check("c", 1, 6),
+            "counting starts at the first seen"
+        );
         assert!(!d.lost.contains_key("c"));
     }
 }

@@ -214,7 +214,9 @@ pub fn run(
     }
     if run.state.cycle >= cycles {
         let reason = format!("run complete: {} cycles", run.state.cycle);
-        put_control(&edge.member.session, &edge.member.keys,
+        put_control(
+            &edge.member.session,
+            &edge.member.keys,
             &Control::Stop { reason },
             CongestionControl::Block,
         );
