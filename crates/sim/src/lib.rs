@@ -8,6 +8,7 @@
 pub mod env;
 pub mod expert;
 pub mod lift;
+pub mod render;
 pub mod rollout;
 pub mod sampling;
 pub mod scene;
