@@ -58,7 +58,9 @@ print(len({json.loads(l)["id"] for l in sys.stdin if "\"role\":\"actor\"" in l})
 container() { A ps -q "$1" | sed -n "${2:-1}p"; }
 cycle_above() { test "$(cycle)" -gt "$1"; }
 actors_at_least() { test "$(actors_seen)" -ge "$1"; }
-logs_say() { docker logs --since "$2" "$1" 2>&1 | grep -q "$3"; }
+# (Output is captured before grep: with pipefail, `grep -q` closing the pipe
+# early would fail the producer.)
+logs_say() { local log; log=$(docker logs --since "$2" "$1" 2>&1); grep -q "$3" <<<"$log"; }
 now() { date -u +%Y-%m-%dT%H:%M:%S; }
 progress() { A exec -T learner cat "$out/progress.csv" 2>/dev/null || A run --rm -T --no-deps --entrypoint cat learner "$out/progress.csv"; }
 cycles_continuous() { progress | python3 -c '
@@ -76,7 +78,10 @@ taken=$(metrics 30 | python3 -c '
 import json, sys
 ids = [json.loads(l)["id"] for l in sys.stdin if "\"role\":\"actor\"" in l]
 print(ids[0] if ids else "none")')
-refused() { A run --rm -T --no-deps actor actor --id "$taken" 2>&1 | grep -q "another actor with id \`$taken\` is alive"; }
+refused() {
+  local said; said=$(A run --rm -T --no-deps actor actor --id "$taken" 2>&1)
+  grep -q "another actor with id \`$taken\` is alive" <<<"$said"
+}
 check "a duplicate actor id ($taken) is refused with a clear message" refused
 
 echo "== kill an actor"
