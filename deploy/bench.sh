@@ -39,7 +39,7 @@ print(json.dumps({"env_steps_per_s": round(sum(steps) / max(len(steps), 1)),
 }
 
 for n in 1 2 4; do
-  QMP_FREE_RUN=${FREE:-true} QMP_ACTORS=$n A up -d >/dev/null 2>&1
+  QMP_FREE_RUN=true QMP_ACTORS=$n A up -d >/dev/null 2>&1
   c=$(window)
   A down -v -t 5 >/dev/null 2>&1
   p=$("$qmp" bench distributed --actors "$n" --seconds "$secs" --envs 4 2>/dev/null | tail -n 1)

@@ -48,6 +48,7 @@ services:
       QMP_CYCLES: ${QMP_CYCLES:-50}
       QMP_SEED: ${QMP_SEED:-0}
       QMP_SET: ${QMP_SET:-}
+      QMP_FREE_RUN: ${QMP_FREE_RUN:-}
       QMP_OUT: /runs/${QMP_TASK:-push}-${QMP_RUN:-default}-s${QMP_SEED:-0}
     volumes:
       - runs:/runs
