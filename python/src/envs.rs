@@ -123,6 +123,25 @@ struct Outcome {
 }
 
 impl VecEnv {
+    /// `actions` as one finite row of `action_dim` floats per environment.
+    fn checked_actions(&self, actions: &[u8]) -> PyResult<Vec<f32>> {
+        let a = floats(actions, "actions")?;
+        let width = self.spec.action_dim;
+        if a.len() != self.envs.len() * width {
+            return Err(PyValueError::new_err(format!(
+                "actions: {} values for {} environments of {width}",
+                a.len(),
+                self.envs.len()
+            )));
+        }
+        if let Some(bad) = a.chunks_exact(width).position(|r| r.iter().any(|x| !x.is_finite())) {
+            return Err(PyValueError::new_err(format!(
+                "actions: row {bad} has a NaN or infinite entry; actions must be finite (they are clipped to [-1, 1])"
+            )));
+        }
+        Ok(a)
+    }
+
     fn row_len(&self) -> usize {
         self.spec.obs_dim + 2 * self.spec.goal_dim
     }
@@ -210,20 +229,8 @@ impl VecEnv {
         if !self.reset_once {
             return Err(PyRuntimeError::new_err("call reset() before step()"));
         }
-        let a = floats(actions, "actions")?;
+        let a = self.checked_actions(actions)?;
         let width = self.spec.action_dim;
-        if a.len() != self.envs.len() * width {
-            return Err(PyValueError::new_err(format!(
-                "actions: {} values for {} environments of {width}",
-                a.len(),
-                self.envs.len()
-            )));
-        }
-        if let Some(bad) = a.chunks_exact(width).position(|r| r.iter().any(|x| !x.is_finite())) {
-            return Err(PyValueError::new_err(format!(
-                "actions: row {bad} has a NaN or infinite entry; actions must be finite (they are clipped to [-1, 1])"
-            )));
-        }
         let plan = self.resets(&reset_indices, &reset_seeds)?;
         let per_thread = self.envs.len().div_ceil(self.threads);
         let row_len = self.row_len();
