@@ -4,8 +4,8 @@
 #   python/ci.sh            (from anywhere; .ci/run calls it)
 # Needs python3 (3.9 or later; $PYTHON picks another) with pip and venv, the
 # Rust toolchain, and PyPI and crates.io. A shared $CARGO_TARGET_DIR (as
-# .ci/run sets) reuses the Rust builds; the qmp CLI is built too, because the
-# tests compare the experts' success rates with `qmp expert`'s.
+# .ci/run sets) reuses the Rust builds. The tests compare the experts'
+# success rates with `qmp expert`'s: the CLI is built unless $QMP_BIN names one.
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 repo="$(dirname "$here")"
@@ -21,8 +21,11 @@ cargo fmt --manifest-path "$here/Cargo.toml" -- --check
 cargo clippy --release --manifest-path "$here/Cargo.toml" -- -D warnings
 
 echo "== the qmp CLI (the experts' reference numbers)"
-(cd "$repo" && cargo build --release --bin qmp)
-export QMP_BIN="$target/release/qmp"
+if [ -z "${QMP_BIN:-}" ]; then
+    (cd "$repo" && cargo build --release --bin qmp)
+    export QMP_BIN="$target/release/qmp"
+fi
+[ -x "$QMP_BIN" ] || { echo "QMP_BIN=$QMP_BIN is not an executable qmp" >&2; exit 1; }
 
 echo "== fresh virtual environment ($("$python" --version)) in $work/venv"
 "$python" -m venv "$work/venv"
