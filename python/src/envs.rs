@@ -122,6 +122,69 @@ struct Outcome {
     success: bool,
 }
 
+/// A run of consecutive environments of a batch step, with their parts of
+/// the actions, the reset plan and the outputs: what one thread steps.
+struct Slice<'a> {
+    envs: &'a mut [FetchEnv],
+    actions: &'a [f32],
+    plan: &'a [Option<u64>],
+    rows: &'a mut [f32],
+    outcomes: &'a mut [Outcome],
+}
+
+impl<'a> Slice<'a> {
+    /// Consecutive slices of `per_slice` environments (the last may be shorter).
+    fn split(self, per_slice: usize) -> Vec<Slice<'a>> {
+        let n = self.envs.len();
+        let (width, row_len) = (self.actions.len() / n, self.rows.len() / n);
+        let parts = self
+            .envs
+            .chunks_mut(per_slice)
+            .zip(self.actions.chunks(per_slice * width))
+            .zip(self.plan.chunks(per_slice))
+            .zip(self.rows.chunks_mut(per_slice * row_len))
+            .zip(self.outcomes.chunks_mut(per_slice));
+        parts
+            .map(|((((envs, actions), plan), rows), outcomes)| Slice {
+                envs,
+                actions,
+                plan,
+                rows,
+                outcomes,
+            })
+            .collect()
+    }
+
+    /// Steps, or resets where the plan says so, each environment, writing its row and outcome.
+    fn run(self) {
+        let n = self.envs.len();
+        let (width, row_len) = (self.actions.len() / n, self.rows.len() / n);
+        let per_env = self
+            .envs
+            .iter_mut()
+            .zip(self.actions.chunks_exact(width))
+            .zip(self.plan)
+            .zip(self.rows.chunks_exact_mut(row_len).zip(self.outcomes.iter_mut()));
+        for (((env, action), reset), (row, outcome)) in per_env {
+            let obs = match reset {
+                Some(seed) => {
+                    *outcome = Outcome::default();
+                    env.reset(*seed)
+                }
+                None => {
+                    let s = env.step(action).expect("actions are checked before a batch step");
+                    *outcome = Outcome {
+                        reward: s.reward,
+                        success: s.is_success,
+                    };
+                    s.obs
+                }
+            };
+            write_row(&obs, row);
+        }
+    }
+}
+
 impl VecEnv {
     /// `actions` as one finite row of `action_dim` floats per environment.
     fn checked_actions(&self, actions: &[u8]) -> PyResult<Vec<f32>> {
@@ -230,54 +293,24 @@ impl VecEnv {
             return Err(PyRuntimeError::new_err("call reset() before step()"));
         }
         let a = self.checked_actions(actions)?;
-        let width = self.spec.action_dim;
         let plan = self.resets(&reset_indices, &reset_seeds)?;
         let per_thread = self.envs.len().div_ceil(self.threads);
-        let row_len = self.row_len();
-        let mut rows = vec![0.0f32; self.envs.len() * row_len];
+        let mut rows = vec![0.0f32; self.envs.len() * self.row_len()];
         let mut outcomes = vec![Outcome::default(); self.envs.len()];
-        // Steps or resets one slice of the batch, writing its rows and outcomes.
-        let run = |envs: &mut [FetchEnv], acts: &[f32], plan: &[Option<u64>], rows: &mut [f32], out: &mut [Outcome]| {
-            let per_env = envs
-                .iter_mut()
-                .zip(acts.chunks_exact(width))
-                .zip(plan)
-                .zip(rows.chunks_exact_mut(row_len).zip(out));
-            for (((e, a), p), (row, o)) in per_env {
-                let obs = match p {
-                    Some(seed) => {
-                        *o = Outcome::default();
-                        e.reset(*seed)
-                    }
-                    None => {
-                        let s = e.step(a).expect("actions checked above");
-                        *o = Outcome {
-                            reward: s.reward,
-                            success: s.is_success,
-                        };
-                        s.obs
-                    }
-                };
-                write_row(&obs, row);
-            }
+        let batch = Slice {
+            envs: &mut self.envs,
+            actions: &a,
+            plan: &plan,
+            rows: &mut rows,
+            outcomes: &mut outcomes,
         };
-        let envs = &mut self.envs;
         py.detach(|| {
-            if per_thread == envs.len() {
-                run(envs, &a, &plan, &mut rows, &mut outcomes);
-                return;
+            if per_thread == batch.envs.len() {
+                return batch.run();
             }
             std::thread::scope(|scope| {
-                let chunks = envs
-                    .chunks_mut(per_thread)
-                    .zip(a.chunks(per_thread * width))
-                    .zip(plan.chunks(per_thread))
-                    .zip(
-                        rows.chunks_mut(per_thread * row_len)
-                            .zip(outcomes.chunks_mut(per_thread)),
-                    );
-                for (((e, a), p), (r, o)) in chunks {
-                    scope.spawn(move || run(e, a, p, r, o));
+                for part in batch.split(per_thread) {
+                    scope.spawn(move || part.run());
                 }
             });
         });
