@@ -64,6 +64,11 @@ def goal_distance(goal_a: Any, goal_b: Any) -> np.ndarray:
     return np.sqrt(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1] + d[..., 2] * d[..., 2])
 
 
+def sparse_reward(achieved_goal: Any, desired_goal: Any, threshold: float) -> np.ndarray:
+    """The tasks' reward ``-(distance > threshold)``, float32, over any leading batch shape."""
+    return -(goal_distance(achieved_goal, desired_goal) > threshold).astype(np.float32)
+
+
 def observation_space(task: str) -> spaces.Dict:
     """The Dict space of ``task``'s observations (float32, as the simulator gives them)."""
     obs_dim, goal_dim, _, _, _ = _native.task_spec(task)
@@ -156,7 +161,7 @@ class FetchEnv(GoalEnv):
 
     def compute_reward(self, achieved_goal, desired_goal, info):
         """Sparse reward ``-(distance > threshold)``, float32, over any leading batch shape."""
-        return -(goal_distance(achieved_goal, desired_goal) > self.distance_threshold).astype(np.float32)
+        return sparse_reward(achieved_goal, desired_goal, self.distance_threshold)
 
     def compute_terminated(self, achieved_goal, desired_goal, info):
         """False: the tasks are continuing, as Gymnasium-Robotics' Fetch tasks."""

@@ -18,7 +18,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from . import _native
-from .env import as_actions, check_seed, check_task, goal_distance, observation_space, split_rows
+from .env import as_actions, check_seed, check_task, observation_space, sparse_reward, split_rows
 
 
 class FetchVectorEnv(VectorEnv):
@@ -137,7 +137,7 @@ class FetchVectorEnv(VectorEnv):
 
     def compute_reward(self, achieved_goal, desired_goal, info):
         """Sparse reward ``-(distance > threshold)``, float32, over any leading batch shape."""
-        return -(goal_distance(achieved_goal, desired_goal) > self.distance_threshold).astype(np.float32)
+        return sparse_reward(achieved_goal, desired_goal, self.distance_threshold)
 
     def close_extras(self, **kwargs: Any) -> None:
         self._native = None
