@@ -108,7 +108,8 @@ def main() -> None:
 
     medians = {name: statistics.median(v) for name, v in rates.items()}
     base = next(iter(medians.values())) if theirs is not None else None
-    print(f"\nenv steps/s, median of {args.rounds} rounds ({platform.processor() or platform.machine()}, {cores} cores)")
+    machine = platform.processor() or platform.machine()
+    print(f"\nenv steps/s, median of {args.rounds} rounds ({machine}, {cores} cores)")
     for name, rate in medians.items():
         ratio = f"  {rate / base:5.1f}x mujoco single" if base else ""
         print(f"  {name:<40} {rate:>10,.0f}{ratio}")

@@ -58,7 +58,7 @@ def goal_distance(goal_a: Any, goal_b: Any) -> np.ndarray:
     a = np.asarray(goal_a, dtype=np.float32)
     b = np.asarray(goal_b, dtype=np.float32)
     if a.shape != b.shape or a.shape[-1:] != (3,):
-        raise ValueError(f"achieved_goal and desired_goal must have the same shape (..., 3), got {a.shape} and {b.shape}")
+        raise ValueError(f"achieved_goal and desired_goal must share a shape (..., 3), got {a.shape} and {b.shape}")
     d = a - b
     # The simulator's order of operations, so rewards agree to the bit.
     return np.sqrt(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1] + d[..., 2] * d[..., 2])

@@ -21,6 +21,12 @@ from . import _native
 from .env import as_actions, check_seed, check_task, observation_space, sparse_reward, split_rows
 
 
+def _positive(name: str, value: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise ValueError(f"{name} must be a positive int, got {value!r}")
+    return int(value)
+
+
 class FetchVectorEnv(VectorEnv):
     """``num_envs`` copies of one task in one native batch, autoreset on the next step.
 
@@ -41,22 +47,18 @@ class FetchVectorEnv(VectorEnv):
         render_mode: str | None = None,
     ):
         self.task = check_task(task)
-        for name, value in (("num_envs", num_envs), ("num_threads", num_threads)):
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-                raise ValueError(f"{name} must be a positive int, got {value!r}")
+        num_envs, num_threads = _positive("num_envs", num_envs), _positive("num_threads", num_threads)
         if render_mode is not None:
             raise ValueError("render_mode: the vector environment does not render; render a single FetchEnv")
         obs_dim, _, action_dim, episode_len, threshold = _native.task_spec(task)
+        self.num_envs = num_envs
         if max_episode_steps is None:
             max_episode_steps = episode_len
-        if isinstance(max_episode_steps, bool) or not isinstance(max_episode_steps, (int, np.integer)) or max_episode_steps < 1:
-            raise ValueError(f"max_episode_steps must be a positive int, got {max_episode_steps!r}")
-        self.num_envs = int(num_envs)
-        self.max_episode_steps = int(max_episode_steps)
+        self.max_episode_steps = _positive("max_episode_steps", max_episode_steps)
         self.distance_threshold = threshold
         self.render_mode = None
         self._obs_dim = obs_dim
-        self._native = _native.VecEnv(task, self.num_envs, int(num_threads))
+        self._native = _native.VecEnv(task, num_envs, num_threads)
         self.single_observation_space = observation_space(task)
         self.single_action_space = gym.spaces.Box(-1.0, 1.0, shape=(action_dim,), dtype=np.float32)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
