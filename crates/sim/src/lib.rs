@@ -2,8 +2,9 @@
 //!
 //! What it is: five goal-conditioned tasks ([`Task`]) behind a Gymnasium-like
 //! API ([`FetchEnv`]), a batch of environments ([`VecEnv`]), and a scripted
-//! expert per task ([`expert`]) that proves each task can be solved.
-//! What it is not: a learner or a renderer; those live in other crates.
+//! expert per task ([`expert`]) that proves each task can be solved, and one
+//! frame of the scene as pixels ([`render`]).
+//! What it is not: a learner, nor an image encoder (GIF and PNG are the CLI's).
 
 pub mod env;
 pub mod expert;
