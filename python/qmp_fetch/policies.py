@@ -35,7 +35,21 @@ def _actions(raw: bytearray, single: bool) -> np.ndarray:
     return a[0] if single else a
 
 
-class Expert:
+class _Acting:
+    """What the experts and the primitives share: ``act`` on observation dicts of ``self.task``."""
+
+    _native: Any
+    _obs_dim: int
+
+    def act(self, obs: dict) -> np.ndarray:
+        """The action(s) for one observation dict of ``self.task`` or a batch of them."""
+        o, g, single = _rows(obs, self._obs_dim)
+        return _actions(self._native.act(o, g), single)
+
+    __call__ = act
+
+
+class Expert(_Acting):
     """A task's scripted expert: stateless, it reads the phase of its manoeuvre off the observation."""
 
     def __init__(self, task: str):
@@ -43,18 +57,11 @@ class Expert:
         self._obs_dim = _native.task_spec(task)[0]
         self._native = _native.Expert(task)
 
-    def act(self, obs: dict) -> np.ndarray:
-        """The expert's action(s) for one observation dict or a batch of them."""
-        o, g, single = _rows(obs, self._obs_dim)
-        return _actions(self._native.act(o, g), single)
-
-    __call__ = act
-
     def __repr__(self) -> str:
         return f"Expert({self.task!r})"
 
 
-class Primitive:
+class Primitive(_Acting):
     """A saved policy's deterministic actor (a shipped primitive, or any exported policy directory)."""
 
     def __init__(self, native: Any, name: str):
@@ -63,13 +70,6 @@ class Primitive:
         self.task = native.task
         self.trained_on = native.trained_on
         self._obs_dim = _native.task_spec(self.task)[0]
-
-    def act(self, obs: dict) -> np.ndarray:
-        """The policy's action(s) for one observation dict of ``self.task`` or a batch of them."""
-        o, g, single = _rows(obs, self._obs_dim)
-        return _actions(self._native.act(o, g), single)
-
-    __call__ = act
 
     def __repr__(self) -> str:
         return f"Primitive({self.name!r}, task={self.task!r}, trained_on={self.trained_on!r})"

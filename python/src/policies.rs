@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use pyo3::exceptions::{PyOSError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyByteArray;
-use qmp_nets::SavedPolicy;
+use qmp_nets::{FieldMismatch, ObsAdapter, SavedPolicy};
 use qmp_sim::{GoalObs, Task};
 
 use crate::{float_bytes, floats, parse_task};
@@ -91,8 +91,8 @@ impl Expert {
 pub struct Policy {
     saved: SavedPolicy,
     task: Task,
-    /// For each field the policy reads: (offset in `task`'s observation, width).
-    fields: Vec<(usize, usize)>,
+    /// Cuts the fields the policy reads out of `task`'s observation.
+    fields: ObsAdapter,
 }
 
 impl Policy {
@@ -102,22 +102,15 @@ impl Policy {
             Some(t) => parse_task(t)?,
             None => trained,
         };
-        let mut fields = Vec::new();
-        for (name, width) in &saved.meta.obs_fields {
-            let mut offset = 0;
-            let mut found = None;
-            for (n, w) in task.observation_fields() {
-                if n == name && w == width {
-                    found = Some((offset, *w));
-                }
-                offset += w;
-            }
-            fields.push(found.ok_or_else(|| {
-                PyValueError::new_err(format!(
-                    "task: the policy (trained on {trained}) reads `{name}` ({width} numbers), which {task} does not observe"
-                ))
-            })?);
-        }
+        let fields = ObsAdapter::new(&saved.meta, task.observation_fields()).map_err(|e| {
+            let (name, width) = match e {
+                FieldMismatch::Missing { field, width } => (field, width),
+                FieldMismatch::Width { field, reads, .. } => (field, reads),
+            };
+            PyValueError::new_err(format!(
+                "task: the policy (trained on {trained}) reads `{name}` ({width} numbers), which {task} does not observe"
+            ))
+        })?;
         Ok(Policy { saved, task, fields })
     }
 }
@@ -130,9 +123,7 @@ impl Policy {
         let (o, g, _) = rows(observation, desired_goal, spec.obs_dim, self.saved.meta.goal_dim)?;
         let mut cut = Vec::with_capacity(o.len());
         for row in o.chunks_exact(spec.obs_dim) {
-            for &(off, w) in &self.fields {
-                cut.extend_from_slice(&row[off..off + w]);
-            }
+            self.fields.cut(row, &mut cut);
         }
         let actions = self
             .saved

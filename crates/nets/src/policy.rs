@@ -46,6 +46,65 @@ pub struct PolicyMeta {
     pub has_critic: bool,
 }
 
+/// Why a policy cannot read an observation layout.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum FieldMismatch {
+    /// The layout has no field of this name.
+    Missing { field: String, width: usize },
+    /// The layout has the field, at another width.
+    Width { field: String, reads: usize, has: usize },
+}
+
+/// Where the fields a policy reads sit in another observation layout: the
+/// input adapter that lets a policy trained on one task act on another
+/// whose observation has every field it reads.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct ObsAdapter {
+    /// For each field the policy reads, in its order: (offset, width).
+    cuts: Vec<(usize, usize)>,
+}
+
+impl ObsAdapter {
+    /// The adapter from `layout` (fields and widths, in order) to the fields of `meta`.
+    pub fn new(meta: &PolicyMeta, layout: &[(&str, usize)]) -> std::result::Result<ObsAdapter, FieldMismatch> {
+        let mut cuts = Vec::with_capacity(meta.obs_fields.len());
+        for (field, width) in &meta.obs_fields {
+            let mut offset = 0;
+            let mut found = None;
+            for &(name, w) in layout {
+                if name == field {
+                    found = Some((offset, w));
+                }
+                offset += w;
+            }
+            match found {
+                Some((o, w)) if w == *width => cuts.push((o, w)),
+                Some((_, has)) => {
+                    return Err(FieldMismatch::Width {
+                        field: field.clone(),
+                        reads: *width,
+                        has,
+                    });
+                }
+                None => {
+                    return Err(FieldMismatch::Missing {
+                        field: field.clone(),
+                        width: *width,
+                    });
+                }
+            }
+        }
+        Ok(ObsAdapter { cuts })
+    }
+
+    /// Appends the policy's observation, cut out of one observation of the layout.
+    pub fn cut(&self, obs: &[f32], out: &mut Vec<f32>) {
+        for &(o, w) in &self.cuts {
+            out.extend_from_slice(&obs[o..o + w]);
+        }
+    }
+}
+
 /// The networks an actor needs to act (and, with a critic, to score candidates).
 #[derive(Clone, Debug)]
 pub struct Policy {
@@ -530,5 +589,34 @@ mod tests {
             "{err}"
         );
         std::fs::remove_dir_all(dir).unwrap();
+    }
+
+    #[test]
+    fn adapter_cuts_the_fields_the_policy_reads_from_another_layout() {
+        let mut meta = policy().meta;
+        meta.obs_fields = vec![("b".into(), 2), ("a".into(), 1)];
+        let layout = [("a", 1), ("x", 3), ("b", 2)];
+        let adapter = ObsAdapter::new(&meta, &layout).unwrap();
+        let mut out = Vec::new();
+        adapter.cut(&[10.0, 1.0, 2.0, 3.0, 20.0, 21.0], &mut out);
+        assert_eq!(out, [20.0, 21.0, 10.0]);
+
+        let missing = ObsAdapter::new(&meta, &[("b", 2)]).unwrap_err();
+        assert_eq!(
+            missing,
+            FieldMismatch::Missing {
+                field: "a".into(),
+                width: 1
+            }
+        );
+        let wide = ObsAdapter::new(&meta, &[("a", 1), ("b", 3)]).unwrap_err();
+        assert_eq!(
+            wide,
+            FieldMismatch::Width {
+                field: "b".into(),
+                reads: 2,
+                has: 3
+            }
+        );
     }
 }

@@ -11,7 +11,7 @@ use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
 use std::sync::{Arc, Mutex};
 
-use qmp_nets::{Policy, SavedPolicy};
+use qmp_nets::{FieldMismatch, ObsAdapter, Policy, SavedPolicy};
 use qmp_proto::CandidateRequest;
 use qmp_sim::Task;
 
@@ -30,8 +30,8 @@ pub struct Primitive {
     pub name: String,
     /// The policy (only its actor is used).
     pub policy: Policy,
-    /// For each of the primitive's observation fields: (offset in this task's observation, width).
-    adapter: Vec<(usize, usize)>,
+    /// Cuts the primitive's observation out of the task's.
+    adapter: ObsAdapter,
     /// The primitive's observation width.
     pub obs_dim: usize,
 }
@@ -49,7 +49,6 @@ impl Primitive {
 
     /// Fits an already loaded policy to `task`.
     pub fn fit(name: &str, saved: SavedPolicy, task: Task) -> Result<Primitive> {
-        let fields = task.observation_fields();
         let bad = |reason: String| PrimitiveError::Primitive {
             name: name.into(),
             reason,
@@ -60,27 +59,15 @@ impl Primitive {
                 saved.meta.goal_dim, saved.meta.action_dim
             )));
         }
-        let mut adapter = Vec::new();
-        for (fname, width) in &saved.meta.obs_fields {
-            let mut off = 0;
-            let mut found = None;
-            for (n, w) in fields {
-                if n == fname {
-                    found = Some((off, *w));
-                }
-                off += w;
+        let adapter = ObsAdapter::new(&saved.meta, task.observation_fields()).map_err(|e| match e {
+            FieldMismatch::Width { field, reads, has } => {
+                bad(format!("reads `{field}` as {reads} numbers; task {task} has {has}"))
             }
-            match found {
-                Some((o, w)) if w == *width => adapter.push((o, w)),
-                Some((_, w)) => return Err(bad(format!("reads `{fname}` as {width} numbers; task {task} has {w}"))),
-                None => {
-                    return Err(bad(format!(
-                        "was trained on {} and reads `{fname}`, which task {task} does not observe; use a primitive whose inputs the task provides",
-                        saved.meta.task
-                    )));
-                }
-            }
-        }
+            FieldMismatch::Missing { field, .. } => bad(format!(
+                "was trained on {} and reads `{field}`, which task {task} does not observe; use a primitive whose inputs the task provides",
+                saved.meta.task
+            )),
+        })?;
         Ok(Primitive {
             name: name.into(),
             obs_dim: saved.meta.obs_dim,
@@ -91,9 +78,7 @@ impl Primitive {
 
     /// Appends this primitive's observation, cut out of a task observation.
     pub fn adapt(&self, obs: &[f32], out: &mut Vec<f32>) {
-        for &(o, w) in &self.adapter {
-            out.extend_from_slice(&obs[o..o + w]);
-        }
+        self.adapter.cut(obs, out);
     }
 }
 
