@@ -145,6 +145,10 @@ pub struct TapCli {
     /// weights; prints --count results (default 1) as JSON lines and exits.
     #[arg(long, value_name = "N")]
     test: Option<u32>,
+    /// Serve a live page of every run the tap hears of on HOST:PORT
+    /// (e.g. 127.0.0.1:8080; 0.0.0.0:8080 for other machines); off by default.
+    #[arg(long, env = "QMP_TAP_HTTP", value_name = "HOST:PORT")]
+    http: Option<String>,
 }
 
 fn init_logging() {
@@ -276,6 +280,7 @@ pub fn primitive_server(args: ServerCli) -> Result<()> {
 
 /// Runs `qmp tap`.
 pub fn tap(args: TapCli) -> Result<()> {
+    init_logging();
     anyhow::ensure!(args.every > 0.0, "--every must be positive");
     let targs = qmp_tap::TapArgs {
         net: args.net.args(),
@@ -283,6 +288,7 @@ pub fn tap(args: TapCli) -> Result<()> {
         count: args.count,
         every: args.every,
         test: args.test,
+        http: args.http,
     };
     qmp_tap::run(&targs, &mut std::io::stdout(), stop_on_signal()?)?;
     Ok(())

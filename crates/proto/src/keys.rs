@@ -10,6 +10,33 @@
 //! | `qmp/<run>/metrics/<role>/<id>` | every role | JSON ([`crate::messages`] metric types) |
 //! | `qmp/<run>/tests/<actor>` | actors, when asked | JSON ([`crate::TestResult`]) |
 //! | `qmp/<run>/alive/<role>/<id>` | every role | liveliness tokens |
+//! | `qmp/<run>/progress` | learner (queryable) | JSON [`crate::ProgressReply`]; `?since=N`: cycles after N |
+
+/// Every run's metrics (the tap's page lists the runs it sees).
+pub const EVERY_RUN_METRICS: &str = "qmp/*/metrics/**";
+/// Every run's liveliness tokens.
+pub const EVERY_RUN_ALIVE: &str = "qmp/*/alive/**";
+
+/// The run, topic, role and id of a per-role key
+/// (`qmp/<run>/metrics/<role>/<id>`, `qmp/<run>/alive/<role>/<id>`).
+pub fn split_role_key(key: &str) -> Option<(&str, &str, &str, &str)> {
+    let mut parts = key.split('/');
+    match (
+        parts.next(),
+        parts.next(),
+        parts.next(),
+        parts.next(),
+        parts.next(),
+        parts.next(),
+    ) {
+        (Some("qmp"), Some(run), Some(topic), Some(role), Some(id), None)
+            if [run, topic, role, id].iter().all(|p| !p.is_empty()) =>
+        {
+            Some((run, topic, role, id))
+        }
+        _ => None,
+    }
+}
 
 /// The key expressions of one run.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -71,6 +98,11 @@ impl Keys {
         self.key("metrics/**")
     }
 
+    /// The learner's progress table, answered on query.
+    pub fn progress(&self) -> String {
+        self.key("progress")
+    }
+
     /// Test results of one actor.
     pub fn test_result(&self, actor: &str) -> String {
         self.key(&format!("tests/{actor}"))
@@ -95,6 +127,27 @@ impl Keys {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn role_keys_split_into_run_topic_role_and_id() {
+        let k = Keys::new("r1").unwrap();
+        assert_eq!(
+            split_role_key(&k.metrics("actor", "a-7")),
+            Some(("r1", "metrics", "actor", "a-7"))
+        );
+        assert_eq!(
+            split_role_key(&k.alive("learner", "l")),
+            Some(("r1", "alive", "learner", "l"))
+        );
+        for bad in [
+            "qmp/r1/metrics/actor",
+            "qmp/r1/metrics/actor/a/b",
+            "x/r1/metrics/actor/a",
+            "qmp//metrics/a/b",
+        ] {
+            assert_eq!(split_role_key(bad), None, "{bad}");
+        }
+    }
 
     #[test]
     fn keys_are_namespaced_and_bad_run_ids_refused() {

@@ -23,6 +23,6 @@ pub use episode::{Episode, SourceId};
 pub use invalid::InvalidKey;
 pub use keys::Keys;
 pub use messages::*;
-pub use progress::ProgressRow;
+pub use progress::{ProgressReply, ProgressRow};
 pub use record::{PrimitiveRecord, RunRecord};
 pub use wire::{DecodeError, Message, PROTOCOL_VERSION, decode, encode};

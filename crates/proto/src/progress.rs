@@ -24,3 +24,15 @@ pub struct ProgressRow {
     /// Share of executed actions per source (QMP diagnostics), by name.
     pub shares: Vec<(String, f64)>,
 }
+
+/// The learner's answer to a progress query (JSON at `qmp/<run>/progress`):
+/// what the run is and the cycles it has completed (after `since`, when asked).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ProgressReply {
+    /// Task name.
+    pub task: String,
+    /// Method name.
+    pub method: String,
+    /// Completed cycles, in order.
+    pub rows: Vec<ProgressRow>,
+}

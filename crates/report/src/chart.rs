@@ -91,13 +91,28 @@ impl Chart {
         load_font().map_err(failed)?;
         let size = (WIDTH, HEIGHT + self.legend_below());
         let mut rgb = vec![255u8; 3 * (size.0 * size.1) as usize];
-        self.draw(&mut rgb, size).map_err(failed)?;
+        self.draw(Canvas::bitmap(BitMapBackend::with_buffer(&mut rgb, size)))
+            .map_err(failed)?;
         let png = encode(&rgb, size).map_err(|e| failed(e.to_string()))?;
         write_atomic(path, &png)
     }
 
-    fn draw(&self, rgb: &mut [u8], size: (u32, u32)) -> Result<(), String> {
-        let root = Canvas(BitMapBackend::with_buffer(rgb, size)).into_drawing_area();
+    /// The chart as an SVG document, the same size and layout as
+    /// [`Chart::write_png`]'s (text is left to the viewer's sans-serif font).
+    pub fn to_svg(&self) -> std::result::Result<String, String> {
+        load_font()?;
+        let size = (WIDTH, HEIGHT + self.legend_below());
+        let mut svg = String::new();
+        let canvas = Canvas {
+            inner: SVGBackend::with_string(&mut svg, size),
+            raster_text: false,
+        };
+        self.draw(canvas)?;
+        Ok(svg)
+    }
+
+    fn draw<B: DrawingBackend>(&self, canvas: Canvas<B>) -> Result<(), String> {
+        let root = canvas.into_drawing_area();
         root.fill(&WHITE).map_err(reason)?;
         let (plot, _) = root.split_vertically(HEIGHT);
         let data: Vec<Finite> = self.series.iter().map(finite).collect();
@@ -336,6 +351,22 @@ mod tests {
             .count();
         assert!(title > 100, "title: {title} dark pixels");
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn draws_the_same_chart_as_svg_with_text_as_text() {
+        let svg = sample().to_svg().unwrap();
+        assert!(
+            svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>"),
+            "{}",
+            &svg[..80]
+        );
+        assert!(svg.contains(&format!("width=\"{WIDTH}\"")));
+        // Both lines in their palette colours, and the title and legend as text.
+        for colour in ["#1F77B4", "#FF7F0E"] {
+            assert!(svg.to_uppercase().contains(colour), "no line in {colour}");
+        }
+        assert!(svg.contains(">\npush: success rate\n</text>") && svg.contains(">\nHER (1 seed)\n</text>"));
     }
 
     #[test]

@@ -65,52 +65,67 @@ pub(crate) fn text_width(text: &str, size: f64) -> u32 {
     layout(text, size).1.0
 }
 
-/// plotters' bitmap backend with text laid out by [`layout`].
-pub(crate) struct Canvas<'a>(pub BitMapBackend<'a>);
+/// A plotters backend (the bitmap one, or SVG) whose text is measured by
+/// [`layout`]; on a bitmap it is drawn by [`layout`] too (`raster_text`),
+/// in SVG it stays text for the viewer to draw.
+pub(crate) struct Canvas<B> {
+    pub inner: B,
+    pub raster_text: bool,
+}
 
-type Drawn<'a> = Result<(), DrawingErrorKind<<BitMapBackend<'a> as DrawingBackend>::ErrorType>>;
+impl<'a> Canvas<BitMapBackend<'a>> {
+    /// A bitmap canvas, text drawn glyph by glyph.
+    pub fn bitmap(inner: BitMapBackend<'a>) -> Self {
+        Canvas {
+            inner,
+            raster_text: true,
+        }
+    }
+}
 
-impl<'a> DrawingBackend for Canvas<'a> {
-    type ErrorType = <BitMapBackend<'a> as DrawingBackend>::ErrorType;
+type Drawn<B> = Result<(), DrawingErrorKind<<B as DrawingBackend>::ErrorType>>;
+
+impl<B: DrawingBackend> DrawingBackend for Canvas<B> {
+    type ErrorType = B::ErrorType;
 
     fn get_size(&self) -> (u32, u32) {
-        self.0.get_size()
+        self.inner.get_size()
     }
 
-    fn ensure_prepared(&mut self) -> Drawn<'a> {
-        self.0.ensure_prepared()
+    fn ensure_prepared(&mut self) -> Drawn<B> {
+        self.inner.ensure_prepared()
     }
 
-    fn present(&mut self) -> Drawn<'a> {
-        self.0.present()
+    fn present(&mut self) -> Drawn<B> {
+        self.inner.present()
     }
 
-    fn draw_pixel(&mut self, point: BackendCoord, color: BackendColor) -> Drawn<'a> {
-        self.0.draw_pixel(point, color)
+    fn draw_pixel(&mut self, point: BackendCoord, color: BackendColor) -> Drawn<B> {
+        self.inner.draw_pixel(point, color)
     }
 
-    fn draw_line<S: BackendStyle>(&mut self, from: BackendCoord, to: BackendCoord, style: &S) -> Drawn<'a> {
-        self.0.draw_line(from, to, style)
+    fn draw_line<S: BackendStyle>(&mut self, from: BackendCoord, to: BackendCoord, style: &S) -> Drawn<B> {
+        self.inner.draw_line(from, to, style)
     }
 
-    fn draw_rect<S: BackendStyle>(&mut self, ul: BackendCoord, br: BackendCoord, style: &S, fill: bool) -> Drawn<'a> {
-        self.0.draw_rect(ul, br, style, fill)
+    fn draw_rect<S: BackendStyle>(&mut self, ul: BackendCoord, br: BackendCoord, style: &S, fill: bool) -> Drawn<B> {
+        self.inner.draw_rect(ul, br, style, fill)
     }
 
-    fn draw_path<S: BackendStyle, I: IntoIterator<Item = BackendCoord>>(&mut self, path: I, style: &S) -> Drawn<'a> {
-        self.0.draw_path(path, style)
+    fn draw_path<S: BackendStyle, I: IntoIterator<Item = BackendCoord>>(&mut self, path: I, style: &S) -> Drawn<B> {
+        self.inner.draw_path(path, style)
     }
 
-    fn draw_circle<S: BackendStyle>(&mut self, c: BackendCoord, r: u32, style: &S, fill: bool) -> Drawn<'a> {
-        self.0.draw_circle(c, r, style, fill)
+    fn draw_circle<S: BackendStyle>(&mut self, c: BackendCoord, r: u32, style: &S, fill: bool) -> Drawn<B> {
+        self.inner.draw_circle(c, r, style, fill)
     }
 
-    fn fill_polygon<S: BackendStyle, I: IntoIterator<Item = BackendCoord>>(&mut self, v: I, style: &S) -> Drawn<'a> {
-        self.0.fill_polygon(v, style)
+    fn fill_polygon<S: BackendStyle, I: IntoIterator<Item = BackendCoord>>(&mut self, v: I, style: &S) -> Drawn<B> {
+        self.inner.fill_polygon(v, style)
     }
 
-    fn blit_bitmap(&mut self, pos: BackendCoord, size: (u32, u32), src: &[u8]) -> Drawn<'a> {
-        self.0.blit_bitmap(pos, size, src)
+    fn blit_bitmap(&mut self, pos: BackendCoord, size: (u32, u32), src: &[u8]) -> Drawn<B> {
+        self.inner.blit_bitmap(pos, size, src)
     }
 
     fn estimate_text_size<T: BackendTextStyle>(
@@ -122,7 +137,10 @@ impl<'a> DrawingBackend for Canvas<'a> {
     }
 
     /// `text` anchored at `pos` as `style` says, turned by its transform.
-    fn draw_text<T: BackendTextStyle>(&mut self, text: &str, style: &T, pos: BackendCoord) -> Drawn<'a> {
+    fn draw_text<T: BackendTextStyle>(&mut self, text: &str, style: &T, pos: BackendCoord) -> Drawn<B> {
+        if !self.raster_text {
+            return self.inner.draw_text(text, style, pos);
+        }
         let color = style.color();
         let (glyphs, (w, h)) = layout(text, style.size());
         let dx = match style.anchor().h_pos {
@@ -149,7 +167,7 @@ impl<'a> DrawingBackend for Canvas<'a> {
             |&((x, y), _): &(BackendCoord, f32)| (0..width as i32).contains(&x) && (0..height as i32).contains(&y);
         for (point, coverage) in pixels.into_iter().filter(inside) {
             let alpha = color.alpha * coverage.clamp(0.0, 1.0) as f64;
-            self.0.draw_pixel(point, BackendColor { alpha, rgb: color.rgb })?;
+            self.inner.draw_pixel(point, BackendColor { alpha, rgb: color.rgb })?;
         }
         Ok(())
     }

@@ -22,7 +22,7 @@ use qmp_proto::{Control, EpisodeMsg, LearnerMetrics, LearnerStatus};
 use zenoh::qos::CongestionControl;
 
 use self::inbox::Inbox;
-use self::outbox::{WeightsOut, put_control};
+use self::outbox::{ProgressOut, WeightsOut, put_control};
 use crate::checkpoint::TrainState;
 use crate::run::{Observer, Received, Run, Tester, TrainError};
 
@@ -170,6 +170,7 @@ pub fn run(
     let inbox = Arc::new(Inbox::default());
     let (_subscriptions, rx) = inbox.subscribe(&member)?;
     let mut weights = WeightsOut::open(&member.session, &member.keys, &run)?;
+    let progress = ProgressOut::open(&member.session, &member.keys, &run)?;
     args.net.ready();
     let mut edge = Edge {
         args,
@@ -194,6 +195,7 @@ pub fn run(
                 let received = run.receive(&m.episode, &m.source_names, !args.free_run, tester, obs)?;
                 if let Received::Cycle(row) = received {
                     edge.last_success = row.success_rate;
+                    progress.push(&row);
                     tracing::info!(cycle = row.cycle, success = row.success_rate, "cycle done");
                 }
             }

@@ -5,7 +5,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use qmp_nets::SavedPolicy;
-use qmp_proto::{Control, Keys, RunInfo, Weights};
+use qmp_proto::{Control, Keys, ProgressReply, ProgressRow, RunInfo, Weights};
 use rand::RngCore;
 use zenoh::pubsub::Publisher;
 use zenoh::qos::{CongestionControl, Priority};
@@ -137,5 +137,56 @@ pub fn put_control(session: &Session, keys: &Keys, c: &Control, cc: CongestionCo
         .wait();
     if let Err(e) = r {
         tracing::debug!("control not sent: {e}");
+    }
+}
+
+/// Answers progress queries (`qmp/<run>/progress`, the tap's page): the
+/// run's task and method and its completed cycles, after `?since=N` when
+/// asked. The table is small (one row per cycle) and only read on query.
+pub struct ProgressOut {
+    _queryable: Queryable<()>,
+    reply: Arc<Mutex<ProgressReply>>,
+}
+
+impl ProgressOut {
+    /// Declares the queryable, holding `run`'s progress so far.
+    pub fn open(session: &Session, keys: &Keys, run: &Run) -> Result<ProgressOut, TrainError> {
+        let reply = Arc::new(Mutex::new(ProgressReply {
+            task: run.state.task.name().to_string(),
+            method: run.state.record.method.clone(),
+            rows: run.state.progress.clone(),
+        }));
+        let (r, key) = (reply.clone(), keys.progress());
+        let queryable = session
+            .declare_queryable(keys.progress())
+            .callback(move |query| {
+                let since: u64 = query
+                    .parameters()
+                    .get("since")
+                    .and_then(|s| s.parse().ok())
+                    .unwrap_or(0);
+                let json = {
+                    let all = r.lock().expect("not poisoned");
+                    let rows = all.rows.iter().filter(|row| row.cycle > since).cloned().collect();
+                    serde_json::to_vec(&ProgressReply {
+                        task: all.task.clone(),
+                        method: all.method.clone(),
+                        rows,
+                    })
+                };
+                if let Ok(json) = json {
+                    let _ = query.reply(key.clone(), json).wait();
+                }
+            })
+            .wait()?;
+        Ok(ProgressOut {
+            _queryable: queryable,
+            reply,
+        })
+    }
+
+    /// Adds a completed cycle.
+    pub fn push(&self, row: &ProgressRow) {
+        self.reply.lock().expect("not poisoned").rows.push(row.clone());
     }
 }
