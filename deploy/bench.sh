@@ -1,20 +1,52 @@
 #!/usr/bin/env bash
 # What containers cost: env steps/s with 1, 2 and 4 actor replicas in
 # containers (deploy/compose.yaml, actors running free) against the same
-# roles as plain processes (`qmp bench distributed`), in one run; and the
-# bytes of weights each actor receives per second at the paper's pace.
+# roles with the same topology as plain processes on this machine (a
+# router, every role its client, the tap too), in one run, alternating
+# ROUNDS times; and the bytes of weights each actor receives per second at
+# the paper's pace.
 #
-#   deploy/bench.sh [SECONDS]       # needs deploy/build.sh first; one JSON line per measurement
+#   deploy/bench.sh [SECONDS [ROUNDS]]   # needs deploy/build.sh first; one JSON line per measurement
 set -uo pipefail
 cd "$(dirname "$0")/.."
 secs=${1:-15}
+rounds=${2:-2}
 qmp=${QMP_BIN:-${CARGO_TARGET_DIR:-target}/release/qmp}
 if docker compose version >/dev/null 2>&1; then dc() { docker compose "$@"; }; else dc() { docker-compose "$@"; }; fi
 P=qmpb$$
 port=$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')
-export QMP_ROUTER_PORT=$port QMP_RUN=bench$$ QMP_TASK=push QMP_CYCLES=1000 QMP_ENVS=4
+page=$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')
+export QMP_TAP_PORT=$page QMP_ROUTER_PORT=$port QMP_RUN=bench$$ QMP_TASK=push QMP_CYCLES=1000 QMP_ENVS=4
 A() { dc -p "$P" -f deploy/compose.yaml "$@"; }
-trap 'A down -v --remove-orphans -t 5 >/dev/null 2>&1' EXIT
+procs=$(mktemp -d)
+pids=()
+# The same roles as plain processes: a router on $port, every role its client.
+processes_up() { # actors
+  local role
+  ( export QMP_LISTEN=tcp/127.0.0.1:$port; exec "$qmp" router ) >"$procs/router.log" 2>&1 &
+  pids+=($!)
+  sleep 1
+  export QMP_MODE=client QMP_CONNECT=tcp/127.0.0.1:$port QMP_LOG=${QMP_LOG:-info,zenoh=error}
+  QMP_OUT=$procs/run QMP_FREE_RUN=true "$qmp" learner >"$procs/learner.log" 2>&1 &
+  pids+=($!)
+  QMP_PRIMITIVES_DIR=primitives "$qmp" primitive-server >"$procs/primitive-server.log" 2>&1 &
+  pids+=($!)
+  for role in $(seq "$1"); do
+    "$qmp" actor >"$procs/actor-$role.log" 2>&1 &
+    pids+=($!)
+  done
+  "$qmp" tap --every 5 --http 127.0.0.1:0 >"$procs/tap.log" 2>&1 &
+  pids+=($!)
+  unset QMP_MODE QMP_CONNECT
+}
+processes_down() {
+  [ ${#pids[@]} -gt 0 ] || return 0
+  kill -TERM "${pids[@]}" 2>/dev/null
+  wait "${pids[@]}" 2>/dev/null
+  pids=()
+  rm -rf "$procs/run"
+}
+trap 'processes_down; A down -v --remove-orphans -t 5 >/dev/null 2>&1; rm -rf "$procs"' EXIT
 
 # The learner's metrics over `secs` seconds once warm-up is over, through the router's port.
 window() {
@@ -39,16 +71,21 @@ print(json.dumps({"env_steps_per_s": round(sum(steps) / max(len(steps), 1)),
 }
 
 for n in 1 2 4; do
-  QMP_FREE_RUN=true QMP_ACTORS=$n A up -d >/dev/null 2>&1
-  c=$(window)
-  A down -v -t 5 >/dev/null 2>&1
-  p=$("$qmp" bench distributed --actors "$n" --seconds "$secs" --envs 4 2>/dev/null | tail -n 1)
-  python3 -c '
+  for round in $(seq "$rounds"); do
+    QMP_FREE_RUN=true QMP_ACTORS=$n A up -d >/dev/null 2>&1
+    c=$(window)
+    A down -v -t 5 >/dev/null 2>&1
+    processes_up "$n"
+    p=$(window)
+    processes_down
+    python3 -c '
 import json, sys
-n, c, p = int(sys.argv[1]), json.loads(sys.argv[2]), json.loads(sys.argv[3])
-cost = 1 - c["env_steps_per_s"] / p["env_steps_per_s"]
-print(json.dumps({"bench": "containers", "actors": n, "containers_env_steps_per_s": c["env_steps_per_s"],
-                  "processes_env_steps_per_s": p["env_steps_per_s"], "containers_cost": round(cost, 3)}))' "$n" "$c" "$p"
+n, r, c, p = int(sys.argv[1]), int(sys.argv[2]), json.loads(sys.argv[3]), json.loads(sys.argv[4])
+cost = 1 - c["env_steps_per_s"] / max(p["env_steps_per_s"], 1)
+print(json.dumps({"bench": "containers", "actors": n, "round": r,
+                  "containers_env_steps_per_s": c["env_steps_per_s"],
+                  "processes_env_steps_per_s": p["env_steps_per_s"], "containers_cost": round(cost, 3)}))' "$n" "$round" "$c" "$p"
+  done
 done
 
 # The paper's pace (20 updates per episode): what weights cost each actor, and

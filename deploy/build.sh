@@ -1,15 +1,20 @@
 #!/usr/bin/env bash
 # Builds the `qmp:latest` image from this checkout: the release binary
-# (cargo, on this machine), the base image if missing (deploy/base-image.sh),
-# then deploy/Dockerfile over a small staged context.
+# (cargo, on this machine; QMP_BIN=FILE takes one already built, as .ci/run
+# does), the base image if missing (deploy/base-image.sh), then
+# deploy/Dockerfile over a small staged context.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-target=${CARGO_TARGET_DIR:-target}
-cargo build --release --bin qmp
+bin=${QMP_BIN:-}
+if [ -z "$bin" ]; then
+  cargo build --release --bin qmp
+  bin=${CARGO_TARGET_DIR:-target}/release/qmp
+fi
+[ -x "$bin" ] || { echo "no qmp binary at $bin" >&2; exit 1; }
 stage=deploy/.build
 rm -rf "$stage"
 mkdir -p "$stage"
-cp "$target/release/qmp" "$stage/qmp"
+cp "$bin" "$stage/qmp"
 strip "$stage/qmp" 2>/dev/null || true
 cp -r primitives "$stage/primitives"
 cp deploy/Dockerfile "$stage/Dockerfile"

@@ -1,7 +1,8 @@
 # Distributed training in containers: a Zenoh router, the learner, the
 # primitive-server, actors and the tap. Every role connects to the router by
-# service name; only the router's port is published (7447), so tools and
-# actors on other machines reach the run through it (deploy/actors.yaml).
+# service name; the router's port is published (7447), so tools and actors
+# on other machines reach the run through it (deploy/actors.yaml), and so is
+# the tap's live page (8080).
 #
 #   deploy/build.sh                                   # the qmp:latest image
 #   docker compose -f deploy/compose.yaml up          # trains push (or docker-compose)
@@ -86,6 +87,10 @@ services:
     command: ["tap", "--every", "${QMP_TAP_EVERY:-5}"]
     environment:
       <<: *client
+      # The live page: http://localhost:8080/ on the host (QMP_TAP_PORT to change).
+      QMP_TAP_HTTP: 0.0.0.0:8080
+    ports:
+      - "${QMP_TAP_PORT:-8080}:8080"
     depends_on:
       router:
         condition: service_healthy

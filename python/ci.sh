@@ -6,12 +6,45 @@
 # Rust toolchain, and PyPI and crates.io. A shared $CARGO_TARGET_DIR (as
 # .ci/run sets) reuses the Rust builds. The tests compare the experts'
 # success rates with `qmp expert`'s: the CLI is built unless $QMP_BIN names one.
+#
+#   python/ci.sh --prepare DIR   only makes the virtual environment DIR with
+#                                maturin and the package's dependencies
+#                                (pyproject.toml's, test extra included):
+#                                the downloads, which .ci/run starts while
+#                                cargo builds.
+#   QMP_PY_VENV=DIR python/ci.sh uses that environment instead of a new one.
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 repo="$(dirname "$here")"
 python="${PYTHON:-python3}"
 target="${CARGO_TARGET_DIR:-$repo/target}"
 export CARGO_TARGET_DIR="$target"
+
+# A virtual environment with maturin and everything pyproject.toml names.
+prepare() {
+    "$python" -m venv "$1"
+    "$1/bin/python" -m pip install --quiet --disable-pip-version-check --upgrade pip
+    local deps
+    # tomllib is in the standard library from 3.11; tomli is the same parser.
+    "$1/bin/python" -c 'import tomllib' 2>/dev/null ||
+        "$1/bin/python" -m pip install --quiet --disable-pip-version-check tomli
+    deps="$("$1/bin/python" -c '
+import sys
+try:
+    import tomllib
+except ImportError:
+    import tomli as tomllib
+p = tomllib.load(open(sys.argv[1], "rb"))["project"]
+print("\n".join(p["dependencies"] + p["optional-dependencies"]["test"]))' "$here/pyproject.toml")"
+    # shellcheck disable=SC2086 # one requirement a line, none with spaces
+    "$1/bin/python" -m pip install --quiet --disable-pip-version-check "maturin>=1.5,<2" $deps
+}
+
+if [ "${1:-}" = --prepare ]; then
+    [ -n "${2:-}" ] || { echo "usage: python/ci.sh --prepare DIR" >&2; exit 2; }
+    prepare "$2"
+    exit 0
+fi
 
 work="$(mktemp -d "${TMPDIR:-/tmp}/qmp-fetch-ci.XXXXXX")"
 trap 'rm -rf "$work"' EXIT
@@ -27,14 +60,17 @@ if [ -z "${QMP_BIN:-}" ]; then
 fi
 [ -x "$QMP_BIN" ] || { echo "QMP_BIN=$QMP_BIN is not an executable qmp" >&2; exit 1; }
 
-echo "== fresh virtual environment ($("$python" --version)) in $work/venv"
-"$python" -m venv "$work/venv"
-venv_python="$work/venv/bin/python"
-"$venv_python" -m pip install --quiet --disable-pip-version-check --upgrade pip
-"$venv_python" -m pip install --quiet --disable-pip-version-check "maturin>=1.5,<2"
+venv="${QMP_PY_VENV:-$work/venv}"
+if [ -z "${QMP_PY_VENV:-}" ]; then
+    echo "== fresh virtual environment ($("$python" --version)) in $venv"
+    prepare "$venv"
+else
+    echo "== the prepared virtual environment $venv"
+fi
+venv_python="$venv/bin/python"
 
 echo "== maturin build --release"
-"$work/venv/bin/maturin" build --release --manifest-path "$here/Cargo.toml" --interpreter "$venv_python" \
+"$venv/bin/maturin" build --release --manifest-path "$here/Cargo.toml" --interpreter "$venv_python" \
     --out "$work/wheels"
 wheel="$(ls "$work"/wheels/qmp_fetch-*.whl)"
 
@@ -45,4 +81,4 @@ echo "== pytest python/tests"
 # The pytest script (not `python -m pytest`) keeps python/ off sys.path, so
 # that the installed package is the one imported, not its sources.
 cd "$here"
-"$work/venv/bin/pytest" -p no:cacheprovider -v tests
+"$venv/bin/pytest" -p no:cacheprovider -v tests

@@ -19,7 +19,8 @@ if docker compose version >/dev/null 2>&1; then dc() { docker compose "$@"; }; e
 P=qmpt$$
 X=qmpx$$
 port=$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')
-export QMP_ROUTER_PORT=$port QMP_RUN=ci$$ QMP_TASK=reach QMP_METHOD=her QMP_CYCLES=${QMP_TEST_CYCLES:-8} QMP_ACTORS=3 QMP_ENVS=2
+page=$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')
+export QMP_TAP_PORT=$page QMP_ROUTER_PORT=$port QMP_RUN=ci$$ QMP_TASK=reach QMP_METHOD=her QMP_CYCLES=1000 QMP_ACTORS=3 QMP_ENVS=2
 A() { dc -p "$P" -f deploy/compose.yaml "$@"; }
 B() { QMP_CONNECT=tcp/host.docker.internal:$port QMP_ACTORS=1 dc -p "$X" -f deploy/actors.yaml "$@"; }
 out=/runs/reach-$QMP_RUN-s0
@@ -72,6 +73,8 @@ echo "== compose up: reach with 3 actor replicas (router on port $port)"
 A up -d >/dev/null 2>&1 || { A logs --tail 50; exit 1; }
 check "the tap sees 3 distinct actors" within 120 actors_at_least 3
 check "training passes cycle 1" within 300 cycle_above 0
+page_lists_run() { local runs; runs=$(curl -fsS "http://127.0.0.1:$page/runs" 2>/dev/null) && grep -q "\"run\":\"$QMP_RUN\"" <<<"$runs"; }
+check "the tap's page (published port $page) lists the run" within 60 page_lists_run
 
 echo "== a second actor with a live actor's id is refused"
 taken=$(metrics 30 | python3 -c '
@@ -159,7 +162,10 @@ before=$(progress | tail -n 1 | cut -d, -f1)
 A up -d >/dev/null 2>&1
 check "after up the learner continues after cycle $before" within 300 cycle_above "$before"
 
-echo "== the run completes"
+echo "== the run completes: its learner, recreated with QMP_CYCLES two cycles on, continues and ends the run"
+# (The run is long enough for every failure above; here it is given an end.)
+end=$(( $(cycle) + ${QMP_TEST_EXTRA_CYCLES:-2} ))
+QMP_CYCLES=$end A up -d --no-deps learner >/dev/null 2>&1
 finished() { [ "$(docker inspect -f '{{.State.Status}}' "$(container learner)")" = exited ]; }
 within 900 finished
 summary=$(docker logs "$(container learner)" 2>/dev/null | grep '^{' | tail -n 1)
