@@ -23,9 +23,11 @@ pids=()
 # The same roles as plain processes: a router on $port, every role its client.
 processes_up() { # actors
   local role
-  ( export QMP_LISTEN=tcp/127.0.0.1:$port; exec "$qmp" router ) >"$procs/router.log" 2>&1 &
+  rm -f "$procs/router.ready"
+  ( export QMP_LISTEN=tcp/127.0.0.1:$port QMP_READY_FILE=$procs/router.ready; exec "$qmp" router ) >"$procs/router.log" 2>&1 &
   pids+=($!)
-  sleep 1
+  # As compose does: every role starts once the router is ready.
+  for _ in $(seq 100); do [ -f "$procs/router.ready" ] && break; sleep 0.1; done
   export QMP_MODE=client QMP_CONNECT=tcp/127.0.0.1:$port QMP_LOG=${QMP_LOG:-info,zenoh=error}
   QMP_OUT=$procs/run QMP_FREE_RUN=true "$qmp" learner >"$procs/learner.log" 2>&1 &
   pids+=($!)
@@ -50,6 +52,7 @@ trap 'processes_down; A down -v --remove-orphans -t 5 >/dev/null 2>&1; rm -rf "$
 
 # The learner's metrics over `secs` seconds once warm-up is over, through the router's port.
 window() {
+  echo "$(date -u +%T) window: $*" >&2
   timeout $((secs + 180)) "$qmp" tap --json --run "$QMP_RUN" --mode client --connect "tcp/127.0.0.1:$port" 2>/dev/null |
     python3 -c '
 import json, sys, time
@@ -70,13 +73,13 @@ print(json.dumps({"env_steps_per_s": round(sum(steps) / max(len(steps), 1)),
                   "weights_bytes": rows[-1].get("weights_bytes", 0) if rows else 0}))' "$secs"
 }
 
-for n in 1 2 4; do
+for n in ${QMP_BENCH_ACTORS:-1 2 4}; do
   for round in $(seq "$rounds"); do
     QMP_FREE_RUN=true QMP_ACTORS=$n A up -d >/dev/null 2>&1
-    c=$(window)
+    c=$(window containers "$n")
     A down -v -t 5 >/dev/null 2>&1
     processes_up "$n"
-    p=$(window)
+    p=$(window processes "$n")
     processes_down
     python3 -c '
 import json, sys
@@ -91,7 +94,7 @@ done
 # The paper's pace (20 updates per episode): what weights cost each actor, and
 # how many episodes per second one learner can take.
 QMP_FREE_RUN= QMP_ACTORS=2 A up -d >/dev/null 2>&1
-w=$(window)
+w=$(window weights)
 python3 -c '
 import json, sys
 w = json.loads(sys.argv[1])

@@ -36,8 +36,8 @@ const BAND_ALPHA: f64 = 0.2;
 const GRID: RGBColor = RGBColor(0xE4, 0xE4, 0xE4);
 const FRAME: RGBColor = RGBColor(0x5A, 0x5A, 0x5A);
 const INK: RGBColor = RGBColor(0x19, 0x19, 0x19);
-/// Series colours (tab10): blue, orange, green, red, purple, brown, pink, grey.
-const PALETTE: [RGBColor; 8] = [
+/// Series colours (tab10): blue, orange, green, red, purple, brown, pink, grey, olive, cyan.
+const PALETTE: [RGBColor; 10] = [
     RGBColor(0x1F, 0x77, 0xB4),
     RGBColor(0xFF, 0x7F, 0x0E),
     RGBColor(0x2C, 0xA0, 0x2C),
@@ -46,6 +46,8 @@ const PALETTE: [RGBColor; 8] = [
     RGBColor(0x8C, 0x56, 0x4B),
     RGBColor(0xE3, 0x77, 0xC2),
     RGBColor(0x7F, 0x7F, 0x7F),
+    RGBColor(0xBC, 0xBD, 0x22),
+    RGBColor(0x17, 0xBE, 0xCF),
 ];
 
 /// One curve.

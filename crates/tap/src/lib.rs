@@ -89,7 +89,9 @@ pub fn run(args: &TapArgs, out: &mut dyn Write, stop: Arc<AtomicBool>) -> Result
         }
         if args.json {
             for line in std::mem::take(&mut *lines.lock().expect("not poisoned")) {
-                let _ = writeln!(out, "{line}");
+                if writeln!(out, "{line}").and_then(|()| out.flush()).is_err() {
+                    return Ok(()); // whoever read the output has gone (a closed pipe)
+                }
                 shown += 1;
             }
             continue;
@@ -99,7 +101,15 @@ pub fn run(args: &TapArgs, out: &mut dyn Write, stop: Arc<AtomicBool>) -> Result
         }
         next += Duration::from_secs_f64(args.every);
         let snapshot = latest.lock().expect("not poisoned").clone();
-        let _ = writeln!(out, "{}", summary(keys.run(), &snapshot, refused.load(Ordering::Relaxed)));
+        if writeln!(
+            out,
+            "{}",
+            summary(keys.run(), &snapshot, refused.load(Ordering::Relaxed))
+        )
+        .is_err()
+        {
+            return Ok(());
+        }
         shown += 1;
     }
     Ok(())
