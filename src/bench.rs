@@ -139,6 +139,27 @@ pub enum Bench {
         #[arg(long, default_value_t = 10_000)]
         episodes: usize,
     },
+    /// A mutation fuzzer over every decoder and validator a network message
+    /// meets (src/fuzz.rs), from the committed corpus.
+    ///
+    /// Prints {"bench":"fuzz","inputs":..,"crashes":..,..}; fails if any input crashed.
+    Fuzz {
+        /// Mutated inputs to try.
+        #[arg(long, default_value_t = 100_000)]
+        inputs: u64,
+        /// Seed of the mutations.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// The corpus (seed inputs, `<target>-<name>.bin`).
+        #[arg(long, default_value = crate::fuzz::CORPUS)]
+        corpus: std::path::PathBuf,
+        /// Primitives the candidate requests are answered with.
+        #[arg(long, default_value = "primitives")]
+        primitives_dir: std::path::PathBuf,
+        /// Instead of fuzzing: write the seed inputs into DIR.
+        #[arg(long, value_name = "DIR")]
+        write_corpus: Option<std::path::PathBuf>,
+    },
 }
 
 /// Runs a benchmark.
@@ -146,6 +167,16 @@ pub fn run(what: Bench) -> Result<()> {
     match what {
         Bench::Sim { task, steps } => sim(task, steps),
         Bench::Memory { task, episodes } => memory(task, episodes),
+        Bench::Fuzz {
+            inputs,
+            seed,
+            corpus,
+            primitives_dir,
+            write_corpus,
+        } => match write_corpus {
+            Some(dir) => crate::fuzz::write_corpus(&dir),
+            None => crate::fuzz::run(&corpus, inputs, seed, &primitives_dir),
+        },
         Bench::Distributed {
             task,
             actors,

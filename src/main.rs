@@ -13,6 +13,7 @@ mod bench_qmp;
 mod config;
 mod embedded;
 mod episodes;
+mod fuzz;
 mod observer;
 mod policy;
 mod render;

@@ -189,6 +189,84 @@ fn put(session: &zenoh::Session, key: &str, bytes: Vec<u8>) {
         .unwrap();
 }
 
+/// A well-formed reach episode of actor `actor`, sequence number `seq`.
+fn reach_episode(actor: &str, seq: u64) -> qmp_proto::EpisodeMsg {
+    let len = 50;
+    let mut e = qmp_proto::Episode::with_capacity(10, 3, 4, len);
+    (e.obs, e.achieved, e.goal, e.actions, e.len) = (
+        vec![0.1; (len + 1) * 10],
+        vec![0.2; (len + 1) * 3],
+        vec![0.3; 3],
+        vec![0.0; len * 4],
+        len,
+    );
+    qmp_proto::EpisodeMsg {
+        task: "reach".into(),
+        incarnation: 7,
+        actor: actor.into(),
+        seq,
+        policy_version: 0,
+        source_names: vec!["actor".into()],
+        episode: e,
+    }
+}
+
+/// Messages that decode but do not fit the run, one of each kind per
+/// topic, are refused and counted; the learner goes on training and the
+/// actor goes on acting with its weights; episodes of an actor that never
+/// arrived are counted lost, those that came twice duplicate.
+fn put_unfit_messages(session: &zenoh::Session, keys: &qmp_proto::Keys) {
+    let spoilt = |f: &dyn Fn(&mut qmp_proto::EpisodeMsg)| {
+        let mut m = reach_episode("rogue", 0);
+        f(&mut m);
+        qmp_proto::encode(&m)
+    };
+    for bytes in [
+        spoilt(&|m| m.task = "push".into()),
+        spoilt(&|m| {
+            let e = &mut m.episode;
+            (e.obs_dim, e.obs) = (11, vec![0.0; (e.len + 1) * 11]);
+        }),
+        spoilt(&|m| m.episode.obs[17] = f32::NAN),
+        spoilt(&|m| {
+            let e = &mut m.episode;
+            (e.len, e.obs, e.achieved, e.actions) = (51, vec![0.0; 520], vec![0.0; 156], vec![0.0; 204]);
+        }),
+        spoilt(&|m| m.episode.actions[3] = 7.0),
+    ] {
+        put(session, &keys.episodes(), bytes);
+    }
+    // Actor "ghost" publishes 0..=9 but 3, 4 and 7 never arrive; 6 comes twice.
+    for seq in [0, 1, 2, 5, 6, 6, 8, 9] {
+        put(
+            session,
+            &keys.episodes(),
+            qmp_proto::encode(&reach_episode("ghost", seq)),
+        );
+    }
+    // Weights in a valid envelope whose networks are not the run's: files
+    // that do not parse, and a reach primitive (other widths than the task's).
+    let primitive = std::fs::read(format!("{}/reach/policy.safetensors", primitives_dir())).unwrap();
+    for (policy, version) in [(b"not safetensors".to_vec(), u64::MAX - 1), (primitive, u64::MAX)] {
+        let w = qmp_proto::Weights {
+            learner: 99,
+            version,
+            warmup: false,
+            run: qmp_proto::RunInfo {
+                task: "reach".into(),
+                method: "her".into(),
+                config_toml: String::new(),
+                primitives: vec![],
+            },
+            target_actor: policy.clone(),
+            policy,
+        };
+        put(session, &keys.weights(), qmp_proto::encode(&w));
+        // The actor keeps only the latest weights between its batches.
+        std::thread::sleep(Duration::from_millis(500));
+    }
+}
+
 #[test]
 fn bad_bytes_on_every_topic_are_counted_and_nothing_else_is_lost() {
     use qmp_proto::{Control, LearnerStatus, Message};
@@ -234,6 +312,7 @@ fn bad_bytes_on_every_topic_are_counted_and_nothing_else_is_lost() {
     let mut ep = qmp_proto::Episode::with_capacity(1, 3, 4, 1);
     (ep.obs, ep.achieved, ep.goal, ep.actions, ep.len) = (vec![0.0; 2], vec![0.0; 6], vec![0.0; 3], vec![0.0; 4], 1);
     let episode = qmp_proto::encode(&qmp_proto::EpisodeMsg {
+        task: "reach".into(),
         incarnation: 0,
         actor: "x".into(),
         seq: 0,
@@ -285,6 +364,7 @@ fn bad_bytes_on_every_topic_are_counted_and_nothing_else_is_lost() {
     }
     assert!(started.elapsed() < Duration::from_secs(5));
     put(&session, &keys.metrics("learner", "fake"), b"{not json".to_vec());
+    put_unfit_messages(&session, &keys);
 
     learner.join(Duration::from_secs(240));
     a0.join(Duration::from_secs(10));
@@ -293,12 +373,19 @@ fn bad_bytes_on_every_topic_are_counted_and_nothing_else_is_lost() {
     for r in ["garbage", "truncated", "wrong_version", "oversized", "wrong_kind"] {
         assert_eq!(lbad[format!("episodes/{r}")], 1, "learner {lbad}");
     }
+    for r in ["wrong_task", "wrong_widths", "not_finite", "wrong_length", "unfit"] {
+        assert_eq!(lbad[format!("episodes/{r}")], 1, "learner {lbad}");
+    }
+    assert_eq!(lj["lost_episodes"]["ghost"], 3, "{lj}");
+    assert_eq!(lj["duplicate_episodes"]["ghost"], 1, "{lj}");
+    assert_eq!(lj["received_by_actor"]["ghost"], 7, "{lj}");
     let abad = &a0.last_json()["bad_messages"];
     for t in ["weights", "control"] {
         for r in ["garbage", "truncated", "wrong_version", "oversized"] {
             assert_eq!(abad[format!("{t}/{r}")], 1, "actor {abad}");
         }
     }
+    assert!(abad["weights/unfit"].as_u64() >= Some(1), "actor {abad}");
     assert!(server.alive(), "the server survived bad requests");
     server.kill();
     assert!(
@@ -308,5 +395,114 @@ fn bad_bytes_on_every_topic_are_counted_and_nothing_else_is_lost() {
     );
     // Nothing else was lost: the run finished and every episode arrived.
     assert_eq!(progress(&run).len(), 2);
-    assert_eq!(a0.last_json()["published"], lj["received"]);
+    assert_eq!(a0.last_json()["published"], lj["received_by_actor"]["a0"]);
+}
+
+/// Resident memory of a process, MB.
+fn rss_mb(pid: u32) -> f64 {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap_or_default();
+    status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmRSS:"))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<f64>().ok())
+        .map_or(0.0, |kb| kb / 1024.0)
+}
+
+/// 10,000 messages a second for 30 s at the learner's episode topic
+/// (garbage, and well-formed episodes of another task): the learner counts
+/// them, its memory stays within 64 MB of where it was, and it trains on.
+#[test]
+fn a_flood_of_bad_episodes_is_counted_and_the_learner_trains_on() {
+    use zenoh::Wait;
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = scratch("dist-flood");
+    let net = Net::new("t-flood");
+    let run = dir.join("run");
+    let run_s = run.display().to_string();
+    let args = [
+        "reach", "--method", "her", "--cycles", "1000", "--out", &run_s, "--set", "warmup_steps=1000", "--set",
+        "test_episodes=10", "--set", "batches_per_episode=5",
+    ];
+    let learner = Role::spawn(&dir, "learner", &net.learner_args(&args));
+    let _a0 = Role::spawn(&dir, "a0", &net.actor_args("a0", 2));
+    assert!(
+        wait_until(Duration::from_secs(120), || cycles(&run) >= 1),
+        "{}",
+        learner.stderr()
+    );
+
+    let mut config = zenoh::Config::default();
+    config.insert_json5("mode", r#""peer""#).unwrap();
+    config.insert_json5("scouting/multicast/enabled", "false").unwrap();
+    config
+        .insert_json5("connect/endpoints", &format!(r#"["{}"]"#, net.learner))
+        .unwrap();
+    let session = zenoh::open(config).wait().unwrap();
+    let keys = qmp_proto::Keys::new(&net.run).unwrap();
+    let latest = std::sync::Arc::new(std::sync::Mutex::new(serde_json::Value::Null));
+    let l = latest.clone();
+    let _metrics = session
+        .declare_subscriber(keys.metrics("learner", "learner"))
+        .callback(move |s| {
+            if let Ok(v) = serde_json::from_slice(&s.payload().to_bytes()) {
+                *l.lock().unwrap() = v;
+            }
+        })
+        .wait()
+        .unwrap();
+    let flood = session
+        .declare_publisher(keys.episodes())
+        .congestion_control(zenoh::qos::CongestionControl::Block)
+        .wait()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(1000));
+
+    let pid = learner.child.id();
+    let (rss_before, cycles_before) = (rss_mb(pid), cycles(&run));
+    let mut unfit = reach_episode("flood", 0);
+    unfit.task = "push".into();
+    let unfit = qmp_proto::encode(&unfit);
+    let garbage: Vec<u8> = (0..200u32).map(|i| (i * 37 % 251) as u8).collect();
+    let (start, mut sent, mut rss_peak) = (Instant::now(), 0u64, rss_before);
+    while start.elapsed() < Duration::from_secs(30) {
+        // 100 every 10 ms: 10,000 a second.
+        for i in 0..100 {
+            let bytes = if i % 10 == 0 { unfit.clone() } else { garbage.clone() };
+            flood.put(bytes).wait().unwrap();
+            sent += 1;
+        }
+        let due = start + Duration::from_millis(10 * sent / 100);
+        std::thread::sleep(due.saturating_duration_since(Instant::now()));
+        if sent % 10_000 == 0 {
+            rss_peak = rss_peak.max(rss_mb(pid));
+        }
+    }
+    let rate = sent as f64 / start.elapsed().as_secs_f64();
+    assert!(rate > 9_000.0, "sent {sent} in {:?}", start.elapsed());
+    // It trains on: cycles during the flood and after it.
+    let cycles_after_flood = cycles(&run);
+    assert!(
+        wait_until(Duration::from_secs(60), || cycles(&run) > cycles_after_flood),
+        "{}",
+        learner.stderr()
+    );
+    assert!(cycles_after_flood > cycles_before, "no cycle during the flood");
+    let counted = |m: &serde_json::Value| {
+        let bad = &m["bad_messages"];
+        bad["episodes/garbage"].as_u64().unwrap_or(0) + bad["episodes/wrong_task"].as_u64().unwrap_or(0)
+    };
+    assert!(
+        wait_until(Duration::from_secs(10), || counted(&latest.lock().unwrap()) >= sent * 99 / 100),
+        "sent {sent}, counted {}",
+        latest.lock().unwrap()["bad_messages"]
+    );
+    assert!(
+        rss_peak - rss_before < 64.0,
+        "the learner's memory went from {rss_before:.0} MB to {rss_peak:.0} MB"
+    );
+    // The log says it once per kind, not 300,000 times.
+    assert_eq!(learner.stderr().matches("refused a message").count(), 2, "{}", learner.stderr());
+    eprintln!(
+        "flood: {sent} messages at {rate:.0}/s; learner RSS {rss_before:.0} -> at most {rss_peak:.0} MB; cycles {cycles_before} -> {cycles_after_flood}"
+    );
 }

@@ -382,25 +382,39 @@ impl<'a> Tensors<'a> {
         Ok(t)
     }
 
-    /// The values of f32 tensor `name`, and its shape.
+    /// The values of f32 tensor `name`, and its shape; NaN or infinity is refused.
     fn f32s(&self, name: &str) -> Result<(Vec<f32>, Vec<usize>)> {
         let t = self.get(name, Dtype::F32)?;
-        let v = t
+        let v: Vec<f32> = t
             .data()
             .chunks_exact(4)
             .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
             .collect();
+        self.finite(name, v.iter().all(|x| x.is_finite()))?;
         Ok((v, t.shape().to_vec()))
     }
 
-    /// The values of f64 tensor `name`.
+    /// The values of f64 tensor `name`; NaN or infinity is refused.
     fn f64s(&self, name: &str) -> Result<Vec<f64>> {
-        Ok(self
+        let v: Vec<f64> = self
             .get(name, Dtype::F64)?
             .data()
             .chunks_exact(8)
             .map(|c| f64::from_le_bytes(c.try_into().unwrap()))
-            .collect())
+            .collect();
+        self.finite(name, v.iter().all(|x| x.is_finite()))?;
+        Ok(v)
+    }
+
+    fn finite(&self, name: &str, ok: bool) -> Result<()> {
+        if ok {
+            Ok(())
+        } else {
+            Err(NetError::bad_file(
+                self.path,
+                format!("tensor `{name}` holds NaN or infinity"),
+            ))
+        }
     }
 
     /// Network `prefix` (`actor`, `critic`) with layer widths `sizes`.
@@ -556,6 +570,12 @@ mod tests {
         let mut cut = p.to_bytes().unwrap();
         cut.truncate(cut.len() / 2);
         assert!(SavedPolicy::from_bytes(&cut, "msg").is_err());
+        let mut poisoned = policy();
+        poisoned.policy.norm.obs.mean[1] = f32::NAN;
+        let err = SavedPolicy::from_bytes(&poisoned.to_bytes().unwrap(), "msg")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("`norm.obs.mean` holds NaN or infinity"), "{err}");
     }
 
     #[test]

@@ -1,7 +1,8 @@
 //! The data that crosses role boundaries: finished episodes, candidate
 //! queries and replies, weights with a version, control and metrics; the
 //! key expressions they travel on ([`keys`]); and the envelope that frames
-//! every binary message ([`wire`]); a run's provenance ([`record`]) and progress rows ([`progress`]); and,
+//! every binary message ([`wire`]); whether a message fits its run
+//! ([`fit`]); a run's provenance ([`record`]) and progress rows ([`progress`]); and,
 //! with the `zenoh` feature, the Zenoh session every role opens and the
 //! edge where bytes become messages ([`session`]).
 //!
@@ -10,6 +11,7 @@
 //! What it is not: a role. The roles' loops live in their own crates.
 
 pub mod episode;
+pub mod fit;
 pub mod invalid;
 pub mod keys;
 pub mod messages;
@@ -20,6 +22,7 @@ pub mod session;
 pub mod wire;
 
 pub use episode::{Episode, SourceId};
+pub use fit::{RunShape, Unfit};
 pub use invalid::InvalidKey;
 pub use keys::Keys;
 pub use messages::*;

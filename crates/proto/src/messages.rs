@@ -12,6 +12,8 @@ use crate::Episode;
 /// A finished episode from an actor.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct EpisodeMsg {
+    /// The run's task, as the actor's weights named it.
+    pub task: String,
     /// The actor's id.
     pub actor: String,
     /// Random number of the actor's process: a restarted actor with the

@@ -231,11 +231,26 @@ fn set(c: &mut zenoh::Config, key: &str, value: &str) -> Result<()> {
 pub struct BadMessages(Arc<Mutex<BTreeMap<String, u64>>>);
 
 impl BadMessages {
-    /// Counts and logs one refused message.
+    /// Counts one message that did not decode.
     pub fn count(&self, topic: &str, err: &DecodeError) {
-        let key = format!("{topic}/{}", err.reason());
-        *self.0.lock().expect("not poisoned").entry(key).or_default() += 1;
-        tracing::warn!(topic, reason = err.reason(), "refused a message: {err}");
+        self.refuse(topic, err.reason(), err);
+    }
+
+    /// Counts one refused message under `topic/reason`; the first of each
+    /// kind is logged with `detail` (later ones only counted, so a flood
+    /// does not flood the log).
+    pub fn refuse(&self, topic: &str, reason: &str, detail: impl std::fmt::Display) {
+        let key = format!("{topic}/{reason}");
+        let mut counts = self.0.lock().expect("not poisoned");
+        let n = counts.entry(key).or_default();
+        *n += 1;
+        if *n == 1 {
+            tracing::warn!(
+                topic,
+                reason,
+                "refused a message: {detail} (further ones are counted in bad_messages)"
+            );
+        }
     }
 
     /// The counts so far.

@@ -9,7 +9,7 @@ use serde::de::DeserializeOwned;
 use crate::{CandidateReply, CandidateRequest, Control, EpisodeMsg, Weights};
 
 /// Version of this protocol; bumped on any incompatible message change.
-pub const PROTOCOL_VERSION: u16 = 1;
+pub const PROTOCOL_VERSION: u16 = 2;
 const MAGIC: [u8; 2] = *b"QM";
 const HEADER: usize = 5;
 
@@ -174,6 +174,7 @@ mod tests {
         e.sources = vec![1];
         e.len = 1;
         EpisodeMsg {
+            task: "reach".into(),
             incarnation: 1,
             actor: "a0".into(),
             seq: 3,

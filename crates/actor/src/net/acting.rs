@@ -53,21 +53,32 @@ impl Acting {
     }
 
     /// Builds or refreshes what the actor acts with from `w`; the switch is
-    /// kept while the run stays the same.
-    pub fn adopt(w: Weights, old: Option<Acting>, runner: &Arc<RemotePrimitives>) -> Result<Acting> {
-        let online = SavedPolicy::from_bytes(&w.policy, "weights.policy")
-            .map_err(usage)?
-            .policy;
-        let target_actor = SavedPolicy::from_bytes(&w.target_actor, "weights.target_actor")
-            .map_err(usage)?
-            .policy;
+    /// kept while the run stays the same. Weights that do not fit (files
+    /// that do not parse, NaN, networks of other widths than the run's
+    /// task, an unknown task, method or configuration, primitives the
+    /// server cannot feed) are an error and leave `current` as it was.
+    pub fn adopt(w: Weights, current: &mut Option<Acting>, runner: &Arc<RemotePrimitives>) -> Result<()> {
+        let task: Task = w.run.task.parse().map_err(usage)?;
+        let spec = task.spec();
+        let online = SavedPolicy::from_bytes(&w.policy, "weights.policy")?;
+        let target_actor = SavedPolicy::from_bytes(&w.target_actor, "weights.target_actor")?;
+        for m in [&online.meta, &target_actor.meta] {
+            if (m.obs_dim, m.goal_dim, m.action_dim) != (spec.obs_dim, spec.goal_dim, spec.action_dim) {
+                return Err(usage(format!(
+                    "networks for {}-wide observations, {}-wide goals and {}-wide actions; {task} has {}, {} and {}",
+                    m.obs_dim, m.goal_dim, m.action_dim, spec.obs_dim, spec.goal_dim, spec.action_dim
+                )));
+            }
+        }
+        let online = online.policy;
         let target = Policy {
-            actor: target_actor.actor,
+            actor: target_actor.policy.actor,
             critic: online.critic.clone(),
             norm: online.norm.clone(),
         };
-        if let Some(old) = old.filter(|o| o.info == w.run) {
-            return Ok(Acting {
+        if current.as_ref().is_some_and(|o| o.info == w.run) {
+            let old = current.take().expect("checked");
+            *current = Some(Acting {
                 learner: w.learner,
                 version: w.version,
                 warmup: w.warmup,
@@ -75,8 +86,8 @@ impl Acting {
                 target,
                 ..old
             });
+            return Ok(());
         }
-        let task: Task = w.run.task.parse().map_err(usage)?;
         let method =
             Method::from_name(&w.run.method).ok_or_else(|| usage(format!("unknown method `{}`", w.run.method)))?;
         let config: ActorConfig = toml::from_str(&w.run.config_toml).map_err(usage)?;
@@ -85,7 +96,7 @@ impl Acting {
         if let Some(sw) = &switch {
             probe(sw, task, runner)?;
         }
-        Ok(Acting {
+        *current = Some(Acting {
             learner: w.learner,
             version: w.version,
             warmup: w.warmup,
@@ -96,7 +107,8 @@ impl Acting {
             policy: online,
             target,
             switch,
-        })
+        });
+        Ok(())
     }
 
     /// Deterministic episodes of the current online actor, as the learner's

@@ -197,11 +197,17 @@ fn receive_weights(edge: &Edge, s: &mut State, w: qmp_proto::Weights, joined: In
         return Ok(());
     }
     let fresh = s.acting.as_ref().is_none_or(|a| a.learner != w.learner);
-    if s.acting.is_none() {
+    let first = s.acting.is_none();
+    if let Err(e) = Acting::adopt(w, &mut s.acting, &edge.runner) {
+        // Whatever the weights' fault, the actor goes on with what it had.
+        edge.member.bad.refuse("weights", "unfit", &e);
+        return Ok(());
+    }
+    if first {
         s.metrics.first_weights_s = joined.elapsed().as_secs_f64();
         edge.args.net.ready();
     }
-    let a = Acting::adopt(w, s.acting.take(), &edge.runner)?;
+    let a = s.acting.take().expect("adopted");
     if fresh {
         tracing::info!(version = a.version, task = %a.task, method = a.method.name(), "acting with the learner's weights");
     }
@@ -231,6 +237,7 @@ fn act(edge: &Edge, s: &mut State) -> Result<bool> {
     for r in results {
         let steps = r.episode.len as u64;
         let msg = EpisodeMsg {
+            task: a.task.name().to_string(),
             actor: edge.args.id.clone(),
             incarnation: edge.incarnation,
             seq: s.metrics.published,

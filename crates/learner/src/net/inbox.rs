@@ -1,17 +1,26 @@
-//! What arrives at the learner: episodes (decoded on Zenoh's thread and
-//! queued for the training loop) and the actors' liveliness.
+//! What arrives at the learner: episodes (decoded and checked against the
+//! run on Zenoh's thread, then queued for the training loop) and the
+//! actors' liveliness.
+//!
+//! The queue holds at most [`EPISODE_QUEUE`] episodes. When it is full the
+//! network callback waits for room: the actors' puts (congestion control
+//! `Block`) then wait too, so a fast actor slows down instead of the
+//! learner's memory growing, and no episode is dropped.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, mpsc};
 
-use qmp_proto::EpisodeMsg;
 use qmp_proto::session::Member;
+use qmp_proto::{EpisodeMsg, RunShape};
 use zenoh::Wait;
 use zenoh::pubsub::Subscriber;
 use zenoh::sample::SampleKind;
 
 use crate::run::TrainError;
+
+/// Episodes queued between the network and the training loop, at most.
+pub const EPISODE_QUEUE: usize = 1024;
 
 /// Shared between the network callbacks and the loop.
 #[derive(Default)]
@@ -67,14 +76,20 @@ pub struct Subscriptions {
 
 impl Inbox {
     /// Subscribes to the run's episodes and actors' liveliness; episodes
-    /// come out of the returned receiver.
+    /// that fit `shape` come out of the returned receiver, the others are
+    /// counted in the member's `bad_messages` (`episodes/<reason>`).
     pub fn subscribe(
         self: &Arc<Self>,
         member: &Member,
+        shape: RunShape,
     ) -> Result<(Subscriptions, mpsc::Receiver<EpisodeMsg>), TrainError> {
-        let (tx, rx) = mpsc::channel::<EpisodeMsg>();
-        let i = self.clone();
+        let (tx, rx) = mpsc::sync_channel::<EpisodeMsg>(EPISODE_QUEUE);
+        let (i, bad) = (self.clone(), member.bad.clone());
         let episodes = member.subscribe(member.keys.episodes(), "episodes", move |m: EpisodeMsg| {
+            if let Err(e) = shape.episode(&m) {
+                bad.refuse("episodes", e.reason(), format_args!("from actor `{}`: {e}", m.actor));
+                return;
+            }
             if i.delivery
                 .lock()
                 .expect("not poisoned")

@@ -168,7 +168,15 @@ pub fn run(
 ) -> Result<(TrainState, LearnerMetrics), TrainError> {
     let member = args.net.join("learner", &args.id, &[LEARNER_ENDPOINT], &[])?;
     let inbox = Arc::new(Inbox::default());
-    let (_subscriptions, rx) = inbox.subscribe(&member)?;
+    let spec = run.state.task.spec();
+    let shape = qmp_proto::RunShape {
+        task: run.state.task.name().to_string(),
+        obs_dim: spec.obs_dim,
+        goal_dim: spec.goal_dim,
+        action_dim: spec.action_dim,
+        max_len: spec.episode_len,
+    };
+    let (_subscriptions, rx) = inbox.subscribe(&member, shape)?;
     let mut weights = WeightsOut::open(&member.session, &member.keys, &run)?;
     let progress = ProgressOut::open(&member.session, &member.keys, &run)?;
     args.net.ready();
