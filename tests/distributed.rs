@@ -420,8 +420,19 @@ fn a_flood_of_bad_episodes_is_counted_and_the_learner_trains_on() {
     let run = dir.join("run");
     let run_s = run.display().to_string();
     let args = [
-        "reach", "--method", "her", "--cycles", "1000", "--out", &run_s, "--set", "warmup_steps=1000", "--set",
-        "test_episodes=10", "--set", "batches_per_episode=5",
+        "reach",
+        "--method",
+        "her",
+        "--cycles",
+        "1000",
+        "--out",
+        &run_s,
+        "--set",
+        "warmup_steps=1000",
+        "--set",
+        "test_episodes=10",
+        "--set",
+        "batches_per_episode=5",
     ];
     let learner = Role::spawn(&dir, "learner", &net.learner_args(&args));
     let _a0 = Role::spawn(&dir, "a0", &net.actor_args("a0", 2));
@@ -492,7 +503,8 @@ fn a_flood_of_bad_episodes_is_counted_and_the_learner_trains_on() {
         bad["episodes/garbage"].as_u64().unwrap_or(0) + bad["episodes/wrong_task"].as_u64().unwrap_or(0)
     };
     assert!(
-        wait_until(Duration::from_secs(10), || counted(&latest.lock().unwrap()) >= sent * 99 / 100),
+        wait_until(Duration::from_secs(10), || counted(&latest.lock().unwrap())
+            >= sent * 99 / 100),
         "sent {sent}, counted {}",
         latest.lock().unwrap()["bad_messages"]
     );
@@ -501,7 +513,12 @@ fn a_flood_of_bad_episodes_is_counted_and_the_learner_trains_on() {
         "the learner's memory went from {rss_before:.0} MB to {rss_peak:.0} MB"
     );
     // The log says it once per kind, not 300,000 times.
-    assert_eq!(learner.stderr().matches("refused a message").count(), 2, "{}", learner.stderr());
+    assert_eq!(
+        learner.stderr().matches("refused a message").count(),
+        2,
+        "{}",
+        learner.stderr()
+    );
     eprintln!(
         "flood: {sent} messages at {rate:.0}/s; learner RSS {rss_before:.0} -> at most {rss_peak:.0} MB; cycles {cycles_before} -> {cycles_after_flood}"
     );
