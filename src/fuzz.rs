@@ -160,7 +160,9 @@ impl Targets {
                     board.metrics(&format!("qmp/f/metrics/{role}/x"), input, now);
                 }
                 let _ = board.runs_json(now);
-                board.state_json("f", now).is_some_and(|s| !s["actors"].as_array().is_none_or(Vec::is_empty))
+                board
+                    .state_json("f", now)
+                    .is_some_and(|s| !s["actors"].as_array().is_none_or(Vec::is_empty))
             }
             "progress" => serde_json::from_slice::<qmp_proto::ProgressReply>(input).is_ok_and(|p| {
                 let mut board = qmp_tap::board::Board::default();
