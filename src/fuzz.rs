@@ -12,7 +12,7 @@
 //! | `weights` | `decode::<Weights>`, then both safetensors files as an actor parses them |
 //! | `policy` | a safetensors policy file, as actors and the primitive-server parse them |
 //! | `request` | `decode::<CandidateRequest>`, then the primitive-server's answer |
-//! | `reply`, `control` | their decoders |
+//! | `reply`, `control`, `test` | their decoders (`test`: a tap's test request) |
 //! | `metrics` | the tap's page, as a metrics message of each role |
 //! | `progress` | the tap's parse of the learner's progress reply |
 //!
@@ -24,7 +24,7 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use qmp_nets::{Activation, InputNormalizer, Mlp, Policy, PolicyMeta, SavedPolicy};
-use qmp_proto::{CandidateReply, CandidateRequest, Control, EpisodeMsg, RunShape, Weights};
+use qmp_proto::{CandidateReply, CandidateRequest, Control, ControlMsg, EpisodeMsg, RunShape, Weights};
 use qmp_sim::Task;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -152,7 +152,8 @@ impl Targets {
                 true
             }),
             "reply" => qmp_proto::decode::<CandidateReply>(input).is_ok(),
-            "control" => qmp_proto::decode::<Control>(input).is_ok(),
+            "control" => qmp_proto::decode::<ControlMsg>(input).is_ok(),
+            "test" => qmp_proto::decode::<Control>(input).is_ok(),
             "metrics" => {
                 let mut board = qmp_tap::board::Board::default();
                 let now = Instant::now();
@@ -258,6 +259,7 @@ pub fn write_corpus(dir: &Path) -> Result<()> {
     let policy = small_policy(Task::Reach, &mut rng)?.to_bytes()?;
     write("policy-reach", &policy)?;
     let weights = Weights {
+        learner_id: "learner".into(),
         learner: 1,
         version: 20,
         warmup: false,
@@ -287,24 +289,28 @@ pub fn write_corpus(dir: &Path) -> Result<()> {
         actions: Ok(vec![vec![0.5; 8]]),
     };
     write("reply-ok", &qmp_proto::encode(&reply))?;
+    let control = |control| ControlMsg {
+        learner_id: "learner".into(),
+        learner: 1,
+        control,
+    };
     write(
         "control-status",
-        &qmp_proto::encode(&Control::Status(qmp_proto::LearnerStatus {
+        &qmp_proto::encode(&control(Control::Status(qmp_proto::LearnerStatus {
             version: 3,
             cycle: 1,
             received: 9,
             backlog: 2,
             free_run: false,
-        })),
+        }))),
     )?;
-    write(
-        "control-test",
-        &qmp_proto::encode(&Control::Test {
-            request: 5,
-            episodes: 10,
-            seed: 1,
-        }),
-    )?;
+    let test = Control::Test {
+        request: 5,
+        episodes: 10,
+        seed: 1,
+    };
+    write("control-test", &qmp_proto::encode(&control(test.clone())))?;
+    write("test-request", &qmp_proto::encode(&test))?;
     write(
         "metrics-learner",
         br#"{"cycle":3,"success_rate":0.5,"env_steps_per_s":900.0,"updates_per_s":50.0,"backlog":1,"shares":{"actor":0.7,"random":0.3},"bad_messages":{"episodes/garbage":2},"role":"learner","id":"learner","time":1.0}"#,

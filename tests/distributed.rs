@@ -249,6 +249,7 @@ fn put_unfit_messages(session: &zenoh::Session, keys: &qmp_proto::Keys) {
     let primitive = std::fs::read(format!("{}/reach/policy.safetensors", primitives_dir())).unwrap();
     for (policy, version) in [(b"not safetensors".to_vec(), u64::MAX - 1), (primitive, u64::MAX)] {
         let w = qmp_proto::Weights {
+            learner_id: "learner".into(),
             learner: 99,
             version,
             warmup: false,
@@ -265,6 +266,35 @@ fn put_unfit_messages(session: &zenoh::Session, keys: &qmp_proto::Keys) {
         // The actor keeps only the latest weights between its batches.
         std::thread::sleep(Duration::from_millis(500));
     }
+}
+
+/// Weights and control from a learner that is not the one the actors
+/// follow (which is alive): refused, counted; the actor neither switches
+/// nor stops.
+fn put_foreign_learner_messages(session: &zenoh::Session, keys: &qmp_proto::Keys) {
+    let w = qmp_proto::Weights {
+        learner_id: "rogue-learner".into(),
+        learner: 5,
+        version: u64::MAX,
+        warmup: false,
+        run: qmp_proto::RunInfo {
+            task: "reach".into(),
+            method: "her".into(),
+            config_toml: String::new(),
+            primitives: vec![],
+        },
+        policy: vec![],
+        target_actor: vec![],
+    };
+    put(session, &keys.weights(), qmp_proto::encode(&w));
+    let stop = qmp_proto::ControlMsg {
+        learner_id: "rogue-learner".into(),
+        learner: 5,
+        control: qmp_proto::Control::Stop {
+            reason: "taken over".into(),
+        },
+    };
+    put(session, &keys.control(), qmp_proto::encode(&stop));
 }
 
 #[test]
@@ -321,6 +351,7 @@ fn bad_bytes_on_every_topic_are_counted_and_nothing_else_is_lost() {
         episode: ep,
     });
     let weights = qmp_proto::encode(&qmp_proto::Weights {
+        learner_id: "learner".into(),
         learner: 1,
         version: 0,
         warmup: false,
@@ -333,7 +364,11 @@ fn bad_bytes_on_every_topic_are_counted_and_nothing_else_is_lost() {
         policy: vec![],
         target_actor: vec![],
     });
-    let control = qmp_proto::encode(&Control::Status(LearnerStatus::default()));
+    let control = qmp_proto::encode(&qmp_proto::ControlMsg {
+        learner_id: "learner".into(),
+        learner: 1,
+        control: Control::Status(LearnerStatus::default()),
+    });
     let request = qmp_proto::encode(&qmp_proto::CandidateRequest {
         task: "reach".into(),
         obs_dim: 10,
@@ -346,7 +381,7 @@ fn bad_bytes_on_every_topic_are_counted_and_nothing_else_is_lost() {
     for b in bads(weights, qmp_proto::Weights::MAX_BYTES) {
         put(&session, &keys.weights(), b);
     }
-    for b in bads(control, Control::MAX_BYTES) {
+    for b in bads(control, qmp_proto::ControlMsg::MAX_BYTES) {
         put(&session, &keys.control(), b);
     }
     let started = Instant::now();
@@ -365,6 +400,41 @@ fn bad_bytes_on_every_topic_are_counted_and_nothing_else_is_lost() {
     assert!(started.elapsed() < Duration::from_secs(5));
     put(&session, &keys.metrics("learner", "fake"), b"{not json".to_vec());
     put_unfit_messages(&session, &keys);
+    put_foreign_learner_messages(&session, &keys);
+    // A second learner for the same run is refused while the first lives.
+    let second_out = dir.join("second").display().to_string();
+    let second_listen = format!("tcp/127.0.0.1:{}", free_port());
+    let mut second = Role::spawn(
+        &dir,
+        "second-learner",
+        &[
+            "learner",
+            "reach",
+            "--out",
+            &second_out,
+            "--run",
+            &net.run,
+            "--id",
+            "learner2",
+            "--listen",
+            &second_listen,
+            "--connect",
+            &net.learner,
+        ]
+        .map(String::from),
+    );
+    assert!(
+        wait_until(Duration::from_secs(20), || !second.alive()),
+        "the second learner runs"
+    );
+    assert!(
+        second.stderr().contains(&format!(
+            "learner `learner` is alive in run `{}`: a run has one learner",
+            net.run
+        )),
+        "{}",
+        second.stderr()
+    );
 
     learner.join(Duration::from_secs(240));
     a0.join(Duration::from_secs(10));
@@ -386,6 +456,8 @@ fn bad_bytes_on_every_topic_are_counted_and_nothing_else_is_lost() {
         }
     }
     assert!(abad["weights/unfit"].as_u64() >= Some(1), "actor {abad}");
+    assert_eq!(abad["weights/foreign_learner"], 1, "actor {abad}");
+    assert_eq!(abad["control/foreign_learner"], 1, "actor {abad}");
     assert!(server.alive(), "the server survived bad requests");
     server.kill();
     assert!(

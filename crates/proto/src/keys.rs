@@ -6,7 +6,8 @@
 //! | `qmp/<run>/episodes` | actors | [`crate::EpisodeMsg`] (bincode) |
 //! | `qmp/<run>/weights` | learner (put and queryable) | [`crate::Weights`] (bincode) |
 //! | `qmp/<run>/candidates` | primitive-server (queryable) | [`crate::CandidateRequest`] → [`crate::CandidateReply`] |
-//! | `qmp/<run>/control` | learner | [`crate::Control`] (bincode) |
+//! | `qmp/<run>/control` | learner | [`crate::ControlMsg`] (bincode) |
+//! | `qmp/<run>/test-requests` | a tap | [`crate::Control::Test`] (bincode), relayed by the learner |
 //! | `qmp/<run>/metrics/<role>/<id>` | every role | JSON ([`crate::messages`] metric types) |
 //! | `qmp/<run>/tests/<actor>` | actors, when asked | JSON ([`crate::TestResult`]) |
 //! | `qmp/<run>/alive/<role>/<id>` | every role | liveliness tokens |
@@ -86,6 +87,11 @@ impl Keys {
     /// Learner status and stop requests.
     pub fn control(&self) -> String {
         self.key("control")
+    }
+
+    /// Requests for test episodes, to the learner (which relays them).
+    pub fn test_requests(&self) -> String {
+        self.key("test-requests")
     }
 
     /// Metrics of one role instance.

@@ -45,6 +45,8 @@ pub struct RunInfo {
 /// The learner's networks, published every few updates.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Weights {
+    /// The learner's id (its liveliness token `alive/learner/<id>`).
+    pub learner_id: String,
     /// Random id of the learner process; a new one (a restarted learner)
     /// replaces weights whatever their version.
     pub learner: u64,
@@ -108,7 +110,20 @@ pub struct LearnerStatus {
     pub free_run: bool,
 }
 
-/// Learner to actors.
+/// A [`Control`] as the learner puts it on `qmp/<run>/control`: who sends
+/// it (actors obey only the learner whose weights they adopted).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ControlMsg {
+    /// The learner's id, as in [`Weights::learner_id`].
+    pub learner_id: String,
+    /// Its process, as in [`Weights::learner`].
+    pub learner: u64,
+    /// What it says.
+    pub control: Control,
+}
+
+/// Learner to actors (inside a [`ControlMsg`]); a tap's request for test
+/// episodes goes to the learner as a bare `Control::Test`, which it relays.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub enum Control {
     /// Pace and progress.
@@ -118,7 +133,7 @@ pub enum Control {
         /// Why.
         reason: String,
     },
-    /// Anyone asks the actors to measure their current policy: each runs
+    /// The learner (relaying a tap's request) asks the actors to measure their current policy: each runs
     /// `episodes` deterministic episodes on seeds drawn from `seed` and puts
     /// a [`TestResult`] (JSON) at `qmp/<run>/tests/<actor>`.
     Test {

@@ -170,17 +170,38 @@ impl NetArgs {
     /// declares the role alive as `role`/`id`, refusing an id that a live
     /// member of the run already has.
     pub fn join(&self, role: &str, id: &str, listen: &[&str], connect: &[&str]) -> Result<Member> {
+        self.join_checked(role, id, listen, connect, false)
+    }
+
+    /// As [`NetArgs::join`], refusing to join while any other member of
+    /// `role` is alive in the run (a run has one learner).
+    pub fn join_sole(&self, role: &str, id: &str, listen: &[&str], connect: &[&str]) -> Result<Member> {
+        self.join_checked(role, id, listen, connect, true)
+    }
+
+    fn join_checked(&self, role: &str, id: &str, listen: &[&str], connect: &[&str], sole: bool) -> Result<Member> {
         let keys = self.keys()?;
         let session = self.open(listen, connect)?;
-        let alive = session
-            .liveliness()
-            .get(keys.alive(role, id))
-            .timeout(JOIN_TIMEOUT)
-            .wait()?;
-        if alive.recv().is_ok() {
+        let probe = if sole {
+            keys.all_alive(role)
+        } else {
+            keys.alive(role, id)
+        };
+        let alive = session.liveliness().get(probe).timeout(JOIN_TIMEOUT).wait()?;
+        if let Ok(reply) = alive.recv() {
+            let other = reply.result().map_or(String::new(), |s| {
+                s.key_expr().as_str().rsplit('/').next().unwrap_or("").to_string()
+            });
+            if other == id || !sole {
+                return Err(NetError::Usage(format!(
+                    "another {role} with id `{id}` is alive in run `{}`: give each {role} its own id (or leave it unset); \
+                     one that just died is forgotten within 10 s",
+                    self.run
+                )));
+            }
             return Err(NetError::Usage(format!(
-                "another {role} with id `{id}` is alive in run `{}`: give each {role} its own id (or leave it unset); \
-                 one that just died is forgotten within 10 s",
+                "{role} `{other}` is alive in run `{}`: a run has one {role}; stop that one first, or give this one \
+                 another --run (one that just died is forgotten within 10 s)",
                 self.run
             )));
         }

@@ -6,7 +6,7 @@
 use serde::Serialize;
 use serde::de::DeserializeOwned;
 
-use crate::{CandidateReply, CandidateRequest, Control, EpisodeMsg, Weights};
+use crate::{CandidateReply, CandidateRequest, Control, ControlMsg, EpisodeMsg, Weights};
 
 /// Version of this protocol; bumped on any incompatible message change.
 pub const PROTOCOL_VERSION: u16 = 2;
@@ -46,7 +46,9 @@ messages! {
     Weights => 2, 64 << 20;
     CandidateRequest => 3, 4 << 20, validate_request;
     CandidateReply => 4, 4 << 20;
-    Control => 5, 64 << 10;
+    ControlMsg => 5, 64 << 10;
+    // A tap's test request, to the learner.
+    Control => 6, 64 << 10;
 }
 
 /// An episode's arrays agree with its widths, and each source has a name.
@@ -205,9 +207,10 @@ mod tests {
             Weights::KIND,
             CandidateRequest::KIND,
             CandidateReply::KIND,
+            ControlMsg::KIND,
             Control::KIND,
         ];
-        assert_eq!(kinds, [1, 2, 3, 4, 5]);
+        assert_eq!(kinds, [1, 2, 3, 4, 5, 6]);
         let query = |goals: usize| crate::PrimitiveQuery {
             primitive: "reach".into(),
             obs: vec![0.0; 4],

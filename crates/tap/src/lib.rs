@@ -276,7 +276,8 @@ pub fn summary(run: &str, metrics: &BTreeMap<String, Value>, refused: u64) -> St
     s
 }
 
-/// Publishes a [`qmp_proto::Control::Test`] (again every second until answered)
+/// Asks the run's learner to relay a [`qmp_proto::Control::Test`] to its
+/// actors (again every second until answered)
 /// and prints `want` results as JSON lines; gives up after a minute.
 fn ask_for_tests(
     session: &zenoh::Session,
@@ -316,7 +317,7 @@ fn ask_for_tests(
         }
         let answered = !results.lock().expect("not poisoned").is_empty();
         if !answered && asked.is_none_or(|t| t.elapsed() > Duration::from_secs(1)) {
-            session.put(keys.control(), ask.clone()).wait()?;
+            session.put(keys.test_requests(), ask.clone()).wait()?;
             asked = Some(Instant::now());
         }
         for v in std::mem::take(&mut *results.lock().expect("not poisoned")) {

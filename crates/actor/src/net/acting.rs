@@ -20,6 +20,8 @@ use crate::{ActError, Result};
 
 /// The policies and switch built from one set of weights.
 pub struct Acting {
+    /// The learner the weights came from (its liveliness id).
+    pub learner_id: String,
     /// The learner incarnation the weights came from.
     pub learner: u64,
     /// Their version (updates so far).
@@ -79,6 +81,7 @@ impl Acting {
         if current.as_ref().is_some_and(|o| o.info == w.run) {
             let old = current.take().expect("checked");
             *current = Some(Acting {
+                learner_id: w.learner_id,
                 learner: w.learner,
                 version: w.version,
                 warmup: w.warmup,
@@ -97,6 +100,7 @@ impl Acting {
             probe(sw, task, runner)?;
         }
         *current = Some(Acting {
+            learner_id: w.learner_id,
             learner: w.learner,
             version: w.version,
             warmup: w.warmup,

@@ -1,13 +1,22 @@
 //! What the network callbacks hand the actor's loop: the latest weights,
-//! the learner's status, a stop, test requests.
+//! the learner's status, a stop, test requests, and which learners are
+//! alive.
+//!
+//! Control is taken only from the learner whose weights the actor adopted
+//! (its id and process, [`Mailbox::adopt`]); anyone else's is refused and
+//! counted (`control/foreign_learner`). Before the first weights there is
+//! no learner to obey, and control is ignored.
 
+use std::collections::BTreeSet;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
+use qmp_proto::session::BadMessages;
 use qmp_proto::session::{Member, decode_counted};
-use qmp_proto::{Control, LearnerStatus, Weights};
+use qmp_proto::{Control, ControlMsg, LearnerStatus, Weights};
 use zenoh::Wait;
 use zenoh::pubsub::Subscriber;
+use zenoh::sample::SampleKind;
 
 use crate::Result;
 
@@ -22,29 +31,85 @@ pub struct Mailbox {
     status: Mutex<Option<(LearnerStatus, Instant, u64)>>,
     stop: Mutex<Option<String>>,
     tests: Mutex<Vec<TestRequest>>,
+    /// The learner obeyed: (id, process).
+    adopted: Mutex<Option<(String, u64)>>,
+    /// Ids of the run's live learners (liveliness).
+    learners: Mutex<BTreeSet<String>>,
+    bad: BadMessages,
 }
 
 /// The subscriptions that fill a [`Mailbox`]; dropping them unsubscribes.
 pub struct Subscriptions {
     _weights: Subscriber<()>,
     _control: Subscriber<()>,
+    _learners: Subscriber<()>,
 }
 
 impl Mailbox {
     /// Subscribes to the run's weights and control topics.
-    pub fn subscribe(self: &Arc<Self>, member: &Member) -> Result<Subscriptions> {
-        let m = self.clone();
+    pub fn subscribe(member: &Member) -> Result<(Arc<Mailbox>, Subscriptions)> {
+        let mail = Arc::new(Mailbox {
+            bad: member.bad.clone(),
+            ..Default::default()
+        });
+        let m = mail.clone();
         let weights = member.subscribe(member.keys.weights(), "weights", move |w: Weights| m.put_weights(w))?;
-        let m = self.clone();
-        let control = member.subscribe(member.keys.control(), "control", move |c: Control| m.control(c))?;
-        Ok(Subscriptions {
+        let m = mail.clone();
+        let control = member.subscribe(member.keys.control(), "control", move |c: ControlMsg| m.control(c))?;
+        let m = mail.clone();
+        let learners = member
+            .session
+            .liveliness()
+            .declare_subscriber(member.keys.all_alive("learner"))
+            .history(true)
+            .callback(move |s| {
+                let id = s.key_expr().as_str().rsplit('/').next().unwrap_or("").to_string();
+                let mut live = m.learners.lock().expect("not poisoned");
+                if s.kind() == SampleKind::Put {
+                    live.insert(id);
+                } else {
+                    live.remove(&id);
+                }
+            })
+            .wait()
+            .map_err(qmp_proto::session::NetError::from)?;
+        let subscriptions = Subscriptions {
             _weights: weights,
             _control: control,
-        })
+            _learners: learners,
+        };
+        Ok((mail, subscriptions))
     }
 
-    fn control(&self, c: Control) {
-        match c {
+    /// From now on, control is taken from learner `id`'s process `learner` only.
+    pub fn adopt(&self, id: &str, learner: u64) {
+        *self.adopted.lock().expect("not poisoned") = Some((id.to_string(), learner));
+    }
+
+    /// Whether learner `id` has a live token in the run.
+    pub fn learner_alive(&self, id: &str) -> bool {
+        self.learners.lock().expect("not poisoned").contains(id)
+    }
+
+    fn control(&self, msg: ControlMsg) {
+        let from = (msg.learner_id, msg.learner);
+        let adopted = self.adopted.lock().expect("not poisoned").clone();
+        if adopted.as_ref() != Some(&from) {
+            // Another learner's, counted; the followed learner's new process
+            // (a restart) is heard once the actor has its weights.
+            if adopted.is_some_and(|(id, _)| id != from.0) {
+                self.bad.refuse(
+                    "control",
+                    "foreign_learner",
+                    format_args!(
+                        "control from learner `{}`, which is not the one this actor follows",
+                        from.0
+                    ),
+                );
+            }
+            return;
+        }
+        match msg.control {
             Control::Status(st) => {
                 let mut slot = self.status.lock().expect("not poisoned");
                 let n = slot.as_ref().map_or(0, |s| s.2) + 1;

@@ -72,8 +72,7 @@ impl<'a> Edge<'a> {
             &[EPHEMERAL_ENDPOINT],
             &[LEARNER_ENDPOINT, SERVER_ENDPOINT],
         )?;
-        let mail = Arc::new(Mailbox::default());
-        let subscriptions = mail.subscribe(&member)?;
+        let (mail, subscriptions) = Mailbox::subscribe(&member)?;
         let episodes = member
             .session
             .declare_publisher(member.keys.episodes())
@@ -196,6 +195,22 @@ fn receive_weights(edge: &Edge, s: &mut State, w: qmp_proto::Weights, joined: In
     if !Acting::is_newer(s.acting.as_ref(), &w) {
         return Ok(());
     }
+    // Only the followed learner's weights, or those of a learner that
+    // replaced it (its token is gone, or it is the same id restarted).
+    if let Some(a) = &s.acting
+        && a.learner_id != w.learner_id
+        && edge.mail.learner_alive(&a.learner_id)
+    {
+        edge.member.bad.refuse(
+            "weights",
+            "foreign_learner",
+            format_args!(
+                "weights from learner `{}` refused: this actor follows learner `{}`, which is alive",
+                w.learner_id, a.learner_id
+            ),
+        );
+        return Ok(());
+    }
     let fresh = s.acting.as_ref().is_none_or(|a| a.learner != w.learner);
     let first = s.acting.is_none();
     if let Err(e) = Acting::adopt(w, &mut s.acting, &edge.runner) {
@@ -208,6 +223,7 @@ fn receive_weights(edge: &Edge, s: &mut State, w: qmp_proto::Weights, joined: In
         edge.args.net.ready();
     }
     let a = s.acting.take().expect("adopted");
+    edge.mail.adopt(&a.learner_id, a.learner);
     if fresh {
         tracing::info!(version = a.version, task = %a.task, method = a.method.name(), "acting with the learner's weights");
     }

@@ -19,6 +19,7 @@ use std::time::{Duration, Instant};
 
 use qmp_proto::session::{LEARNER_ENDPOINT, Member, NetArgs, put_metrics};
 use qmp_proto::{Control, EpisodeMsg, LearnerMetrics, LearnerStatus};
+use zenoh::Wait;
 use zenoh::qos::CongestionControl;
 
 use self::inbox::Inbox;
@@ -130,7 +131,7 @@ impl Edge<'_> {
     }
 
     /// The status actors pace themselves by, every 50 ms.
-    fn status_if_due(&mut self, run: &Run, version: u64) {
+    fn status_if_due(&mut self, run: &Run, version: u64, from: &(String, u64)) {
         if self.status_at.elapsed() < Duration::from_millis(50) {
             return;
         }
@@ -144,6 +145,7 @@ impl Edge<'_> {
         put_control(
             &self.member.session,
             &self.member.keys,
+            from,
             &Control::Status(status),
             CongestionControl::Drop,
         );
@@ -156,6 +158,39 @@ impl Edge<'_> {
     }
 }
 
+/// Relays a tap's requests for test episodes to the actors, as this
+/// learner's control (actors take control only from their learner).
+fn relay_test_requests(member: &Member, from: &(String, u64)) -> Result<zenoh::pubsub::Subscriber<()>, TrainError> {
+    let (session, keys, from) = (member.session.clone(), member.keys.clone(), from.clone());
+    let relay = member.subscribe(member.keys.test_requests(), "test-requests", move |c: Control| {
+        if let Control::Test { .. } = c {
+            put_control(&session, &keys, &from, &c, CongestionControl::Drop);
+        }
+    })?;
+    Ok(relay)
+}
+
+/// Logs another learner that joins the run while this one lives (its
+/// actors go on following this one, and refuse the other's weights).
+fn warn_of_other_learners(member: &Member, id: &str) -> Result<zenoh::pubsub::Subscriber<()>, TrainError> {
+    let (me, run) = (member.keys.alive("learner", id), member.keys.run().to_string());
+    let watch = member
+        .session
+        .liveliness()
+        .declare_subscriber(member.keys.all_alive("learner"))
+        .callback(move |s| {
+            if s.kind() == zenoh::sample::SampleKind::Put && s.key_expr().as_str() != me {
+                tracing::warn!(
+                    other = s.key_expr().as_str(),
+                    "another learner joined run `{run}`: its weights and control are refused by this run's actors"
+                );
+            }
+        })
+        .wait()
+        .map_err(qmp_proto::session::NetError::from)?;
+    Ok(watch)
+}
+
 /// Trains `run` until `cycles` cycles are complete or `stop` is set, testing
 /// each cycle with `tester`; returns the final state and metrics.
 pub fn run(
@@ -166,7 +201,8 @@ pub fn run(
     obs: &mut dyn Observer,
     stop: Arc<AtomicBool>,
 ) -> Result<(TrainState, LearnerMetrics), TrainError> {
-    let member = args.net.join("learner", &args.id, &[LEARNER_ENDPOINT], &[])?;
+    // One learner per run: actors follow the one whose weights they adopted.
+    let member = args.net.join_sole("learner", &args.id, &[LEARNER_ENDPOINT], &[])?;
     let inbox = Arc::new(Inbox::default());
     let spec = run.state.task.spec();
     let shape = qmp_proto::RunShape {
@@ -177,8 +213,10 @@ pub fn run(
         max_len: spec.episode_len,
     };
     let (_subscriptions, rx) = inbox.subscribe(&member, shape)?;
-    let mut weights = WeightsOut::open(&member.session, &member.keys, &run)?;
+    let mut weights = WeightsOut::open(&member.session, &member.keys, &run, &args.id)?;
     let progress = ProgressOut::open(&member.session, &member.keys, &run)?;
+    let _relay = relay_test_requests(&member, &weights.from)?;
+    let _others = warn_of_other_learners(&member, &args.id)?;
     args.net.ready();
     let mut edge = Edge {
         args,
@@ -216,7 +254,7 @@ pub fn run(
             None => {}
         }
         weights.publish_if_due(&run, args.publish_every, || edge.inbox.take_new_actor())?;
-        edge.status_if_due(&run, weights.version);
+        edge.status_if_due(&run, weights.version, &weights.from);
         let totals = edge.totals(&run, weights.version);
         if let Some(m) = window.close_if_due(&run, args.publish_every, &weights, totals) {
             edge.put_metrics(&m);
@@ -227,6 +265,7 @@ pub fn run(
         put_control(
             &edge.member.session,
             &edge.member.keys,
+            &weights.from,
             &Control::Stop { reason },
             CongestionControl::Block,
         );

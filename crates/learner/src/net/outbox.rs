@@ -5,7 +5,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use qmp_nets::SavedPolicy;
-use qmp_proto::{Control, Keys, ProgressReply, ProgressRow, RunInfo, Weights};
+use qmp_proto::{Control, ControlMsg, Keys, ProgressReply, ProgressRow, RunInfo, Weights};
 use rand::RngCore;
 use zenoh::pubsub::Publisher;
 use zenoh::qos::{CongestionControl, Priority};
@@ -25,7 +25,8 @@ pub struct WeightsOut {
     publisher: Publisher<'static>,
     _queryable: Queryable<()>,
     latest: Arc<Mutex<Vec<u8>>>,
-    incarnation: u64,
+    /// This learner's id (its liveliness token) and process.
+    pub from: (String, u64),
     info: RunInfo,
     /// Updates, warm-up flag and time of the last publication.
     last: (u64, bool, Instant),
@@ -38,8 +39,9 @@ pub struct WeightsOut {
 }
 
 impl WeightsOut {
-    /// Declares the publisher and the queryable, and publishes `run`'s weights.
-    pub fn open(session: &Session, keys: &Keys, run: &Run) -> Result<WeightsOut, TrainError> {
+    /// Declares the publisher and the queryable, and publishes `run`'s
+    /// weights as learner `id`.
+    pub fn open(session: &Session, keys: &Keys, run: &Run, id: &str) -> Result<WeightsOut, TrainError> {
         let latest: Arc<Mutex<Vec<u8>>> = Arc::default();
         let publisher = session
             .declare_publisher(keys.weights())
@@ -67,7 +69,7 @@ impl WeightsOut {
             publisher,
             _queryable: queryable,
             latest,
-            incarnation: rand::rng().next_u64(),
+            from: (id.to_string(), rand::rng().next_u64()),
             info,
             last: (0, false, Instant::now()),
             version: 0,
@@ -110,7 +112,8 @@ impl WeightsOut {
             policy: target,
         };
         let w = Weights {
-            learner: self.incarnation,
+            learner_id: self.from.0.clone(),
+            learner: self.from.1,
             version: run.updates(),
             warmup: run.in_warmup(),
             run: self.info.clone(),
@@ -128,10 +131,16 @@ impl WeightsOut {
     }
 }
 
-/// Puts a control message (status, stop) above all other traffic.
-pub fn put_control(session: &Session, keys: &Keys, c: &Control, cc: CongestionControl) {
+/// Puts a control message (status, stop, test) from learner `from` (id,
+/// process) above all other traffic.
+pub fn put_control(session: &Session, keys: &Keys, from: &(String, u64), c: &Control, cc: CongestionControl) {
+    let msg = ControlMsg {
+        learner_id: from.0.clone(),
+        learner: from.1,
+        control: c.clone(),
+    };
     let r = session
-        .put(keys.control(), qmp_proto::encode(c))
+        .put(keys.control(), qmp_proto::encode(&msg))
         .congestion_control(cc)
         .priority(Priority::InteractiveHigh)
         .wait();
