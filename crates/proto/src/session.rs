@@ -114,6 +114,11 @@ impl NetArgs {
                 c
             }
         };
+        // Flags win over the file: the router is always a router, and a
+        // role given `--mode` has that mode (else the file's, else peer).
+        if mode == "router" || self.mode.is_some() {
+            set(&mut config, "mode", &format!("\"{mode}\""))?;
+        }
         let own = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
         let listen = self.listen.clone().or(self.zenoh_config.is_none().then(|| own(listen)));
         let connect = self
