@@ -311,6 +311,11 @@ pub fn write_corpus(dir: &Path) -> Result<()> {
     };
     write("control-test", &qmp_proto::encode(&control(test.clone())))?;
     write("test-request", &qmp_proto::encode(&test))?;
+    json_seeds(&write)
+}
+
+/// The JSON seeds: metrics as roles put them, the learner's progress reply.
+fn json_seeds(write: &dyn Fn(&str, &[u8]) -> Result<()>) -> Result<()> {
     write(
         "metrics-learner",
         br#"{"cycle":3,"success_rate":0.5,"env_steps_per_s":900.0,"updates_per_s":50.0,"backlog":1,"shares":{"actor":0.7,"random":0.3},"bad_messages":{"episodes/garbage":2},"role":"learner","id":"learner","time":1.0}"#,

@@ -312,19 +312,7 @@ fn bad_bytes_on_every_topic_are_counted_and_nothing_else_is_lost() {
         .stderr()
         .contains("acting with the learner's weights")));
 
-    let mut config = zenoh::Config::default();
-    config.insert_json5("mode", r#""peer""#).unwrap();
-    config.insert_json5("scouting/multicast/enabled", "false").unwrap();
-    config
-        .insert_json5(
-            "connect/endpoints",
-            &format!(r#"["{}", "{}"]"#, net.learner, net.server),
-        )
-        .unwrap();
-    config
-        .insert_json5("listen/endpoints", r#"["tcp/127.0.0.1:0"]"#)
-        .unwrap();
-    let session = zenoh::open(config).wait().unwrap();
+    let session = peer_session(&[&net.learner, &net.server]);
     std::thread::sleep(Duration::from_millis(1500));
     let keys = qmp_proto::Keys::new(&net.run).unwrap();
     // Per topic: garbage, a valid message cut short, one of another
@@ -514,13 +502,7 @@ fn a_flood_of_bad_episodes_is_counted_and_the_learner_trains_on() {
         learner.stderr()
     );
 
-    let mut config = zenoh::Config::default();
-    config.insert_json5("mode", r#""peer""#).unwrap();
-    config.insert_json5("scouting/multicast/enabled", "false").unwrap();
-    config
-        .insert_json5("connect/endpoints", &format!(r#"["{}"]"#, net.learner))
-        .unwrap();
-    let session = zenoh::open(config).wait().unwrap();
+    let session = peer_session(&[&net.learner]);
     let keys = qmp_proto::Keys::new(&net.run).unwrap();
     let latest = std::sync::Arc::new(std::sync::Mutex::new(serde_json::Value::Null));
     let l = latest.clone();

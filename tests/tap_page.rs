@@ -116,13 +116,7 @@ fn the_page_shows_a_training_run_live_in_a_headless_browser() {
     // Metrics the tap must count and show, never choke on: not JSON, and
     // JSON without the fields an actor's row needs.
     use zenoh::Wait;
-    let mut config = zenoh::Config::default();
-    config.insert_json5("mode", r#""peer""#).unwrap();
-    config.insert_json5("scouting/multicast/enabled", "false").unwrap();
-    config
-        .insert_json5("connect/endpoints", &format!(r#"["{}"]"#, net.learner))
-        .unwrap();
-    let rogue = zenoh::open(config).wait().unwrap();
+    let rogue = peer_session(&[&net.learner]);
 
     assert!(
         wait_until(Duration::from_secs(180), || cycles(&run) >= 2),

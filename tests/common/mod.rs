@@ -226,3 +226,19 @@ pub fn progress(run: &Path) -> Vec<std::collections::BTreeMap<String, f64>> {
 pub fn cycles(run: &Path) -> u64 {
     progress(run).last().map_or(0, |r| r["cycle"] as u64)
 }
+
+/// A bare Zenoh peer session connected to `endpoints` (an outsider to the
+/// run: it neither joins nor declares liveliness).
+pub fn peer_session(endpoints: &[&str]) -> zenoh::Session {
+    use zenoh::Wait;
+    let mut config = zenoh::Config::default();
+    config.insert_json5("mode", r#""peer""#).unwrap();
+    config.insert_json5("scouting/multicast/enabled", "false").unwrap();
+    config
+        .insert_json5("connect/endpoints", &serde_json::to_string(endpoints).unwrap())
+        .unwrap();
+    config
+        .insert_json5("listen/endpoints", r#"["tcp/127.0.0.1:0"]"#)
+        .unwrap();
+    zenoh::open(config).wait().unwrap()
+}
