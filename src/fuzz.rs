@@ -24,7 +24,7 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use qmp_nets::{Activation, InputNormalizer, Mlp, Policy, PolicyMeta, SavedPolicy};
-use qmp_proto::{CandidateReply, CandidateRequest, Control, ControlMsg, EpisodeMsg, RunShape, Weights};
+use qmp_proto::{CandidateReply, CandidateRequest, Control, ControlMsg, EpisodeMsg, Weights};
 use qmp_sim::Task;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -131,14 +131,18 @@ impl Targets {
         match prefix {
             "episode" => qmp_proto::decode::<EpisodeMsg>(input).is_ok_and(|m| {
                 for task in Task::ALL {
-                    let _ = shape(task).episode(&m);
+                    let _ = qmp_learner::net::run_shape(task).episode(&m);
                 }
                 true
             }),
             "weights" => qmp_proto::decode::<Weights>(input).is_ok_and(|w| {
                 let _ = SavedPolicy::from_bytes(&w.policy, "weights.policy");
                 let _ = SavedPolicy::from_bytes(&w.target_actor, "weights.target_actor");
-                let _ = w.run.task.parse::<Task>().map(|t| shape(t).run_info(&w.run));
+                let _ = w
+                    .run
+                    .task
+                    .parse::<Task>()
+                    .map(|t| qmp_learner::net::run_shape(t).run_info(&w.run));
                 true
             }),
             "policy" => SavedPolicy::from_bytes(input, "policy").is_ok_and(|p| {
@@ -176,17 +180,6 @@ impl Targets {
             }),
             _ => false,
         }
-    }
-}
-
-fn shape(task: Task) -> RunShape {
-    let s = task.spec();
-    RunShape {
-        task: task.name().to_string(),
-        obs_dim: s.obs_dim,
-        goal_dim: s.goal_dim,
-        action_dim: s.action_dim,
-        max_len: s.episode_len,
     }
 }
 
@@ -426,7 +419,7 @@ mod tests {
         }
         std::fs::remove_dir_all(&dir).unwrap();
         let m = qmp_proto::decode::<EpisodeMsg>(&committed.iter().find(|f| f.0 == "episode-push").unwrap().1).unwrap();
-        shape(Task::Push).episode(&m).unwrap();
+        qmp_learner::net::run_shape(Task::Push).episode(&m).unwrap();
         let w = qmp_proto::decode::<Weights>(&committed.iter().find(|f| f.0 == "weights-reach").unwrap().1).unwrap();
         SavedPolicy::from_bytes(&w.policy, "w").unwrap();
         let lib = qmp_primitive_server::PrimitiveLibrary::load_all(&root().join("primitives")).unwrap();

@@ -189,6 +189,25 @@ fn put(session: &zenoh::Session, key: &str, bytes: Vec<u8>) {
         .unwrap();
 }
 
+/// Encoded weights of learner `id` (process `learner`) for a HER reach run,
+/// both networks the bytes `policy`.
+fn reach_weights(id: &str, learner: u64, version: u64, policy: Vec<u8>) -> Vec<u8> {
+    qmp_proto::encode(&qmp_proto::Weights {
+        learner_id: id.into(),
+        learner,
+        version,
+        warmup: false,
+        run: qmp_proto::RunInfo {
+            task: "reach".into(),
+            method: "her".into(),
+            config_toml: String::new(),
+            primitives: vec![],
+        },
+        target_actor: policy.clone(),
+        policy,
+    })
+}
+
 /// A well-formed reach episode of actor `actor`, sequence number `seq`.
 fn reach_episode(actor: &str, seq: u64) -> qmp_proto::EpisodeMsg {
     let len = 50;
@@ -248,21 +267,7 @@ fn put_unfit_messages(session: &zenoh::Session, keys: &qmp_proto::Keys) {
     // that do not parse, and a reach primitive (other widths than the task's).
     let primitive = std::fs::read(format!("{}/reach/policy.safetensors", primitives_dir())).unwrap();
     for (policy, version) in [(b"not safetensors".to_vec(), u64::MAX - 1), (primitive, u64::MAX)] {
-        let w = qmp_proto::Weights {
-            learner_id: "learner".into(),
-            learner: 99,
-            version,
-            warmup: false,
-            run: qmp_proto::RunInfo {
-                task: "reach".into(),
-                method: "her".into(),
-                config_toml: String::new(),
-                primitives: vec![],
-            },
-            target_actor: policy.clone(),
-            policy,
-        };
-        put(session, &keys.weights(), qmp_proto::encode(&w));
+        put(session, &keys.weights(), reach_weights("learner", 99, version, policy));
         // The actor keeps only the latest weights between its batches.
         std::thread::sleep(Duration::from_millis(500));
     }
@@ -272,21 +277,11 @@ fn put_unfit_messages(session: &zenoh::Session, keys: &qmp_proto::Keys) {
 /// follow (which is alive): refused, counted; the actor neither switches
 /// nor stops.
 fn put_foreign_learner_messages(session: &zenoh::Session, keys: &qmp_proto::Keys) {
-    let w = qmp_proto::Weights {
-        learner_id: "rogue-learner".into(),
-        learner: 5,
-        version: u64::MAX,
-        warmup: false,
-        run: qmp_proto::RunInfo {
-            task: "reach".into(),
-            method: "her".into(),
-            config_toml: String::new(),
-            primitives: vec![],
-        },
-        policy: vec![],
-        target_actor: vec![],
-    };
-    put(session, &keys.weights(), qmp_proto::encode(&w));
+    put(
+        session,
+        &keys.weights(),
+        reach_weights("rogue-learner", 5, u64::MAX, vec![]),
+    );
     let stop = qmp_proto::ControlMsg {
         learner_id: "rogue-learner".into(),
         learner: 5,
@@ -338,20 +333,7 @@ fn bad_bytes_on_every_topic_are_counted_and_nothing_else_is_lost() {
         source_names: vec![],
         episode: ep,
     });
-    let weights = qmp_proto::encode(&qmp_proto::Weights {
-        learner_id: "learner".into(),
-        learner: 1,
-        version: 0,
-        warmup: false,
-        run: qmp_proto::RunInfo {
-            task: "reach".into(),
-            method: "her".into(),
-            config_toml: String::new(),
-            primitives: vec![],
-        },
-        policy: vec![],
-        target_actor: vec![],
-    });
+    let weights = reach_weights("learner", 1, 0, vec![]);
     let control = qmp_proto::encode(&qmp_proto::ControlMsg {
         learner_id: "learner".into(),
         learner: 1,

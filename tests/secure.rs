@@ -38,6 +38,22 @@ fn rogue(endpoint: &str, tls: &str) -> zenoh::Result<zenoh::Session> {
     zenoh::open(c).wait()
 }
 
+type Heard = std::sync::Arc<std::sync::atomic::AtomicU64>;
+
+/// Counts every message `session` hears of run `run`, while the subscriber lives.
+fn listen(session: &zenoh::Session, run: &str) -> (Heard, zenoh::pubsub::Subscriber<()>) {
+    let heard = Heard::default();
+    let h = heard.clone();
+    let sub = session
+        .declare_subscriber(format!("qmp/{run}/**"))
+        .callback(move |_| {
+            h.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        })
+        .wait()
+        .unwrap();
+    (heard, sub)
+}
+
 #[test]
 fn without_the_runs_certificates_nobody_joins_reads_or_publishes() {
     let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
@@ -119,15 +135,7 @@ fn without_the_runs_certificates_nobody_joins_reads_or_publishes() {
         ours.join("actor.pem").display()
     );
     let member = rogue(&endpoint, &ours_tls).expect("the run's credentials join");
-    let heard = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
-    let h = heard.clone();
-    let _sub = member
-        .declare_subscriber(format!("qmp/{run_id}/**"))
-        .callback(move |_| {
-            h.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-        })
-        .wait()
-        .unwrap();
+    let (heard, _sub) = listen(&member, run_id);
     assert!(
         wait_until(Duration::from_secs(10), || heard
             .load(std::sync::atomic::Ordering::Relaxed)
@@ -166,15 +174,7 @@ fn without_the_runs_certificates_nobody_joins_reads_or_publishes() {
             Ok(session) => {
                 // Joined nothing it can use: it hears no traffic, and what it
                 // puts reaches no role.
-                let heard = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
-                let h = heard.clone();
-                let _sub = session
-                    .declare_subscriber(format!("qmp/{run_id}/**"))
-                    .callback(move |_| {
-                        h.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                    })
-                    .wait()
-                    .unwrap();
+                let (heard, _sub) = listen(&session, run_id);
                 let stop = qmp_proto::ControlMsg {
                     learner_id: "learner".into(),
                     learner: 0,

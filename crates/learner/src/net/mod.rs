@@ -152,6 +152,27 @@ impl Edge<'_> {
         self.status_at = Instant::now();
     }
 
+    /// Ends the loop: a complete run tells its actors to stop; the final
+    /// metrics go out either way, so a tap (or a test) sees the totals.
+    fn finish(&self, run: &Run, weights: &WeightsOut, complete: bool) -> LearnerMetrics {
+        if complete {
+            let reason = format!("run complete: {} cycles", run.state.cycle);
+            let stop = Control::Stop { reason };
+            put_control(
+                &self.member.session,
+                &self.member.keys,
+                &weights.from,
+                &stop,
+                CongestionControl::Block,
+            );
+            // Episodes already on the wire still count as received.
+            std::thread::sleep(Duration::from_millis(1000));
+        }
+        let m = self.totals(run, weights.version);
+        self.put_metrics(&m);
+        m
+    }
+
     fn put_metrics(&self, m: &LearnerMetrics) {
         let key = self.member.keys.metrics("learner", &self.args.id);
         put_metrics(&self.member.session, &key, "learner", &self.args.id, m);
@@ -204,15 +225,7 @@ pub fn run(
     // One learner per run: actors follow the one whose weights they adopted.
     let member = args.net.join_sole("learner", &args.id, &[LEARNER_ENDPOINT], &[])?;
     let inbox = Arc::new(Inbox::default());
-    let spec = run.state.task.spec();
-    let shape = qmp_proto::RunShape {
-        task: run.state.task.name().to_string(),
-        obs_dim: spec.obs_dim,
-        goal_dim: spec.goal_dim,
-        action_dim: spec.action_dim,
-        max_len: spec.episode_len,
-    };
-    let (_subscriptions, rx) = inbox.subscribe(&member, shape)?;
+    let (_subscriptions, rx) = inbox.subscribe(&member, run_shape(run.state.task))?;
     let mut weights = WeightsOut::open(&member.session, &member.keys, &run, &args.id)?;
     let progress = ProgressOut::open(&member.session, &member.keys, &run)?;
     let _relay = relay_test_requests(&member, &weights.from)?;
@@ -260,20 +273,18 @@ pub fn run(
             edge.put_metrics(&m);
         }
     }
-    if run.state.cycle >= cycles {
-        let reason = format!("run complete: {} cycles", run.state.cycle);
-        put_control(
-            &edge.member.session,
-            &edge.member.keys,
-            &weights.from,
-            &Control::Stop { reason },
-            CongestionControl::Block,
-        );
-        // Episodes already on the wire still count as received.
-        std::thread::sleep(Duration::from_millis(1000));
-    }
-    // Final metrics, so a tap (or a test) sees the totals.
-    let m = edge.totals(&run, weights.version);
-    edge.put_metrics(&m);
+    let m = edge.finish(&run, &weights, run.state.cycle >= cycles);
     Ok((run.state, m))
+}
+
+/// What the run's episodes must look like ([`qmp_proto::RunShape`]): `task`'s widths and length.
+pub fn run_shape(task: qmp_sim::Task) -> qmp_proto::RunShape {
+    let spec = task.spec();
+    qmp_proto::RunShape {
+        task: task.name().to_string(),
+        obs_dim: spec.obs_dim,
+        goal_dim: spec.goal_dim,
+        action_dim: spec.action_dim,
+        max_len: spec.episode_len,
+    }
 }
