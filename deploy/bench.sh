@@ -7,8 +7,16 @@
 # the paper's pace.
 #
 #   deploy/bench.sh [SECONDS [ROUNDS]]   # needs deploy/build.sh first; one JSON line per measurement
+#
+# With --secure it measures instead what the secured variant costs: env
+# steps/s of the plain compose run against deploy/secure.yaml's (mutual TLS
+# on every link, access control at the router), same replicas, alternating.
+#
+#   deploy/bench.sh --secure [SECONDS [ROUNDS]]   # QMP_BENCH_ACTORS (default 2)
 set -uo pipefail
 cd "$(dirname "$0")/.."
+secure=
+[ "${1:-}" = --secure ] && { secure=1; shift; }
 secs=${1:-15}
 rounds=${2:-2}
 qmp=${QMP_BIN:-${CARGO_TARGET_DIR:-target}/release/qmp}
@@ -18,7 +26,9 @@ port=$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1", 0)); p
 page=$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')
 export QMP_TAP_PORT=$page QMP_ROUTER_PORT=$port QMP_RUN=bench$$ QMP_TASK=push QMP_CYCLES=1000 QMP_ENVS=4
 A() { dc -p "$P" -f deploy/compose.yaml "$@"; }
+S() { dc -p "$P" -f deploy/compose.yaml -f deploy/secure.yaml "$@"; }
 procs=$(mktemp -d)
+tap_net=(--mode client --connect "tcp/127.0.0.1:$port")
 pids=()
 # The same roles as plain processes: a router on $port, every role its client.
 processes_up() { # actors
@@ -53,7 +63,7 @@ trap 'processes_down; A down -v --remove-orphans -t 5 >/dev/null 2>&1; rm -rf "$
 # The learner's metrics over `secs` seconds once warm-up is over, through the router's port.
 window() {
   echo "$(date -u +%T) window: $*" >&2
-  timeout $((secs + 180)) "$qmp" tap --json --run "$QMP_RUN" --mode client --connect "tcp/127.0.0.1:$port" 2>/dev/null |
+  timeout $((secs + 180)) "$qmp" tap --json --run "$QMP_RUN" "${tap_net[@]}" 2>/dev/null |
     python3 -c '
 import json, sys, time
 secs, start, rows = float(sys.argv[1]), None, []
@@ -72,6 +82,33 @@ print(json.dumps({"env_steps_per_s": round(sum(steps) / max(len(steps), 1)),
                   "weights_per_s": round(sum(r.get("weights_per_s", 0) for r in rows) / max(len(rows), 1), 2),
                   "weights_bytes": rows[-1].get("weights_bytes", 0) if rows else 0}))' "$secs"
 }
+
+if [ -n "$secure" ]; then
+  certs=$procs/certs
+  QMP_CERTS_AT=/certs deploy/certs.sh "$certs" >/dev/null
+  deploy/certs.sh "$certs" tap-host >/dev/null
+  export QMP_CERTS=$certs QMP_FREE_RUN=true
+  for n in ${QMP_BENCH_ACTORS:-2}; do
+    for round in $(seq "$rounds"); do
+      QMP_ACTORS=$n A up -d >/dev/null 2>&1
+      tap_net=(--mode client --connect "tcp/127.0.0.1:$port")
+      p=$(window plain "$n")
+      A down -v -t 5 >/dev/null 2>&1
+      QMP_ACTORS=$n S up -d >/dev/null 2>&1
+      tap_net=(--mode client --connect "tls/127.0.0.1:$port" --zenoh-config "$certs/tap-host.json5")
+      s=$(window secured "$n")
+      S down -v -t 5 >/dev/null 2>&1
+      python3 -c '
+import json, sys
+n, r, p, s = int(sys.argv[1]), int(sys.argv[2]), json.loads(sys.argv[3]), json.loads(sys.argv[4])
+cost = 1 - s["env_steps_per_s"] / max(p["env_steps_per_s"], 1)
+print(json.dumps({"bench": "secure", "actors": n, "round": r,
+                  "plain_env_steps_per_s": p["env_steps_per_s"],
+                  "secured_env_steps_per_s": s["env_steps_per_s"], "secured_cost": round(cost, 3)}))' "$n" "$round" "$p" "$s"
+    done
+  done
+  exit 0
+fi
 
 for n in ${QMP_BENCH_ACTORS:-1 2 4}; do
   for round in $(seq "$rounds"); do

@@ -9,11 +9,23 @@
 #
 #   deploy/certs.sh DIR [NAME...]      # names default to: router learner primitive-server actor tap
 #
+# A name is a role (router, learner, primitive-server, actor, tap), or a role
+# and a suffix after `-` or `_` (actor-host2): the certificate's common name
+# is the role, and the router's configuration carries Zenoh access control
+# by common name, so a learner's certificate may put weights and control,
+# an actor's episodes, a primitive-server's candidates, a tap's test
+# requests, and nothing else may (deny by default). Every certificate holder
+# may subscribe and query.
+#
 # The configurations name the files as the roles will see them: under DIR,
 # or under $QMP_CERTS_AT when the roles run elsewhere (a container's mount).
 # An existing authority in DIR is kept, so adding a machine is
-# `deploy/certs.sh DIR actor-on-host2` and copying DIR/{ca.pem,actor-on-host2.*}
-# there. ca.key signs; keep it off the machines that run roles.
+# `deploy/certs.sh DIR actor-host2` and copying DIR/{ca.pem,actor-host2.*}
+# there; the router needs no change. ca.key signs; keep it off the machines
+# that run roles. Actors elsewhere reach the router as HOST: make its
+# certificate valid for that name too, with QMP_CERTS_SAN=HOST[,HOST...]
+# (names or IPv4 addresses). QMP_CERTS_MODE (default 600) is the keys' file mode: a
+# container that runs as another user than the one who made them needs 644.
 set -euo pipefail
 dir=${1:?usage: deploy/certs.sh DIR [NAME...]}
 shift
@@ -24,15 +36,84 @@ mkdir -p "$dir"
 dir=$(cd "$dir" && pwd)
 at=${QMP_CERTS_AT:-$dir}
 umask 077
+# More names the certificates are valid for (a router reached as HOST).
+san=
+IFS=, read -ra extra <<<"${QMP_CERTS_SAN:-}"
+for h in "${extra[@]}"; do
+  case $h in
+    "") ;;
+    *[!0-9.]*) san+=",DNS:$h" ;;
+    *) san+=",IP:$h" ;;
+  esac
+done
+roles=(primitive-server router learner actor tap)
+role_of() {
+  local r
+  for r in "${roles[@]}"; do
+    case $1 in "$r"|"$r"-*|"$r"_*) echo "$r"; return ;; esac
+  done
+  return 1
+}
 if [ ! -f "$dir/ca.pem" ]; then
   openssl req -x509 -newkey ec -pkeyopt ec_paramgen_curve:P-256 -nodes -days 825 \
     -subj "/CN=qmp run authority" -keyout "$dir/ca.key" -out "$dir/ca.pem" 2>/dev/null
 fi
+# Zenoh access control for the router, by the clients' certificate names.
+acl() {
+  cat <<'ACL'
+
+  access_control: {
+    enabled: true,
+    default_permission: "deny",
+    rules: [
+      { id: "read", permission: "allow", flows: ["ingress"], key_exprs: ["qmp/**"],
+        messages: ["declare_subscriber", "query", "declare_liveliness_subscriber", "liveliness_query"] },
+      { id: "deliver", permission: "allow", flows: ["egress"], key_exprs: ["qmp/**"],
+        messages: ["put", "delete", "declare_subscriber", "query", "declare_queryable", "reply",
+                   "liveliness_token", "declare_liveliness_subscriber", "liveliness_query"] },
+      { id: "learner-puts", permission: "allow", flows: ["ingress"], messages: ["put"],
+        key_exprs: ["qmp/*/weights", "qmp/*/control", "qmp/*/metrics/learner/*"] },
+      { id: "learner-answers", permission: "allow", flows: ["ingress"], messages: ["declare_queryable", "reply"],
+        key_exprs: ["qmp/*/weights", "qmp/*/progress"] },
+      { id: "learner-alive", permission: "allow", flows: ["ingress"], messages: ["liveliness_token"],
+        key_exprs: ["qmp/*/alive/learner/*"] },
+      { id: "actor-puts", permission: "allow", flows: ["ingress"], messages: ["put"],
+        key_exprs: ["qmp/*/episodes", "qmp/*/metrics/actor/*", "qmp/*/tests/*"] },
+      { id: "actor-alive", permission: "allow", flows: ["ingress"], messages: ["liveliness_token"],
+        key_exprs: ["qmp/*/alive/actor/*"] },
+      { id: "server-answers", permission: "allow", flows: ["ingress"], messages: ["declare_queryable", "reply"],
+        key_exprs: ["qmp/*/candidates"] },
+      { id: "server-puts", permission: "allow", flows: ["ingress"], messages: ["put"],
+        key_exprs: ["qmp/*/metrics/primitive-server/*"] },
+      { id: "server-alive", permission: "allow", flows: ["ingress"], messages: ["liveliness_token"],
+        key_exprs: ["qmp/*/alive/primitive-server/*"] },
+      { id: "tap-puts", permission: "allow", flows: ["ingress"], messages: ["put"],
+        key_exprs: ["qmp/*/test-requests"] },
+      { id: "tap-alive", permission: "allow", flows: ["ingress"], messages: ["liveliness_token"],
+        key_exprs: ["qmp/*/alive/tap/*"] },
+    ],
+    subjects: [
+      { id: "learner", cert_common_names: ["learner"] },
+      { id: "actor", cert_common_names: ["actor"] },
+      { id: "primitive-server", cert_common_names: ["primitive-server"] },
+      { id: "tap", cert_common_names: ["tap"] },
+    ],
+    policies: [
+      { subjects: ["learner", "actor", "primitive-server", "tap"], rules: ["read", "deliver"] },
+      { subjects: ["learner"], rules: ["learner-puts", "learner-answers", "learner-alive"] },
+      { subjects: ["actor"], rules: ["actor-puts", "actor-alive"] },
+      { subjects: ["primitive-server"], rules: ["server-answers", "server-puts", "server-alive"] },
+      { subjects: ["tap"], rules: ["tap-puts", "tap-alive"] },
+    ],
+  },
+ACL
+}
 for name in "${names[@]}"; do
   case $name in *[!A-Za-z0-9_-]*|"") echo "name \`$name\`: use letters, digits, - and _" >&2; exit 2 ;; esac
+  role=$(role_of "$name") || { echo "name \`$name\`: start it with a role (${roles[*]}), e.g. actor-host2" >&2; exit 2; }
   ext=$(mktemp)
-  printf 'subjectAltName=DNS:%s,DNS:router,DNS:localhost,IP:127.0.0.1\nextendedKeyUsage=serverAuth,clientAuth\n' "$name" >"$ext"
-  openssl req -newkey ec -pkeyopt ec_paramgen_curve:P-256 -nodes -subj "/CN=$name" \
+  printf 'subjectAltName=DNS:%s,DNS:router,DNS:localhost,IP:127.0.0.1%s\nextendedKeyUsage=serverAuth,clientAuth\n' "$name" "$san" >"$ext"
+  openssl req -newkey ec -pkeyopt ec_paramgen_curve:P-256 -nodes -subj "/CN=$role" \
     -keyout "$dir/$name.key" -out "$dir/$name.csr" 2>/dev/null
   openssl x509 -req -in "$dir/$name.csr" -CA "$dir/ca.pem" -CAkey "$dir/ca.key" -CAcreateserial \
     -days 825 -extfile "$ext" -out "$dir/$name.pem" 2>/dev/null
@@ -51,9 +132,11 @@ for name in "${names[@]}"; do
         enable_mtls: true,
       },
     },
-  },
+  },$( [ "$role" = router ] && acl )
 }
 EOF
 done
 chmod 644 "$dir"/*.pem "$dir"/*.json5
+chmod "${QMP_CERTS_MODE:-600}" "$dir"/*.key
+chmod 600 "$dir/ca.key"
 echo "certificates for ${names[*]} in $dir"

@@ -2,7 +2,9 @@
 # The deployment against real containers (deploy/compose.yaml, deploy/actors.yaml):
 # training across containers, an actor killed, the learner killed and
 # restarted, an actor cut off the network for 10 s, actors of a second
-# project that reach only the router's published port, stop and up again.
+# project that reach only the router's published port, stop and up again;
+# then the secured variant (deploy/secure.yaml): it trains, and a session
+# without the run's certificates hears nothing through its published port.
 #
 #   tests/containers.sh            # needs the qmp:latest image (deploy/build.sh)
 #
@@ -25,9 +27,13 @@ A() { dc -p "$P" -f deploy/compose.yaml "$@"; }
 B() { QMP_CONNECT=tcp/host.docker.internal:$port QMP_ACTORS=1 dc -p "$X" -f deploy/actors.yaml "$@"; }
 out=/runs/reach-$QMP_RUN-s0
 
+S() { dc -p "$P"s -f deploy/compose.yaml -f deploy/secure.yaml "$@"; }
+certs=$(mktemp -d)
 cleanup() {
   B down -v --remove-orphans -t 5 >/dev/null 2>&1
   A down -v --remove-orphans -t 5 >/dev/null 2>&1
+  S down -v --remove-orphans -t 5 >/dev/null 2>&1
+  rm -rf "$certs"
 }
 trap cleanup EXIT
 
@@ -43,9 +49,9 @@ within() {
 }
 # The run's metrics for a few seconds, one JSON object a line, read through
 # the router's published port as any tool elsewhere would.
+tap_net=(--mode client --connect "tcp/127.0.0.1:$port")
 metrics() {
-  timeout 20 "$qmp" tap --json --count "${1:-30}" --run "$QMP_RUN" --mode client \
-    --connect "tcp/127.0.0.1:$port" 2>/dev/null
+  timeout 20 "$qmp" tap --json --count "${1:-30}" --run "$QMP_RUN" "${tap_net[@]}" 2>/dev/null
 }
 learner() { metrics 40 | python3 -c '
 import json, sys
@@ -174,6 +180,28 @@ check "reach reaches 0.9 test success" python3 -c '
 import json, sys
 sys.exit(0 if json.loads(sys.argv[1])["success_rate"] >= 0.9 else 1)' "$summary"
 check "cycle numbers continue without gaps to the end" cycles_continuous
+
+echo "== the secured variant: mutual TLS and access control (deploy/secure.yaml)"
+A down -v -t 5 >/dev/null 2>&1
+QMP_CERTS_AT=/certs deploy/certs.sh "$certs" >/dev/null
+deploy/certs.sh "$certs" tap-host >/dev/null   # the host's tap: same authority, host paths
+export QMP_CERTS=$certs QMP_RUN=sec$$ QMP_CYCLES=1000 QMP_ACTORS=2
+S up -d >/dev/null 2>&1 || { S logs --tail 50; exit 1; }
+tap_net=(--mode client --connect "tls/127.0.0.1:$port" --zenoh-config "$certs/tap-host.json5")
+check "the secured run trains past cycle 1, read over TLS with a certificate" within 300 cycle_above 0
+check "the secured run has its 2 actors" within 60 actors_at_least 2
+deaf() { # a session without the run's certificate hears nothing of it
+  local heard
+  heard=$(timeout 15 "$qmp" tap --json --count 1 --run "$QMP_RUN" --mode client "$@" 2>/dev/null)
+  [ -z "$heard" ]
+}
+check "plain TCP to the secured router's port hears nothing" deaf --connect "tcp/127.0.0.1:$port"
+deploy/certs.sh "$certs/other" tap >/dev/null   # another authority
+check "a certificate of another authority hears nothing" deaf --connect "tls/127.0.0.1:$port" --zenoh-config "$certs/other/tap.json5"
+before=$(cycle)
+check "the secured run goes on (past cycle $before)" within 120 cycle_above "$before"
+secured_log_clean() { ! S logs learner 2>&1 | grep -q "refused a message"; }
+check "the secured learner refused nothing" secured_log_clean
 
 echo "$passed passed, $failed failed"
 [ "$failed" = 0 ]

@@ -1,7 +1,8 @@
-//! A secured run: a router with mutual TLS (certificates from
-//! `deploy/certs.sh`), a learner and an actor as its clients, and rogue
-//! sessions without the run's credentials, which can neither join nor read
-//! nor publish.
+//! A secured run: a router with mutual TLS and access control (certificates
+//! and configurations from `deploy/certs.sh`), a learner and an actor as its
+//! clients; rogue sessions without the run's credentials, which can neither
+//! join nor read nor publish; and certificate holders of one role, which
+//! cannot put what only another role may.
 
 mod common;
 
@@ -59,7 +60,7 @@ fn without_the_runs_certificates_nobody_joins_reads_or_publishes() {
     let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let dir = scratch("secure");
     let (ours, theirs) = (dir.join("certs"), dir.join("other-authority"));
-    certs(&ours, &["router", "learner", "actor"]);
+    certs(&ours, &["router", "learner", "actor", "tap", "learner-2", "actor-2"]);
     certs(&theirs, &["actor"]);
     let run_id = "t-secure";
     let endpoint = format!("tls/127.0.0.1:{}", free_port());
@@ -192,6 +193,7 @@ fn without_the_runs_certificates_nobody_joins_reads_or_publishes() {
             }
         }
     }
+    access_control(&endpoint, &ours, run_id, &learner);
     // The secured run itself went on all along, untouched.
     let before = cycles(&run);
     assert!(
@@ -200,7 +202,112 @@ fn without_the_runs_certificates_nobody_joins_reads_or_publishes() {
         learner.stderr()
     );
     assert!(actor.alive() && learner.alive(), "{}", actor.stderr());
-    assert!(!actor.stderr().contains("refused a message"), "{}", actor.stderr());
     actor.kill();
     learner.kill();
+}
+
+/// The mTLS settings of certificate `name` in `dir`.
+fn credentials(dir: &Path, name: &str) -> String {
+    format!(
+        r#"{{ root_ca_certificate: "{}", connect_private_key: "{}", connect_certificate: "{}", enable_mtls: true }}"#,
+        dir.join("ca.pem").display(),
+        dir.join(format!("{name}.key")).display(),
+        dir.join(format!("{name}.pem")).display()
+    )
+}
+
+type Latest = std::sync::Arc<std::sync::Mutex<std::collections::BTreeMap<String, serde_json::Value>>>;
+
+/// The latest metrics of every role of `run`, by role.
+fn watch_metrics(session: &zenoh::Session, run: &str) -> (Latest, zenoh::pubsub::Subscriber<()>) {
+    let latest = Latest::default();
+    let l = latest.clone();
+    let sub = session
+        .declare_subscriber(format!("qmp/{run}/metrics/*/*"))
+        .callback(move |s| {
+            let Ok(v) = serde_json::from_slice::<serde_json::Value>(&s.payload().to_bytes()) else {
+                return;
+            };
+            if let Some(role) = v["role"].as_str() {
+                l.lock().unwrap().insert(role.to_string(), v.clone());
+            }
+        })
+        .wait()
+        .unwrap();
+    (latest, sub)
+}
+
+/// Access control within the run's certificate holders: what a role may
+/// not put never reaches the role it is for, and the same put under the
+/// role that may make it does (so the router's rules, not the topic, stop it).
+fn access_control(endpoint: &str, certs: &Path, run: &str, learner: &Role) {
+    let tap = rogue(endpoint, &credentials(certs, "tap")).expect("the tap's certificate joins");
+    let (latest, _sub) = watch_metrics(&tap, run);
+    let bad = |role: &str, key: &str| -> Option<u64> {
+        let m = latest.lock().unwrap();
+        let v = m.get(role)?;
+        Some(v["bad_messages"][key].as_u64().unwrap_or(0))
+    };
+    assert!(
+        wait_until(Duration::from_secs(10), || bad("actor", "x").is_some()
+            && bad("learner", "x").is_some()),
+        "the tap's certificate hears no metrics"
+    );
+    let garbage = b"not a qmp message".to_vec();
+    let put = |name: &str, topic: &str| {
+        let s = rogue(endpoint, &credentials(certs, name)).unwrap_or_else(|e| panic!("{name} joins: {e}"));
+        s.put(format!("qmp/{run}/{topic}"), garbage.clone()).wait().unwrap();
+        std::thread::sleep(Duration::from_millis(500));
+        s
+    };
+    // Forbidden: weights and control from an actor's or a tap's certificate,
+    // episodes from a learner's or a tap's, a learner's liveliness from an actor's.
+    let mut held = vec![
+        put("actor-2", "weights"),
+        put("actor-2", "control"),
+        put("tap", "weights"),
+        put("tap", "control"),
+        put("learner-2", "episodes"),
+        put("tap", "episodes"),
+    ];
+    let impostor = rogue(endpoint, &credentials(certs, "actor-2")).unwrap();
+    let _token = impostor
+        .liveliness()
+        .declare_token(format!("qmp/{run}/alive/learner/impostor"))
+        .wait()
+        .unwrap();
+    std::thread::sleep(Duration::from_secs(3));
+    for (role, key) in [
+        ("actor", "weights/garbage"),
+        ("actor", "control/garbage"),
+        ("learner", "episodes/garbage"),
+    ] {
+        assert_eq!(
+            bad(role, key),
+            Some(0),
+            "{key} got through to the {role}: {:?}",
+            latest.lock().unwrap()
+        );
+    }
+    assert!(
+        !learner.stderr().contains("another learner joined"),
+        "an actor's certificate made a learner's token: {}",
+        learner.stderr()
+    );
+    // Allowed, the same bytes: counted by the role they reach.
+    held.push(put("learner-2", "weights"));
+    held.push(put("learner-2", "control"));
+    held.push(put("actor-2", "episodes"));
+    for (role, key) in [
+        ("actor", "weights/garbage"),
+        ("actor", "control/garbage"),
+        ("learner", "episodes/garbage"),
+    ] {
+        assert!(
+            wait_until(Duration::from_secs(10), || bad(role, key) == Some(1)),
+            "{key} from the role that may put it was not counted by the {role}: {:?}",
+            latest.lock().unwrap()
+        );
+    }
+    drop(held);
 }
