@@ -2,12 +2,13 @@
 //!
 //! Collect an episode with the method's behaviour (the actor's code), hand
 //! it to the learner (store, update, and at a cycle's end test with the
-//! actor's code and checkpoint), repeat. The distributed run wires the same
+//! actor's code and checkpoint), repeat. For HGG and G-HGG the learner
+//! first plans the cycle's episodes (a seed and an exploration goal each). The distributed run wires the same
 //! two sides over the network instead (`qmp_learner::net`, `qmp_actor::net`).
 
 use anyhow::Result;
 use qmp_actor::agent::{behaviour, test_success};
-use qmp_actor::{ActorConfig, Method, QmpSwitch, run_episodes};
+use qmp_actor::{ActorConfig, Method, QmpSwitch, run_episodes_toward};
 use std::path::Path;
 
 use qmp_learner::checkpoint::TrainState;
@@ -27,6 +28,8 @@ pub struct Embedded {
     method: Method,
     actor: ActorConfig,
     switch: Option<QmpSwitch>,
+    /// HGG: the cycle whose plan the episodes follow, and the next entry.
+    planned: (u64, usize),
 }
 
 impl Embedded {
@@ -37,6 +40,7 @@ impl Embedded {
             method: opened.method,
             actor: opened.actor,
             switch: opened.switch,
+            planned: (0, 0),
         }
     }
 
@@ -74,14 +78,30 @@ impl Embedded {
         VecEnv::new(self.run.state.task, 1).with_grasped_starts(self.actor.grasped_starts)
     }
 
+    /// The next episode's seed, and its exploration goal where HGG plans
+    /// one: the cycle's episodes follow the learner's plan in order.
+    fn next_episode(&mut self) -> Result<(u64, Option<[f32; 3]>)> {
+        let Some(plan) = self.run.goal_plan()? else {
+            return Ok((self.run.state.actor_rng.next_u64(), None));
+        };
+        if self.planned.0 != plan.cycle {
+            self.planned = (plan.cycle, 0);
+        }
+        let i = self.planned.1 % plan.seeds.len().max(1);
+        let next = (plan.seeds[i], Some(plan.goals[i]));
+        self.planned.1 += 1;
+        Ok(next)
+    }
+
     /// One episode with the current networks, handed to the learner.
     fn episode(&mut self, envs: &mut VecEnv, warmup: bool, obs: &mut dyn Observer) -> Result<Received> {
+        let (seed, goal) = self.next_episode()?;
         let rng = &mut self.run.state.actor_rng;
-        let seed = rng.next_u64();
         let agent = &self.run.learner.agent;
         let (policy, target) = (agent.policy(), agent.target_policy());
         let b = behaviour(self.method, self.switch.as_ref(), &self.actor, &policy, &target, warmup);
-        let episode = run_episodes(envs, &[seed], &b, rng)?.remove(0).episode;
+        let goals: Vec<[f32; 3]> = goal.into_iter().collect();
+        let episode = run_episodes_toward(envs, &[seed], &goals, &b, rng)?.remove(0).episode;
         let mut tester = |task: Task, seed: u64, cycle: u64, episodes: usize, p: &Policy| {
             test_success(task, seed, cycle, episodes, p).map_err(|e| e.to_string())
         };

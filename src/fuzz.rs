@@ -264,6 +264,11 @@ pub fn write_corpus(dir: &Path) -> Result<()> {
         },
         target_actor: policy.clone(),
         policy,
+        plan: Some(qmp_proto::GoalPlan {
+            cycle: 3,
+            seeds: vec![11, 12],
+            goals: vec![[1.3, 0.75, 0.42], [1.25, 0.6, 0.45]],
+        }),
     };
     write("weights-reach", &qmp_proto::encode(&weights))?;
     let spec = Task::Push.spec();
@@ -331,6 +336,7 @@ fn json_seeds(write: &dyn Fn(&str, &[u8]) -> Result<()>) -> Result<()> {
                 mean_q: -1.0,
                 seconds: 5.0,
                 shares: vec![("actor".into(), 0.6), ("reach/goal".into(), 0.4)],
+                goal_distance: None,
             })
             .collect(),
     };

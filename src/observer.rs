@@ -1,6 +1,6 @@
 //! What `qmp train` and `qmp learner` show and write as a run goes: a
 //! progress bar, a line per cycle, and after each cycle the run's
-//! `progress.csv` and `success.png`.
+//! `progress.csv` and `success.png` (with HGG's goal distance).
 
 use std::path::{Path, PathBuf};
 
@@ -36,8 +36,15 @@ impl Observer for CliObserver {
     fn cycle(&mut self, row: &ProgressRow, state: &TrainState) {
         self.last_success = Some(row.success_rate);
         self.say(format!(
-            "cycle {:>4}  success {:.3}  q_loss {:.4}  mean_q {:>7.3}  env_steps {:>8}  {:.1} s",
-            row.cycle, row.success_rate, row.q_loss, row.mean_q, row.env_steps, row.seconds
+            "cycle {:>4}  success {:.3}  q_loss {:.4}  mean_q {:>7.3}  env_steps {:>8}  {:.1} s{}",
+            row.cycle,
+            row.success_rate,
+            row.q_loss,
+            row.mean_q,
+            row.env_steps,
+            row.seconds,
+            row.goal_distance
+                .map_or(String::new(), |d| format!("  goal distance {d:.3} m"))
         ));
         let table = self.dir.join("progress.csv");
         if let Err(e) = qmp_report::write_progress(&table, &state.progress) {
@@ -74,20 +81,35 @@ impl CliObserver {
     }
 }
 
+/// The run's success per cycle; for HGG runs also the mean distance of the
+/// generated goals to their targets, in metres on the same axis.
 fn success_chart(state: &TrainState) -> Chart {
+    let mut series = vec![Series {
+        label: format!("{} seed {}", state.record.method, state.record.seed),
+        points: state
+            .progress
+            .iter()
+            .map(|r| (r.cycle as f64, r.success_rate))
+            .collect(),
+        band: Vec::new(),
+    }];
+    let distances: Vec<(f64, f64)> = state
+        .progress
+        .iter()
+        .filter_map(|r| Some((r.cycle as f64, r.goal_distance?)))
+        .collect();
+    if !distances.is_empty() {
+        series.push(Series {
+            label: "generated goals' distance to the targets (m)".into(),
+            points: distances,
+            band: Vec::new(),
+        });
+    }
     Chart {
         title: format!("{} ({}): test success", state.task, state.record.method),
         x_label: "cycle".into(),
         y_label: "success rate".into(),
-        series: vec![Series {
-            label: format!("{} seed {}", state.record.method, state.record.seed),
-            points: state
-                .progress
-                .iter()
-                .map(|r| (r.cycle as f64, r.success_rate))
-                .collect(),
-            band: Vec::new(),
-        }],
+        series,
         y_range: Some((0.0, 1.0)),
     }
 }

@@ -22,6 +22,11 @@ pub enum MethodArg {
     Qmp,
     /// "PickPlace&HER": a fixed schedule of primitive stages, then HER.
     Curriculum,
+    /// HGG: HER exploring toward goals matched from replay each cycle.
+    Hgg,
+    /// G-HGG: HGG with goal distances around the task's obstacles.
+    #[value(name = "g-hgg")]
+    GHgg,
 }
 
 impl From<MethodArg> for Method {
@@ -30,6 +35,8 @@ impl From<MethodArg> for Method {
             MethodArg::Her => Method::Her,
             MethodArg::Qmp => Method::Qmp,
             MethodArg::Curriculum => Method::Curriculum,
+            MethodArg::Hgg => Method::Hgg,
+            MethodArg::GHgg => Method::GHgg,
         }
     }
 }

@@ -178,6 +178,53 @@ fn actors_act_without_primitives_while_the_server_is_down() {
     assert!(rows.last().unwrap()["share_reach/goal"] > 0.0, "{rows:?}");
 }
 
+/// G-HGG across processes: the learner plans each cycle's goals from its
+/// replay and sends the plan with the weights; the actor's episodes follow
+/// it, and the progress table has the curriculum's distance per cycle.
+#[test]
+fn actors_follow_the_learners_g_hgg_goal_plan() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = scratch("dist-g-hgg");
+    let net = Net::new("t-g-hgg");
+    let run = dir.join("run");
+    let args: Vec<String> = [
+        "pick-obstacle",
+        "--method",
+        "g-hgg",
+        "--cycles",
+        "3",
+        "--out",
+        &run.display().to_string(),
+        "--set",
+        "warmup_steps=240",
+        "--set",
+        "episodes_per_cycle=4",
+        "--set",
+        "batches_per_episode=2",
+        "--set",
+        "test_episodes=4",
+        "--set",
+        "hidden=[32, 32]",
+        "--set",
+        "batch_size=16",
+    ]
+    .map(String::from)
+    .to_vec();
+    let mut learner = Role::spawn(&dir, "learner", &net.learner_args(&args));
+    let mut a0 = Role::spawn(&dir, "a0", &net.actor_args("a0", 2));
+    learner.join(Duration::from_secs(240));
+    a0.join(Duration::from_secs(10));
+    let rows = progress(&run);
+    assert_eq!(rows.len(), 3, "{}", learner.stderr());
+    for r in &rows {
+        let d = r.get("goal_distance").copied().unwrap_or(f64::NAN);
+        assert!((0.0..1.0).contains(&d), "goal distance {d} in {rows:?}");
+    }
+    let planned = a0.last_json()["planned_episodes"].as_u64().unwrap();
+    let published = a0.last_json()["published"].as_u64().unwrap();
+    assert!(planned > 0 && planned <= published, "planned {planned} of {published}");
+}
+
 /// Puts `bytes` on `key` from an outside Zenoh client.
 fn put(session: &zenoh::Session, key: &str, bytes: Vec<u8>) {
     use zenoh::Wait;
@@ -205,6 +252,7 @@ fn reach_weights(id: &str, learner: u64, version: u64, policy: Vec<u8>) -> Vec<u
         },
         target_actor: policy.clone(),
         policy,
+        plan: None,
     })
 }
 

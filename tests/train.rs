@@ -211,9 +211,35 @@ fn a_killed_run_resumes_from_its_last_checkpoint() {
 
 #[test]
 fn a_resumed_run_matches_an_uninterrupted_one() {
-    let (a, b) = (tmp("straight"), tmp("resumed"));
-    ok(&train("push", &a, "3"));
-    ok(&train("push", &b, "1"));
+    resumed_matches_uninterrupted("push", &[]);
+}
+
+/// G-HGG's goal generation (the plan, its noise, the stop rule's state)
+/// resumes as if never stopped; its goal distances are in the table.
+#[test]
+fn a_resumed_g_hgg_run_matches_an_uninterrupted_one() {
+    let table = resumed_matches_uninterrupted("pick-obstacle", &["--method", "g-hgg"]);
+    let header = table[0].clone();
+    assert!(header.ends_with(",goal_distance"), "{header}");
+    let distances: Vec<f64> = table[1..]
+        .iter()
+        .map(|l| l.rsplit(',').next().unwrap().parse().unwrap())
+        .collect();
+    assert!(distances.iter().all(|d| (0.0..1.0).contains(d)), "{distances:?}");
+}
+
+/// Trains `task` for 3 cycles straight and for 1 then resumed to 3; the
+/// progress tables agree but for wall-clock seconds. The table, without them.
+fn resumed_matches_uninterrupted(task: &str, extra: &[&str]) -> Vec<String> {
+    let (a, b) = (tmp(&format!("straight-{task}")), tmp(&format!("resumed-{task}")));
+    let train = |dir: &Path, cycles: &str| {
+        let mut args = vec!["train", task, "--cycles", cycles, "--out", dir.to_str().unwrap()];
+        args.extend(SMALL);
+        args.extend(extra);
+        qmp(&args)
+    };
+    ok(&train(&a, "3"));
+    ok(&train(&b, "1"));
     ok(&qmp(&["train", "--resume", b.to_str().unwrap(), "--cycles", "3"]));
     // Everything but the wall-clock column must agree to the last digit.
     let strip = |d: &Path| -> Vec<String> {
@@ -229,9 +255,11 @@ fn a_resumed_run_matches_an_uninterrupted_one() {
             })
             .collect()
     };
-    assert_eq!(strip(&a), strip(&b));
+    let table = strip(&a);
+    assert_eq!(table, strip(&b));
     let _ = std::fs::remove_dir_all(&a);
     let _ = std::fs::remove_dir_all(&b);
+    table
 }
 
 #[test]

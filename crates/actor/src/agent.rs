@@ -32,8 +32,8 @@ pub fn behaviour<'a>(
         noise_eps: cfg.noise_eps,
     };
     match (method, switch) {
-        (Method::Her, _) if warmup => Behaviour::Random,
-        (Method::Her, _) | (_, None) => Behaviour::Explore(policy, explore),
+        (Method::Her | Method::Hgg | Method::GHgg, _) if warmup => Behaviour::Random,
+        (Method::Her | Method::Hgg | Method::GHgg, _) | (_, None) => Behaviour::Explore(policy, explore),
         (Method::Qmp, Some(switch)) => Behaviour::Qmp {
             learner: target,
             switch,

@@ -31,9 +31,25 @@ pub fn run_episodes<R: Rng>(
     behaviour: &Behaviour,
     rng: &mut R,
 ) -> Result<Vec<EpisodeResult>> {
+    run_episodes_toward(envs, seeds, &[], behaviour, rng)
+}
+
+/// [`run_episodes`], with environment `i`'s desired goal replaced by
+/// `goals[i]` after its reset where there is one (HGG's intermediate goals):
+/// the episode explores toward it, and it is the goal the episode records.
+pub fn run_episodes_toward<R: Rng>(
+    envs: &mut VecEnv,
+    seeds: &[u64],
+    goals: &[[f32; 3]],
+    behaviour: &Behaviour,
+    rng: &mut R,
+) -> Result<Vec<EpisodeResult>> {
     let spec = envs.spec().expect("at least one environment");
     let (od, gd, ad, len) = (spec.obs_dim, spec.goal_dim, spec.action_dim, spec.episode_len);
     let mut obs = envs.reset_all(seeds);
+    for (i, g) in goals.iter().enumerate().take(obs.len()) {
+        obs[i] = envs.set_goal(i, *g)?;
+    }
     let mut eps: Vec<Episode> = obs
         .iter()
         .map(|o| {

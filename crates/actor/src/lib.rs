@@ -21,7 +21,7 @@ pub mod net;
 pub mod qmp;
 
 pub use behaviour::{Behaviour, Exploration};
-pub use collect::{EpisodeResult, evaluate, run_episodes};
+pub use collect::{EpisodeResult, evaluate, run_episodes, run_episodes_toward};
 pub use config::ActorConfig;
 pub use method::Method;
 pub use qmp::{QmpConfig, QmpError, QmpSwitch};

@@ -9,11 +9,16 @@ pub enum Method {
     Qmp,
     /// "PickPlace&HER": a fixed schedule of primitive stages, then HER.
     Curriculum,
+    /// HGG: HER's exploration toward intermediate goals the learner
+    /// generates from replay each cycle (straight-line distance).
+    Hgg,
+    /// G-HGG: HGG with the goal distance measured around the task's obstacles.
+    GHgg,
 }
 
 impl Method {
     /// Every method.
-    pub const ALL: [Method; 3] = [Method::Her, Method::Qmp, Method::Curriculum];
+    pub const ALL: [Method; 5] = [Method::Her, Method::Qmp, Method::Curriculum, Method::Hgg, Method::GHgg];
 
     /// The name used on the command line, in configs and in run records.
     pub fn name(self) -> &'static str {
@@ -21,6 +26,8 @@ impl Method {
             Method::Her => "her",
             Method::Qmp => "qmp",
             Method::Curriculum => "curriculum",
+            Method::Hgg => "hgg",
+            Method::GHgg => "g-hgg",
         }
     }
 
@@ -31,6 +38,11 @@ impl Method {
 
     /// Whether the method acts with primitives.
     pub fn uses_primitives(self) -> bool {
-        self != Method::Her
+        matches!(self, Method::Qmp | Method::Curriculum)
+    }
+
+    /// Whether the learner generates the episodes' goals (HGG, G-HGG).
+    pub fn generates_goals(self) -> bool {
+        matches!(self, Method::Hgg | Method::GHgg)
     }
 }

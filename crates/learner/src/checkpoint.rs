@@ -25,7 +25,7 @@ use crate::ddpg::Ddpg;
 /// Version of the checkpoint layout. 4 holds the run's record (what made
 /// it) and the actor's configuration apart from the learner's; earlier
 /// checkpoints are refused with a message that says so.
-pub const CHECKPOINT_VERSION: u32 = 4;
+pub const CHECKPOINT_VERSION: u32 = 5;
 /// Checkpoint file name.
 pub const STATE_FILE: &str = "checkpoint.bin";
 /// Episode log file name.
@@ -77,6 +77,9 @@ pub struct TrainState {
     pub agent: AgentState,
     /// One row per completed cycle.
     pub progress: Vec<ProgressRow>,
+    /// HGG and G-HGG: goal generation has stopped for good (the stop rule,
+    /// `hgg_stop`); episodes explore toward the task's own goals.
+    pub hgg_stopped: bool,
 }
 
 /// Checkpoint problems a user can meet.
@@ -190,7 +193,7 @@ impl TrainState {
             .map_err(|e| bad(&path, format!("not a qmp checkpoint ({e})")))?;
         if version != CHECKPOINT_VERSION {
             let why = if version < CHECKPOINT_VERSION {
-                "it was written before runs recorded what made them and kept the actor's configuration apart"
+                "it was written before runs kept HGG's goal-generation state (format 5) and what made them (4)"
             } else {
                 "it was written by a newer build"
             };
@@ -334,7 +337,7 @@ pub fn for_each_episode(dir: &Path, frames: u64, mut f: impl FnMut(Episode)) -> 
 mod tests {
     use super::*;
 
-    /// A run directory made before the record (format 3) is refused with a
+    /// A run directory of an earlier format (here 3) is refused with a
     /// message that says why and what to do, not read as garbage.
     #[test]
     fn earlier_formats_are_refused_with_the_reason() {
@@ -346,7 +349,7 @@ mod tests {
         let e = TrainState::load(&dir, None).unwrap_err().to_string();
         std::fs::remove_dir_all(&dir).unwrap();
         assert!(
-            e.contains("version 3") && e.contains("reads 4") && e.contains("start a new run"),
+            e.contains("version 3") && e.contains("reads 5") && e.contains("start a new run"),
             "{e}"
         );
     }

@@ -53,6 +53,22 @@ pub struct LearnerConfig {
     pub warmup_steps: usize,
     /// Deterministic test episodes after each cycle.
     pub test_episodes: usize,
+    /// HGG and G-HGG (`--method hgg|g-hgg`): weight `c` of the initial-state
+    /// distance in the matching cost (the authors' `--hgg_c`).
+    pub hgg_c: f32,
+    /// HGG: Lipschitz constant `L` of the value term (`--hgg_L`).
+    pub hgg_lipschitz: f32,
+    /// HGG: the most recent trajectories (that moved the block over 1 cm)
+    /// offered to the matching (`--hgg_pool_size`).
+    pub hgg_pool: usize,
+    /// HGG: std of the Gaussian noise on x and y of each generated goal, metres.
+    pub hgg_goal_noise: f32,
+    /// HGG: stop generating goals for good once more than this fraction of
+    /// them lie within the task's threshold of fresh target goals
+    /// (`--stop_hgg_threshold`; above 1: never).
+    pub hgg_stop: f32,
+    /// G-HGG: nodes of the distance grid along x, y and z (`--n_x --n_y --n_z`).
+    pub hgg_grid: [usize; 3],
     /// Threads for an update: 2 computes critic and actor gradients in parallel
     /// (right when nothing else runs during updates, as in the embedded trainer);
     /// 1 keeps the learner on one core next to actors.
@@ -79,6 +95,12 @@ impl Default for LearnerConfig {
             warmup_steps: 10_000,
             test_episodes: 100,
             threads: 2,
+            hgg_c: 3.0,
+            hgg_lipschitz: 5.0,
+            hgg_pool: 1000,
+            hgg_goal_noise: 0.05,
+            hgg_stop: 2.0,
+            hgg_grid: [31, 31, 11],
         }
     }
 }
@@ -149,6 +171,37 @@ impl LearnerConfig {
             "must be > 0",
         )?;
         check(self.threads > 0, "threads", self.threads, "must be > 0")?;
+        check(
+            self.hgg_c >= 0.0 && self.hgg_c.is_finite(),
+            "hgg_c",
+            self.hgg_c,
+            "must be >= 0",
+        )?;
+        check(
+            self.hgg_lipschitz > 0.0 && self.hgg_lipschitz.is_finite(),
+            "hgg_lipschitz",
+            self.hgg_lipschitz,
+            "must be > 0",
+        )?;
+        check(self.hgg_pool > 0, "hgg_pool", self.hgg_pool, "must be > 0")?;
+        check(
+            self.hgg_goal_noise >= 0.0 && self.hgg_goal_noise.is_finite(),
+            "hgg_goal_noise",
+            self.hgg_goal_noise,
+            "must be >= 0",
+        )?;
+        check(
+            self.hgg_stop >= 0.0 && self.hgg_stop.is_finite(),
+            "hgg_stop",
+            self.hgg_stop,
+            "must be >= 0",
+        )?;
+        check(
+            self.hgg_grid.iter().all(|&n| (2..=101).contains(&n)),
+            "hgg_grid",
+            format!("{:?}", self.hgg_grid),
+            "2 to 101 nodes per axis",
+        )?;
         Ok(())
     }
 }

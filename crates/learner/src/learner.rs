@@ -18,6 +18,9 @@ pub enum LearnError {
     /// An episode did not fit the buffer.
     #[error(transparent)]
     Replay(#[from] ReplayError),
+    /// HGG's goal generation failed.
+    #[error("goal generation: {0}")]
+    Goals(String),
 }
 
 /// Replay, agent and the sampling RNG.

@@ -4,7 +4,8 @@
 //! HER relabelling and energy prioritisation ([`replay`]), the DDPG agent
 //! and its update ([`Ddpg`]), the learner that stores episodes and trains
 //! ([`learner`]), a run of the paper's protocol with its cycle accounting
-//! ([`run`]) and checkpoints ([`checkpoint`]), and the distributed learner
+//! ([`run`]) and checkpoints ([`checkpoint`]), HGG's and G-HGG's goal
+//! generation from the replay ([`goals`]), and the distributed learner
 //! role, the edge where its messages cross the network ([`net`]).
 //! What it is not: acting. Episodes come in as plain values from whoever
 //! collected them (the embedded loop or remote actors); this crate never
@@ -13,6 +14,7 @@
 pub mod checkpoint;
 pub mod config;
 pub mod ddpg;
+pub mod goals;
 pub mod learner;
 pub mod net;
 pub mod replay;
@@ -20,5 +22,6 @@ pub mod run;
 
 pub use config::{LearnerConfig, Prioritization};
 pub use ddpg::{Ddpg, UpdateStats};
+pub use goals::{GoalDistance, Goals, Plan};
 pub use replay::{Batch, ReplayBuffer};
 pub use run::{Observer, Phase, Quiet, Received, Run, StartOptions, Tester, TrainError};

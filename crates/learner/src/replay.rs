@@ -159,6 +159,23 @@ impl ReplayBuffer {
         Ok(i)
     }
 
+    /// Slots of the stored episodes, newest first.
+    pub fn newest_first(&self) -> impl Iterator<Item = usize> + '_ {
+        (1..=self.stored).map(|k| (self.next + self.capacity - k) % self.capacity)
+    }
+
+    /// The achieved goals of the episode in `slot`, at reset and after each
+    /// step (`(horizon + 1) * goal_dim` numbers).
+    pub fn achieved_trajectory(&self, slot: usize) -> &[f32] {
+        let n = (self.horizon + 1) * self.goal_dim;
+        &self.achieved[slot * n..(slot + 1) * n]
+    }
+
+    /// The observation at reset of the episode in `slot`.
+    pub fn first_obs(&self, slot: usize) -> &[f32] {
+        self.obs_at(slot, 0)
+    }
+
     fn achieved_at(&self, ep: usize, t: usize) -> &[f32] {
         let base = (ep * (self.horizon + 1) + t) * self.goal_dim;
         &self.achieved[base..base + self.goal_dim]

@@ -14,12 +14,14 @@ use std::time::Instant;
 use qmp_nets::Policy;
 use qmp_proto::{ProgressRow, RunRecord};
 use qmp_sim::Task;
-use rand::SeedableRng;
+use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::checkpoint::{AgentState, CHECKPOINT_VERSION, CheckpointError, EpisodeLog, TrainState, read_episodes};
 use crate::config::LearnerConfig;
+use crate::goals::{GoalDistance, Goals};
 use crate::learner::{LearnError, Learner};
+use qmp_proto::GoalPlan;
 
 /// Errors of a training run.
 #[derive(Debug, thiserror::Error)]
@@ -118,6 +120,8 @@ struct CycleAcc {
     mean_q: f64,
     /// Executed actions per source name, in first-seen order.
     shares: Vec<(String, u64)>,
+    /// HGG: the mean distance of the cycle's generated goals to their targets.
+    goal_distance: Option<f64>,
 }
 
 impl CycleAcc {
@@ -130,6 +134,7 @@ impl CycleAcc {
             pi_loss: 0.0,
             mean_q: 0.0,
             shares: Vec::new(),
+            goal_distance: None,
         }
     }
 }
@@ -154,6 +159,10 @@ pub struct Run {
     log: EpisodeLog,
     dir: PathBuf,
     acc: CycleAcc,
+    /// HGG's goal generator, for runs whose method generates goals.
+    goals: Option<Goals>,
+    /// The plan of the cycle in progress (HGG), made at its first episode.
+    plan: Option<GoalPlan>,
 }
 
 impl Run {
@@ -188,10 +197,13 @@ impl Run {
             learner_rng: learner.rng.clone(),
             agent: AgentState::capture(&learner.agent)?,
             progress: Vec::new(),
+            hgg_stopped: false,
         };
         state.save_record(dir)?;
         Ok(Run {
             log: EpisodeLog::open(dir, 0)?,
+            goals: goal_generator(&state)?,
+            plan: None,
             learner,
             state,
             dir: dir.clone(),
@@ -215,6 +227,8 @@ impl Run {
         }
         let log = EpisodeLog::open(dir, state.episodes_logged)?;
         Ok(Run {
+            goals: goal_generator(&state)?,
+            plan: None,
             learner,
             state,
             log,
@@ -314,6 +328,7 @@ impl Run {
             mean_q: acc.mean_q / k,
             seconds: acc.start.elapsed().as_secs_f64(),
             shares,
+            goal_distance: acc.goal_distance,
         };
         self.state.cycle = n;
         self.state.progress.push(row.clone());
@@ -333,6 +348,57 @@ impl Run {
         self.acc.mean_q += s.mean_q as f64;
         self.acc.trains += 1;
         Ok(true)
+    }
+
+    /// The plan [`Run::goal_plan`] last made, if it is still in force.
+    pub fn current_plan(&self) -> Option<&GoalPlan> {
+        self.plan.as_ref().filter(|p| p.cycle == self.state.cycle + 1)
+    }
+
+    /// HGG and G-HGG: the plan of the cycle in progress (a seed and an
+    /// exploration goal per episode), made from replay and critic when the
+    /// cycle's first episode is due; `None` for other methods, in warm-up,
+    /// and once the stop rule (`hgg_stop`) has ended goal generation. The
+    /// plan's seeds and noise come from `state.actor_rng`, so a resumed run
+    /// plans as an uninterrupted one.
+    pub fn goal_plan(&mut self) -> Result<Option<&GoalPlan>, TrainError> {
+        let Some(goals) = self.goals.as_ref() else {
+            return Ok(None);
+        };
+        if self.in_warmup() {
+            return Ok(None);
+        }
+        if self.state.hgg_stopped {
+            self.acc.goal_distance = Some(0.0);
+            return Ok(None);
+        }
+        let cycle = self.state.cycle + 1;
+        if self.plan.as_ref().is_none_or(|p| p.cycle != cycle) {
+            let n = self.learner.config.episodes_per_cycle;
+            let rng = &mut self.state.actor_rng;
+            let seeds = (0..n).map(|_| rng.random()).collect();
+            let plan = goals.plan(&self.learner, seeds, rng)?;
+            let stop = f64::from(self.learner.config.hgg_stop);
+            if cycle > 1 && plan.inside > stop {
+                // G-HGG's stop rule: the generated goals are the targets' by now.
+                self.state.hgg_stopped = true;
+                self.acc.goal_distance = Some(0.0);
+                self.plan = None;
+                tracing::info!(
+                    cycle,
+                    "goal generation stops: {:.0}% of the generated goals lie at target goals (hgg_stop {stop})",
+                    100.0 * plan.inside
+                );
+                return Ok(None);
+            }
+            self.acc.goal_distance = Some(plan.mean_distance);
+            self.plan = Some(GoalPlan {
+                cycle,
+                seeds: plan.seeds,
+                goals: plan.goals,
+            });
+        }
+        Ok(self.plan.as_ref())
     }
 
     /// Gradient updates so far (continues across resumes).
@@ -359,6 +425,16 @@ impl Run {
         self.state.save(&self.dir)?;
         Ok(())
     }
+}
+
+/// The goal generator of a run whose method generates goals (`hgg`, `g-hgg`).
+fn goal_generator(state: &TrainState) -> Result<Option<Goals>, TrainError> {
+    let distance = match state.record.method.as_str() {
+        "hgg" => GoalDistance::Euclidean,
+        "g-hgg" => GoalDistance::Graph,
+        _ => return Ok(None),
+    };
+    Ok(Some(Goals::new(state.task, distance, &state.config)?))
 }
 
 /// What the policy files of a `task` run with `config` mean.

@@ -60,6 +60,23 @@ pub struct Weights {
     pub policy: Vec<u8>,
     /// Target actor and normaliser: a safetensors file.
     pub target_actor: Vec<u8>,
+    /// HGG and G-HGG: the plan of the learner's cycle in progress, which
+    /// the actors' episodes follow; `None` for other methods, in warm-up and
+    /// once goal generation has stopped.
+    pub plan: Option<GoalPlan>,
+}
+
+/// One cycle's episodes as HGG plans them: episode `i` resets with
+/// `seeds[i]` and explores toward `goals[i]` (the learner's intermediate
+/// goal); each actor walks the list from its own offset.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct GoalPlan {
+    /// The learner's cycle the plan is for (from 1).
+    pub cycle: u64,
+    /// Episode seeds.
+    pub seeds: Vec<u64>,
+    /// Exploration goals, one per seed.
+    pub goals: Vec<[f32; 3]>,
 }
 
 /// One primitive asked about a batch: `obs` has one task observation per
@@ -231,6 +248,9 @@ pub struct ActorMetrics {
     pub waited_s: f64,
     /// Seconds from joining the network to acting with the learner's weights.
     pub first_weights_s: f64,
+    /// Episodes that followed the learner's goal plan (HGG, G-HGG).
+    #[serde(default)]
+    pub planned_episodes: u64,
     /// Messages that did not decode, by topic and reason.
     pub bad_messages: BTreeMap<String, u64>,
 }

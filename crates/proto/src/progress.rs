@@ -23,6 +23,12 @@ pub struct ProgressRow {
     pub seconds: f64,
     /// Share of executed actions per source (QMP diagnostics), by name.
     pub shares: Vec<(String, f64)>,
+    /// HGG and G-HGG: mean distance from the cycle's generated goals to the
+    /// task's target goals (the curriculum's progress); `None` for other
+    /// methods. (Always written: checkpoints hold rows as bincode, which
+    /// cannot skip a field; `default` reads JSON rows written before it.)
+    #[serde(default)]
+    pub goal_distance: Option<f64>,
 }
 
 /// The learner's answer to a progress query (JSON at `qmp/<run>/progress`):

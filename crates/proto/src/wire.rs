@@ -9,7 +9,7 @@ use serde::de::DeserializeOwned;
 use crate::{CandidateReply, CandidateRequest, Control, ControlMsg, EpisodeMsg, Weights};
 
 /// Version of this protocol; bumped on any incompatible message change.
-pub const PROTOCOL_VERSION: u16 = 2;
+pub const PROTOCOL_VERSION: u16 = 3;
 const MAGIC: [u8; 2] = *b"QM";
 const HEADER: usize = 5;
 
@@ -43,12 +43,28 @@ messages! {
     // Pick-obstacle episodes are about 12 KB; leave room for longer tasks.
     EpisodeMsg => 1, 1 << 20, validate_episode;
     // Paper networks are about 2 MB per publication; 3 x 1024 hidden would be ~30 MB.
-    Weights => 2, 64 << 20;
+    Weights => 2, 64 << 20, validate_weights;
     CandidateRequest => 3, 4 << 20, validate_request;
     CandidateReply => 4, 4 << 20;
     ControlMsg => 5, 64 << 10;
     // A tap's test request, to the learner.
     Control => 6, 64 << 10;
+}
+
+/// A goal plan has one finite goal per seed, and at most 100,000 of them.
+fn validate_weights(w: &Weights) -> Result<(), String> {
+    let Some(plan) = &w.plan else { return Ok(()) };
+    if plan.seeds.len() != plan.goals.len() || plan.seeds.len() > 100_000 {
+        return Err(format!(
+            "goal plan of {} seeds and {} goals: one goal per seed, at most 100,000",
+            plan.seeds.len(),
+            plan.goals.len()
+        ));
+    }
+    if plan.goals.iter().flatten().any(|v| !v.is_finite()) {
+        return Err("goal plan with a NaN or infinite goal".into());
+    }
+    Ok(())
 }
 
 /// An episode's arrays agree with its widths, and each source has a name.

@@ -126,6 +126,7 @@ mod tests {
             mean_q: 0.0,
             seconds: 0.0,
             shares: vec![],
+            goal_distance: None,
         });
         crate::write_progress(&dir.join(PROGRESS_FILE), &rows.collect::<Vec<_>>()).unwrap();
         dir

@@ -1,5 +1,6 @@
 //! The progress table of a run (`progress.csv`): one row per training
-//! cycle, then one `share_<name>` column per source of executed actions.
+//! cycle, then one `share_<name>` column per source of executed actions,
+//! then, for HGG runs, `goal_distance`.
 
 use std::path::Path;
 use std::str::FromStr;
@@ -23,10 +24,13 @@ const COLUMNS: [&str; 8] = [
 /// Prefix of a share column's name; the source's name follows it.
 const SHARE_PREFIX: &str = "share_";
 
+/// The optional last column: HGG's mean distance of generated to target goals.
+const GOAL_DISTANCE: &str = "goal_distance";
+
 /// The cells of `row` under a header with share columns `names`. The
 /// formats are those of every committed table, which are compared digit
 /// for digit: keep them.
-fn cells(row: &ProgressRow, names: &[&str]) -> Vec<String> {
+fn cells(row: &ProgressRow, names: &[&str], goal_distance: bool) -> Vec<String> {
     let mut cells = vec![
         row.cycle.to_string(),
         row.episodes.to_string(),
@@ -40,6 +44,9 @@ fn cells(row: &ProgressRow, names: &[&str]) -> Vec<String> {
     for name in names {
         let share = row.shares.iter().find(|(k, _)| k == name).map_or(0.0, |(_, v)| *v);
         cells.push(format!("{share:.4}"));
+    }
+    if goal_distance {
+        cells.push(row.goal_distance.map_or(String::new(), |d| format!("{d:.4}")));
     }
     cells
 }
@@ -57,9 +64,11 @@ fn share_names(rows: &[ProgressRow]) -> Vec<&str> {
 
 /// Writes the progress table to `path` (atomically): the fixed columns,
 /// then `share_<name>` for every source any row names, in the order first
-/// seen; a row without a source gets 0 there.
+/// seen (a row without a source gets 0 there), then `goal_distance` if any
+/// row has one (empty where a row has none).
 pub fn write_progress(path: &Path, rows: &[ProgressRow]) -> Result<()> {
     let names = share_names(rows);
+    let goal_distance = rows.iter().any(|r| r.goal_distance.is_some());
     let bad = |e: csv::Error| Error::Bad {
         path: path.to_path_buf(),
         reason: e.to_string(),
@@ -68,10 +77,16 @@ pub fn write_progress(path: &Path, rows: &[ProgressRow]) -> Result<()> {
         .terminator(csv::Terminator::Any(b'\n'))
         .from_writer(Vec::new());
     let shares = names.iter().map(|n| format!("{SHARE_PREFIX}{n}"));
-    let header: Vec<String> = COLUMNS.iter().map(|c| c.to_string()).chain(shares).collect();
+    let last = goal_distance.then(|| GOAL_DISTANCE.to_string());
+    let header: Vec<String> = COLUMNS
+        .iter()
+        .map(|c| c.to_string())
+        .chain(shares)
+        .chain(last)
+        .collect();
     out.write_record(&header).map_err(bad)?;
     for row in rows {
-        out.write_record(cells(row, &names)).map_err(bad)?;
+        out.write_record(cells(row, &names, goal_distance)).map_err(bad)?;
     }
     let bytes = out.into_inner().map_err(|e| Error::Bad {
         path: path.to_path_buf(),
@@ -86,6 +101,8 @@ struct Columns {
     fixed: [usize; COLUMNS.len()],
     /// Index and source name of each share column.
     shares: Vec<(usize, String)>,
+    /// Index of the `goal_distance` column, if the table has one.
+    goal_distance: Option<usize>,
 }
 
 impl Columns {
@@ -104,6 +121,7 @@ impl Columns {
         Ok(Columns {
             fixed,
             shares: shares.collect(),
+            goal_distance: header.iter().position(|h| h == GOAL_DISTANCE),
         })
     }
 
@@ -130,6 +148,10 @@ impl Columns {
             mean_q: fixed(6).parse()?,
             seconds: fixed(7).parse()?,
             shares: shares.collect::<Result<_>>()?,
+            goal_distance: match self.goal_distance.map(|i| cell(i, GOAL_DISTANCE.to_string())) {
+                Some(c) if !c.text.is_empty() => Some(c.parse()?),
+                _ => None,
+            },
         })
     }
 }
@@ -189,6 +211,7 @@ mod tests {
             mean_q: -1.749_44,
             seconds: 7.283_4,
             shares: shares.iter().map(|(n, v)| (n.to_string(), *v)).collect(),
+            goal_distance: None,
         }
     }
 
@@ -206,6 +229,24 @@ mod tests {
                     1,101,5000,0.0700,0.062605,1.803293,-1.7494,7.283,0.0960,0.5000,0.0000\n\
                     2,102,10000,0.0700,0.062605,1.803293,-1.7494,7.283,0.0000,0.0000,0.2500\n";
         assert_eq!(text, want);
+        std::fs::remove_dir_all(path.parent().unwrap()).unwrap();
+    }
+
+    #[test]
+    fn goal_distances_round_trip_and_are_empty_where_a_row_has_none() {
+        let path = temp("goal-distance").join("progress.csv");
+        let mut rows = [row(1, &[("actor", 1.0)]), row(2, &[("actor", 1.0)])];
+        rows[1].goal_distance = Some(0.1234);
+        write_progress(&path, &rows).unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        assert!(
+            text.lines().next().unwrap().ends_with(",share_actor,goal_distance"),
+            "{text}"
+        );
+        assert!(text.lines().nth(1).unwrap().ends_with(",1.0000,"), "{text}");
+        let back = read_progress(&path).unwrap();
+        assert_eq!(back[0].goal_distance, None);
+        assert_eq!(back[1].goal_distance, Some(0.1234));
         std::fs::remove_dir_all(path.parent().unwrap()).unwrap();
     }
 

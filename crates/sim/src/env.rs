@@ -137,13 +137,8 @@ impl FetchEnv {
     /// its start: the HER paper's aid for exploring pick-and-place, for
     /// training episodes only. `grasped = 0` is exactly [`FetchEnv::reset`].
     pub fn reset_with(&mut self, seed: u64, grasped: f32) -> GoalObs {
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let mut start = self.task.gripper_start();
-        let mut block = self
-            .task
-            .has_block()
-            .then(|| sampling::block_start(self.task, &mut rng));
-        let goal = sampling::goal(self.task, &mut rng);
+        let (mut block, goal) = sampling::start_and_goal(self.task, seed);
         let mut finger_q = if self.task.fingers_locked() { 0.0 } else { FINGER_TRAVEL };
         let mut settle = [0.0; 4];
         if grasped > 0.0
@@ -175,6 +170,15 @@ impl FetchEnv {
         let ep = self.episode.as_mut().expect("just set");
         ep.t = 0;
         self.observe()
+    }
+
+    /// Replaces the episode's desired goal (HGG's intermediate goals): the
+    /// observations, rewards and success from now on are against `goal`.
+    /// The next reset draws the task's own goal again.
+    pub fn set_goal(&mut self, goal: [f32; 3]) -> Result<GoalObs, SimError> {
+        let ep = self.episode.as_mut().ok_or(SimError::NotReset)?;
+        ep.goal = goal;
+        Ok(self.observe())
     }
 
     /// Applies one action (clipped to [-1, 1]) for 0.04 s of simulated time.

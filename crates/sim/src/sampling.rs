@@ -8,6 +8,16 @@ fn uniform<R: Rng>(rng: &mut R, half: f32) -> f32 {
     rng.random_range(-half..=half)
 }
 
+/// The block's start (tasks with a block) and the goal of the episode
+/// seeded `seed`: what [`crate::FetchEnv::reset`] draws, without building
+/// the scene (HGG samples many).
+pub fn start_and_goal(task: Task, seed: u64) -> (Option<[f32; 3]>, [f32; 3]) {
+    use rand::SeedableRng;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let block = task.has_block().then(|| block_start(task, &mut rng));
+    (block, goal(task, &mut rng))
+}
+
 /// Where the block starts, resting on the table.
 pub fn block_start<R: Rng>(task: Task, rng: &mut R) -> [f32; 3] {
     let g = task.gripper_start();

@@ -55,6 +55,11 @@ impl VecEnv {
             .collect()
     }
 
+    /// Replaces environment `i`'s desired goal until its next reset ([`FetchEnv::set_goal`]).
+    pub fn set_goal(&mut self, i: usize, goal: [f32; 3]) -> Result<GoalObs, SimError> {
+        self.envs[i].set_goal(goal)
+    }
+
     /// Steps every environment with its action. All actions are checked
     /// before any environment moves, so a bad action leaves the batch unchanged.
     pub fn step(&mut self, actions: &[[f32; 4]]) -> Result<Vec<Step>, SimError> {

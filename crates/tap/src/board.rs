@@ -308,6 +308,7 @@ mod tests {
             mean_q: 0.0,
             seconds: 0.0,
             shares: vec![("actor".into(), 0.7), ("reach/goal".into(), 0.3)],
+            goal_distance: None,
         }
     }
 

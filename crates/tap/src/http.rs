@@ -255,6 +255,7 @@ mod tests {
                 mean_q: 0.0,
                 seconds: 0.0,
                 shares: vec![("actor".into(), 1.0)],
+                goal_distance: None,
             };
             let reply = qmp_proto::ProgressReply {
                 task: "reach".into(),

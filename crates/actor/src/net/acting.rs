@@ -4,7 +4,7 @@
 use std::sync::Arc;
 
 use qmp_nets::{Policy, SavedPolicy};
-use qmp_proto::{RunInfo, TestResult, Weights};
+use qmp_proto::{GoalPlan, RunInfo, TestResult, Weights};
 use qmp_sim::{Task, VecEnv};
 use rand::{RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -42,6 +42,8 @@ pub struct Acting {
     pub target: Policy,
     /// Primitives and objectives (QMP and curriculum).
     pub switch: Option<QmpSwitch>,
+    /// The learner's goal plan for its cycle in progress (HGG, G-HGG).
+    pub plan: Option<GoalPlan>,
 }
 
 fn usage(e: impl std::fmt::Display) -> ActError {
@@ -87,6 +89,7 @@ impl Acting {
                 warmup: w.warmup,
                 policy: online,
                 target,
+                plan: w.plan,
                 ..old
             });
             return Ok(());
@@ -111,6 +114,7 @@ impl Acting {
             policy: online,
             target,
             switch,
+            plan: w.plan,
         });
         Ok(())
     }

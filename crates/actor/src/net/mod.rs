@@ -33,7 +33,7 @@ use self::mailbox::{Mailbox, Subscriptions};
 use self::pace::{Pace, Window};
 use self::primitives::RemotePrimitives;
 use crate::agent::behaviour;
-use crate::collect::run_episodes;
+use crate::collect::run_episodes_toward;
 use crate::{ActError, Result};
 
 /// How the actor runs.
@@ -132,6 +132,8 @@ struct State {
     pace: Pace,
     window: Window,
     asked_at: Option<Instant>,
+    /// HGG: the plan's cycle and the next entry this actor takes.
+    planned: (u64, usize),
 }
 
 /// Acts until the learner says stop (or `stop` is set); returns the final metrics.
@@ -152,6 +154,7 @@ pub fn run(args: &ActorArgs, stop: Arc<AtomicBool>) -> Result<ActorMetrics> {
         pace: Pace::default(),
         window: Window::new(),
         asked_at: None,
+        planned: (0, 0),
     };
     tracing::info!(actor = args.id, "actor ready, waiting for weights");
     loop {
@@ -237,14 +240,43 @@ fn receive_weights(edge: &Edge, s: &mut State, w: qmp_proto::Weights, joined: In
     Ok(())
 }
 
+/// The batch's seeds and, under an HGG plan, its exploration goals: the
+/// plan's entries in turn, from an offset of this actor's own so that
+/// actors spread over the plan.
+fn next_seeds(edge: &Edge, s: &mut State) -> (Vec<u64>, Vec<[f32; 3]>) {
+    let n = edge.args.envs;
+    let plan = s
+        .acting
+        .as_ref()
+        .and_then(|a| a.plan.as_ref())
+        .filter(|p| !p.seeds.is_empty());
+    let Some(plan) = plan else {
+        return ((0..n).map(|_| s.rng.next_u64()).collect(), Vec::new());
+    };
+    if s.planned.0 != plan.cycle {
+        let offset = edge
+            .args
+            .id
+            .bytes()
+            .fold(0usize, |h, b| h.wrapping_mul(31).wrapping_add(b as usize));
+        s.planned = (plan.cycle, offset);
+    }
+    let at = |k: usize| (s.planned.1 + k) % plan.seeds.len();
+    let seeds = (0..n).map(|k| plan.seeds[at(k)]).collect();
+    let goals = (0..n).map(|k| plan.goals[at(k)]).collect();
+    s.planned.1 += n;
+    s.metrics.planned_episodes += n as u64;
+    (seeds, goals)
+}
+
 /// One batch of episodes, published; `false` when a stop came meanwhile.
 fn act(edge: &Edge, s: &mut State) -> Result<bool> {
+    let (seeds, goals) = next_seeds(edge, s);
     let a = s.acting.as_ref().expect("called with weights");
-    let seeds: Vec<u64> = (0..edge.args.envs).map(|_| s.rng.next_u64()).collect();
     let b = behaviour(a.method, a.switch.as_ref(), &a.config, &a.policy, &a.target, a.warmup);
     let names = b.source_names();
     let env = s.envs.as_mut().expect("built with the weights");
-    let results = run_episodes(env, &seeds, &b, &mut s.rng)?;
+    let results = run_episodes_toward(env, &seeds, &goals, &b, &mut s.rng)?;
     // A finished run takes no more episodes; a signal still hands over the
     // finished ones (the loop then stops).
     if edge.mail.stop_reason().is_some() {

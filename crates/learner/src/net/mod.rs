@@ -266,6 +266,8 @@ pub fn run(
             }
             None => {}
         }
+        // HGG: the cycle's plan goes to the actors with the weights.
+        run.goal_plan()?;
         weights.publish_if_due(&run, args.publish_every, || edge.inbox.take_new_actor())?;
         edge.status_if_due(&run, weights.version, &weights.from);
         let totals = edge.totals(&run, weights.version);

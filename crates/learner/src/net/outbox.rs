@@ -119,6 +119,7 @@ impl WeightsOut {
             run: self.info.clone(),
             policy: online.to_bytes().map_err(|e| TrainError::Usage(e.to_string()))?,
             target_actor: target.to_bytes().map_err(|e| TrainError::Usage(e.to_string()))?,
+            plan: run.current_plan().cloned(),
         };
         let bytes = qmp_proto::encode(&w);
         self.bytes = bytes.len();

@@ -1,0 +1,304 @@
+//! HGG and G-HGG goal generation, where the replay and the critic are: before
+//! a cycle's episodes, one intermediate goal per episode, chosen by
+//! [`qmp_hgg::Hgg::select`] among the achieved goals of recent replayed
+//! trajectories, valued by the critic. Episode `i` of the cycle starts from
+//! the reset of `seeds[i]` (its target pair) and explores toward `goals[i]`;
+//! HER relabelling, tests and success stay on the task's own goals.
+//!
+//! What it is not: the matching or the graph (`qmp-hgg`), or who runs the
+//! episodes (the embedded loop, or actors that receive the plan).
+
+use qmp_hgg::{Candidate, GridDistance, GridSpec, Hgg, HggParams, Metric, Obstacle, Target};
+use qmp_nets::Policy;
+use qmp_sim::Task;
+use rand::Rng;
+use rand_distr::{Distribution, Normal};
+
+use crate::config::LearnerConfig;
+use crate::learner::{LearnError, Learner};
+
+/// Which goal distance the matching uses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum GoalDistance {
+    /// Straight line: HGG.
+    Euclidean,
+    /// Shortest path around the task's fixed geometry on a grid: G-HGG.
+    Graph,
+}
+
+/// One cycle's plan: episode `i` resets with `seeds[i]` and explores toward `goals[i]`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Plan {
+    /// Episode seeds, one per episode of the cycle.
+    pub seeds: Vec<u64>,
+    /// Exploration goals (noise included), one per seed.
+    pub goals: Vec<[f32; 3]>,
+    /// Mean distance (the run's metric) from the generated goals, before
+    /// noise, to their target goals: the curriculum's progress.
+    pub mean_distance: f64,
+    /// Fraction of the generated goals within the task's threshold of
+    /// fresh target goals (G-HGG's stop rule).
+    pub inside: f64,
+}
+
+/// The goal generator of a run.
+pub struct Goals {
+    task: Task,
+    hgg: Hgg,
+    noise: f32,
+    pool: usize,
+    min_movement: f32,
+}
+
+/// Seeds of the target pairs that measure a task's diameter (fixed: the
+/// scale of the value term is a property of the task, not of the run).
+const DIAMETER_SEED: u64 = 0xd1a3_e7e2;
+
+impl Goals {
+    /// The generator for `task` with `config`'s HGG keys and `distance`.
+    pub fn new(task: Task, distance: GoalDistance, config: &LearnerConfig) -> Result<Goals, LearnError> {
+        let params = HggParams {
+            c: config.hgg_c,
+            lipschitz: config.hgg_lipschitz,
+            gamma: config.gamma,
+            pool_size: config.hgg_pool,
+            goal_noise: config.hgg_goal_noise,
+            stop_threshold: config.hgg_stop,
+            ..HggParams::default()
+        };
+        let metric = match distance {
+            GoalDistance::Euclidean => Metric::Euclidean,
+            GoalDistance::Graph => Metric::graph(task_grid(task, config.hgg_grid)?),
+        };
+        let samples: Vec<Target> = (0..params.diameter_samples as u64)
+            .map(|k| target(task, DIAMETER_SEED.wrapping_add(k)))
+            .collect();
+        let diameter = qmp_hgg::estimate_diameter(&metric, &samples).max(task.spec().threshold);
+        let (noise, min_movement) = (params.goal_noise, params.min_movement);
+        let hgg = Hgg::new(params, metric, diameter).map_err(|e| LearnError::Goals(e.to_string()))?;
+        Ok(Goals {
+            task,
+            hgg,
+            noise,
+            pool: config.hgg_pool,
+            min_movement,
+        })
+    }
+
+    /// The task diameter `D` the value term is scaled by.
+    pub fn diameter(&self) -> f32 {
+        self.hgg.diameter()
+    }
+
+    /// The plan for the episodes of `seeds`, from `learner`'s replay and
+    /// critic; `rng` draws the goals' noise. With nothing in replay that
+    /// moved, every episode keeps its own goal.
+    pub fn plan<R: Rng>(&self, learner: &Learner, seeds: Vec<u64>, rng: &mut R) -> Result<Plan, LearnError> {
+        let targets: Vec<Target> = seeds.iter().map(|&s| target(self.task, s)).collect();
+        let replay = &learner.replay;
+        let slots: Vec<usize> = replay
+            .newest_first()
+            .filter(|&s| {
+                let a = replay.achieved_trajectory(s);
+                let (first, last) = (point(&a[..3]), point(&a[a.len() - 3..]));
+                qmp_hgg::euclidean(first, last) > self.min_movement
+            })
+            .take(self.pool)
+            .collect();
+        let achieved: Vec<Vec<[f32; 3]>> = slots
+            .iter()
+            .map(|&s| replay.achieved_trajectory(s).chunks_exact(3).map(point).collect())
+            .collect();
+        let values = trajectory_values(&learner.agent.policy(), replay, &slots, &achieved)?;
+        let candidates: Vec<Candidate<'_>> = achieved
+            .iter()
+            .zip(&values)
+            .map(|(a, v)| Candidate { achieved: a, values: v })
+            .collect();
+        let selection = self
+            .hgg
+            .select(&targets, &candidates)
+            .map_err(|e| LearnError::Goals(e.to_string()))?;
+        let chosen: Vec<[f32; 3]> = selection.choices.iter().map(|c| c.goal).collect();
+        let fresh: Vec<[f32; 3]> = (0..seeds.len()).map(|_| target(self.task, rng.random()).goal).collect();
+        let inside = qmp_hgg::fraction_inside(&chosen, &fresh, self.task.spec().threshold);
+        let normal = Normal::new(0.0f32, self.noise).map_err(|e| LearnError::Goals(e.to_string()))?;
+        let goals = chosen
+            .iter()
+            .map(|g| [g[0] + normal.sample(rng), g[1] + normal.sample(rng), g[2]])
+            .collect();
+        Ok(Plan {
+            seeds,
+            goals,
+            mean_distance: f64::from(selection.mean_distance),
+            inside: f64::from(inside),
+        })
+    }
+}
+
+fn point(p: &[f32]) -> [f32; 3] {
+    [p[0], p[1], p[2]]
+}
+
+/// The target pair of the episode seeded `seed`: the block's start (the
+/// gripper's for tasks without a block) and the task's goal.
+fn target(task: Task, seed: u64) -> Target {
+    let (block, goal) = qmp_sim::sampling::start_and_goal(task, seed);
+    Target {
+        init: block.unwrap_or(task.gripper_start()),
+        goal,
+    }
+}
+
+/// The critic's value `Q(s0, g, pi(s0, g))` of each trajectory's first
+/// state with each of its achieved goals as the goal (the authors' `q_pi`).
+fn trajectory_values(
+    policy: &Policy,
+    replay: &crate::replay::ReplayBuffer,
+    slots: &[usize],
+    achieved: &[Vec<[f32; 3]>],
+) -> Result<Vec<Vec<f32>>, LearnError> {
+    const ROWS: usize = 8192;
+    let mut obs = Vec::new();
+    let mut goals = Vec::new();
+    for (&s, a) in slots.iter().zip(achieved) {
+        for g in a {
+            obs.extend_from_slice(replay.first_obs(s));
+            goals.extend_from_slice(g);
+        }
+    }
+    let (od, n) = (policy.obs_dim(), goals.len() / 3);
+    let mut flat = Vec::with_capacity(n);
+    for start in (0..n).step_by(ROWS) {
+        let end = (start + ROWS).min(n);
+        let (o, g) = (&obs[start * od..end * od], &goals[start * 3..end * 3]);
+        let a = policy.act(o, g)?;
+        let q = policy
+            .q_values(o, g, &a)?
+            .ok_or_else(|| LearnError::Goals("the policy has no critic".into()))?;
+        flat.extend(q);
+    }
+    let mut out = Vec::with_capacity(achieved.len());
+    let mut at = 0;
+    for a in achieved {
+        out.push(flat[at..at + a.len()].to_vec());
+        at += a.len();
+    }
+    Ok(out)
+}
+
+/// G-HGG's grid over where the block can be: the table's top (both parts
+/// for PickAndThrow) up to 0.4 m above it, without the task's walls and bins.
+pub fn task_grid(task: Task, nodes: [usize; 3]) -> Result<GridDistance, LearnError> {
+    let boxes = qmp_sim::scene::fixed_boxes(task);
+    let (mut lo, mut hi) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
+    let table_top = qmp_sim::task::TABLE_TOP_Z;
+    for b in boxes.iter().filter(|b| b.centre[2] + b.half[2] <= table_top + 1e-4) {
+        for k in 0..2 {
+            lo[k] = lo[k].min(b.centre[k] - b.half[k]);
+            hi[k] = hi[k].max(b.centre[k] + b.half[k]);
+        }
+    }
+    lo[2] = table_top;
+    hi[2] = table_top + 0.4;
+    // The table itself is the grid's floor, not an obstacle.
+    let obstacles: Vec<Obstacle> = boxes
+        .iter()
+        .filter(|b| b.centre[2] + b.half[2] > table_top + 1e-4)
+        .map(|b| Obstacle {
+            centre: b.centre,
+            half: b.half,
+        })
+        .collect();
+    GridDistance::new(&GridSpec::new(lo, hi).with_nodes(nodes), &obstacles)
+        .map_err(|e| LearnError::Goals(e.to_string()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use qmp_sim::task::{WALL_CENTRE, WALL_HALF};
+
+    #[test]
+    fn the_pick_obstacle_grid_leads_around_the_wall() {
+        let grid = task_grid(Task::PickObstacle, [31, 31, 11]).unwrap();
+        let metric = Metric::graph(grid);
+        let z = 0.425;
+        let near = [WALL_CENTRE[0], WALL_CENTRE[1] + WALL_HALF[1] + 0.1, z];
+        let far = [WALL_CENTRE[0], WALL_CENTRE[1] - WALL_HALF[1] - 0.1, z];
+        let straight = qmp_hgg::euclidean(near, far);
+        let around = metric.distance(near, far);
+        // Over the wall's top, with its margin: at least up and down again.
+        let up = WALL_CENTRE[2] + WALL_HALF[2] - z;
+        assert!(around > straight + up, "{around} vs straight {straight}");
+        // On one side of the wall it is the straight line.
+        let beside = [near[0] + 0.2, near[1] + 0.1, z];
+        let d = metric.distance(near, beside);
+        assert!((d - qmp_hgg::euclidean(near, beside)).abs() < 1e-4, "{d}");
+    }
+
+    /// What planning costs with a full pool: 1,000 PickObstacle-length
+    /// trajectories (121 achieved goals each) valued by the paper's networks,
+    /// matched to 50 targets, with both metrics. A benchmark, not a check:
+    /// `cargo test --release -p qmp-learner plan_cost -- --ignored --nocapture`.
+    #[test]
+    #[ignore]
+    fn plan_cost_with_a_full_pool() {
+        use rand::SeedableRng;
+        let task = Task::PickObstacle;
+        let spec = task.spec();
+        let config = LearnerConfig::default();
+        let mut learner = Learner::new(spec, config.clone(), 1).unwrap();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
+        for _ in 0..config.hgg_pool {
+            let mut e =
+                qmp_proto::Episode::with_capacity(spec.obs_dim, spec.goal_dim, spec.action_dim, spec.episode_len);
+            let (start, goal) = qmp_sim::sampling::start_and_goal(task, rng.random());
+            let start = start.unwrap();
+            e.goal.extend(goal);
+            for t in 0..=spec.episode_len {
+                let f = t as f32 / spec.episode_len as f32;
+                let p = [
+                    start[0] + 0.1 * f,
+                    start[1] - 0.2 * f,
+                    start[2] + 0.1 * f * rng.random::<f32>(),
+                ];
+                e.obs.extend((0..spec.obs_dim).map(|k| if k < 3 { p[k] } else { 0.0 }));
+                e.achieved.extend(p);
+                if t < spec.episode_len {
+                    e.actions.extend([0.0; 4]);
+                    e.sources.push(0);
+                    e.len += 1;
+                }
+            }
+            learner.store(&e).unwrap();
+        }
+        for distance in [GoalDistance::Euclidean, GoalDistance::Graph] {
+            let goals = Goals::new(task, distance, &config).unwrap();
+            let seeds: Vec<u64> = (0..50).collect();
+            let start = std::time::Instant::now();
+            let plan = goals.plan(&learner, seeds, &mut rng).unwrap();
+            eprintln!(
+                "{distance:?}: plan of 50 goals from {} trajectories in {:.2} s (mean distance {:.3} m)",
+                config.hgg_pool,
+                start.elapsed().as_secs_f64(),
+                plan.mean_distance
+            );
+        }
+    }
+
+    #[test]
+    fn diameters_are_those_of_the_tasks_goal_spaces() {
+        let c = LearnerConfig::default();
+        let push = Goals::new(Task::Push, GoalDistance::Euclidean, &c).unwrap().diameter();
+        assert!((0.2..0.6).contains(&push), "{push}");
+        let po = Goals::new(Task::PickObstacle, GoalDistance::Graph, &c).unwrap();
+        let po_straight = Goals::new(Task::PickObstacle, GoalDistance::Euclidean, &c).unwrap();
+        assert!(
+            po.diameter() > po_straight.diameter(),
+            "{} {}",
+            po.diameter(),
+            po_straight.diameter()
+        );
+    }
+}
