@@ -165,27 +165,7 @@ pub fn assign(costs: &[f64], rows: usize, cols: usize) -> Result<Assignment, Ass
 mod tests {
     use super::*;
 
-    use crate::test_rng::Rng;
-
-    /// Minimum over all injections rows -> cols, by exhaustive search.
-    fn brute_force(costs: &[f64], rows: usize, cols: usize) -> f64 {
-        fn go(r: usize, rows: usize, cols: usize, costs: &[f64], used: &mut [bool]) -> f64 {
-            if r == rows {
-                return 0.0;
-            }
-            let mut best = f64::INFINITY;
-            for c in 0..cols {
-                if !used[c] {
-                    used[c] = true;
-                    let total = costs[r * cols + c] + go(r + 1, rows, cols, costs, used);
-                    best = best.min(total);
-                    used[c] = false;
-                }
-            }
-            best
-        }
-        go(0, rows, cols, costs, &mut vec![false; cols])
-    }
+    use crate::test_rng::{Rng, brute_force};
 
     fn check_valid(a: &Assignment, costs: &[f64], rows: usize, cols: usize) {
         assert_eq!(a.col_of_row.len(), rows);

@@ -1,4 +1,5 @@
-//! SplitMix64: enough randomness for the tests' random cases, no dependency.
+//! What the tests share: SplitMix64 randomness (no dependency) and the
+//! brute-force assignment the solver is checked against.
 
 /// A SplitMix64 stream.
 pub struct Rng(pub u64);
@@ -32,4 +33,24 @@ impl Rng {
     pub fn point(&mut self) -> [f32; 3] {
         [self.unit_f32(), self.unit_f32(), self.unit_f32()]
     }
+}
+
+/// Minimum over all injections rows -> cols, by exhaustive search.
+pub fn brute_force(costs: &[f64], rows: usize, cols: usize) -> f64 {
+    fn go(r: usize, rows: usize, cols: usize, costs: &[f64], used: &mut [bool]) -> f64 {
+        if r == rows {
+            return 0.0;
+        }
+        let mut best = f64::INFINITY;
+        for c in 0..cols {
+            if !used[c] {
+                used[c] = true;
+                let total = costs[r * cols + c] + go(r + 1, rows, cols, costs, used);
+                best = best.min(total);
+                used[c] = false;
+            }
+        }
+        best
+    }
+    go(0, rows, cols, costs, &mut vec![false; cols])
 }

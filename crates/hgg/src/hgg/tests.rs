@@ -1,7 +1,7 @@
 use super::*;
 use crate::graph::{GridDistance, GridSpec, Obstacle};
 
-use crate::test_rng::Rng;
+use crate::test_rng::{Rng, brute_force};
 
 /// Selector without padding, so each trajectory serves at most one target.
 fn unpadded(diameter: f32) -> Hgg {
@@ -298,24 +298,6 @@ fn reference_cost(t: &Target, a: &[[f32; 3]], v: &[f32], p: &HggParams, diameter
     f64::from(p.c * euclidean(a[0], t.init)) + best
 }
 
-fn brute_force_min(costs: &[f64], rows: usize, cols: usize) -> f64 {
-    fn go(r: usize, rows: usize, cols: usize, costs: &[f64], used: &mut [bool]) -> f64 {
-        if r == rows {
-            return 0.0;
-        }
-        let mut best = f64::INFINITY;
-        for c in 0..cols {
-            if !used[c] {
-                used[c] = true;
-                best = best.min(costs[r * cols + c] + go(r + 1, rows, cols, costs, used));
-                used[c] = false;
-            }
-        }
-        best
-    }
-    go(0, rows, cols, costs, &mut vec![false; cols])
-}
-
 #[test]
 fn equals_brute_force_on_small_random_cases() {
     let mut rng = Rng(9);
@@ -348,7 +330,7 @@ fn equals_brute_force_on_small_random_cases() {
                     .map(|(a, v)| reference_cost(t, a, v, hgg.params(), 1.7))
             })
             .collect();
-        let best = brute_force_min(&costs, rows, cols);
+        let best = brute_force(&costs, rows, cols);
         assert!(
             (sel.total_cost - best).abs() < 1e-4,
             "case {case}: {} vs {best}",
