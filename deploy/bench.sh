@@ -66,9 +66,11 @@ window() {
   timeout $((secs + 180)) "$qmp" tap --json --run "$QMP_RUN" "${tap_net[@]}" 2>/dev/null |
     python3 -c '
 import json, sys, time
-secs, start, rows = float(sys.argv[1]), None, []
+secs, start, rows, missed = float(sys.argv[1]), None, [], {}
 for line in sys.stdin:
     m = json.loads(line)
+    if m.get("role") == "actor":                # steps acted without primitives, per actor
+        missed[m.get("id")] = m.get("steps_without_primitives", 0)
     if m.get("role") != "learner" or m.get("warmup", True):
         continue
     start = start or time.time() + 2            # two seconds for the rates to settle
@@ -80,7 +82,8 @@ steps = [r["env_steps_per_s"] for r in rows]
 print(json.dumps({"env_steps_per_s": round(sum(steps) / max(len(steps), 1)),
                   "updates_per_s": round(sum(r["updates_per_s"] for r in rows) / max(len(rows), 1), 1),
                   "weights_per_s": round(sum(r.get("weights_per_s", 0) for r in rows) / max(len(rows), 1), 2),
-                  "weights_bytes": rows[-1].get("weights_bytes", 0) if rows else 0}))' "$secs"
+                  "weights_bytes": rows[-1].get("weights_bytes", 0) if rows else 0,
+                  "steps_without_primitives": sum(missed.values())}))' "$secs"
 }
 
 if [ -n "$secure" ]; then
@@ -104,7 +107,8 @@ n, r, p, s = int(sys.argv[1]), int(sys.argv[2]), json.loads(sys.argv[3]), json.l
 cost = 1 - s["env_steps_per_s"] / max(p["env_steps_per_s"], 1)
 print(json.dumps({"bench": "secure", "actors": n, "round": r,
                   "plain_env_steps_per_s": p["env_steps_per_s"],
-                  "secured_env_steps_per_s": s["env_steps_per_s"], "secured_cost": round(cost, 3)}))' "$n" "$round" "$p" "$s"
+                  "secured_env_steps_per_s": s["env_steps_per_s"], "secured_cost": round(cost, 3),
+                  "steps_without_primitives": [p["steps_without_primitives"], s["steps_without_primitives"]]}))' "$n" "$round" "$p" "$s"
     done
   done
   exit 0

@@ -311,3 +311,109 @@ fn access_control(endpoint: &str, certs: &Path, run: &str, learner: &Role) {
     }
     drop(held);
 }
+
+/// Candidate queries through mutual TLS under load: a free-running push
+/// learner, a primitive-server and two actors, all over TLS. Every query
+/// is answered in time (no step without primitives). Zenoh's own TLS link
+/// shares one rustls stream between its reading and writing tasks
+/// (eclipse-zenoh/zenoh#2557) and lost replies here; the workspace patches
+/// it (third_party/zenoh-link-tls).
+#[test]
+fn candidate_queries_over_tls_are_answered_under_load() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = scratch("secure-load");
+    let certs_dir = dir.join("certs");
+    certs(&certs_dir, &["router", "learner", "primitive-server", "actor", "tap"]);
+    let run_id = "t-secure-load";
+    let endpoint = format!("tls/127.0.0.1:{}", free_port());
+    let cfg = |name: &str| certs_dir.join(format!("{name}.json5")).display().to_string();
+    let router = Role::spawn(
+        &dir,
+        "router",
+        &[
+            "router".into(),
+            "--listen".into(),
+            endpoint.clone(),
+            "--zenoh-config".into(),
+            cfg("router"),
+        ],
+    );
+    assert!(
+        wait_until(Duration::from_secs(10), || router.stderr().contains("router ready")),
+        "{}",
+        router.stderr()
+    );
+    let role = |name: &str, file: &str, args: &[&str]| {
+        let mut v: Vec<String> = args.iter().map(|s| s.to_string()).collect();
+        v.extend(
+            [
+                "--run",
+                run_id,
+                "--mode",
+                "client",
+                "--connect",
+                &endpoint,
+                "--zenoh-config",
+                &cfg(file),
+            ]
+            .map(String::from),
+        );
+        Role::spawn(&dir, name, &v)
+    };
+    let run = dir.join("run").display().to_string();
+    let mut learner = role(
+        "learner",
+        "learner",
+        &["learner", "push", "--cycles", "1000", "--free-run", "--out", &run],
+    );
+    let mut server = role(
+        "primitive-server",
+        "primitive-server",
+        &["primitive-server", "--primitives-dir", &primitives_dir()],
+    );
+    let mut actors: Vec<Role> = ["a1", "a2"]
+        .map(|id| role(&format!("actor-{id}"), "actor", &["actor", "--id", id, "--envs", "4"]))
+        .into();
+    for a in &actors {
+        assert!(
+            wait_until(Duration::from_secs(90), || a
+                .stderr()
+                .contains("acting with the learner's weights")),
+            "an actor never acted: {}",
+            a.stderr()
+        );
+    }
+    let tap = rogue(&endpoint, &credentials(&certs_dir, "tap")).expect("the tap's certificate joins");
+    type ByKey = std::sync::Arc<std::sync::Mutex<std::collections::BTreeMap<String, serde_json::Value>>>;
+    let latest = ByKey::default();
+    let l = latest.clone();
+    let _sub = tap
+        .declare_subscriber(format!("qmp/{run_id}/metrics/actor/*"))
+        .callback(move |s| {
+            if let Ok(v) = serde_json::from_slice::<serde_json::Value>(&s.payload().to_bytes()) {
+                l.lock().unwrap().insert(s.key_expr().to_string(), v);
+            }
+        })
+        .wait()
+        .unwrap();
+    // 30 s of training with both actors querying at every step.
+    std::thread::sleep(Duration::from_secs(30));
+    let m = latest.lock().unwrap().clone();
+    assert_eq!(m.len(), 2, "metrics of both actors: {m:?}");
+    for (key, v) in &m {
+        let steps = v["env_steps"].as_u64().unwrap_or(0);
+        assert!(steps > 10_000, "{key} hardly stepped ({steps})");
+        assert_eq!(
+            v["steps_without_primitives"].as_u64(),
+            Some(0),
+            "{key}: candidate replies went missing over TLS (p99 {} ms)",
+            v["candidate_p99_ms"]
+        );
+    }
+    assert!(server.alive() && learner.alive(), "{}", learner.stderr());
+    for a in &mut actors {
+        a.kill();
+    }
+    server.kill();
+    learner.kill();
+}

@@ -184,6 +184,12 @@ pub fn run(args: &ActorArgs, stop: Arc<AtomicBool>) -> Result<ActorMetrics> {
         if let Some((dt, steps)) = s.window.close_if_due() {
             let mut lat = std::mem::take(&mut *edge.runner.latencies.lock().expect("not poisoned"));
             (s.metrics.candidate_p50_ms, s.metrics.candidate_p99_ms) = percentiles(&mut lat);
+            tracing::debug!(
+                p50_ms = s.metrics.candidate_p50_ms,
+                p99_ms = s.metrics.candidate_p99_ms,
+                queries = lat.len(),
+                "candidate latency"
+            );
             s.metrics.env_steps_per_s = steps as f64 / dt.as_secs_f64();
             s.metrics.version = s.acting.as_ref().map_or(0, |a| a.version);
             edge.publish_metrics(&mut s.metrics, &s.pace);
