@@ -393,6 +393,10 @@ impl Hgg {
         let scale = (1.0 - p.gamma) * self.diameter / p.lipschitz;
         let mut best = (0, f32::INFINITY);
         for (t, (&x, &v)) in cand.achieved.iter().zip(cand.values).enumerate() {
+            // A step equal to the one before (the block at rest) cannot do better.
+            if t > 0 && x == cand.achieved[t - 1] && v == cand.values[t - 1] {
+                continue;
+            }
             let d = field.distance(x);
             let d = if d.is_finite() { d } else { UNREACHABLE };
             let term = d - v.clamp(floor, 0.0) * scale;

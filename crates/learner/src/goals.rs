@@ -152,6 +152,8 @@ fn target(task: Task, seed: u64) -> Target {
 
 /// The critic's value `Q(s0, g, pi(s0, g))` of each trajectory's first
 /// state with each of its achieved goals as the goal (the authors' `q_pi`).
+/// A goal equal to the one before it (the block at rest) has the same value:
+/// it is valued once.
 fn trajectory_values(
     policy: &Policy,
     replay: &crate::replay::ReplayBuffer,
@@ -162,9 +164,11 @@ fn trajectory_values(
     let mut obs = Vec::new();
     let mut goals = Vec::new();
     for (&s, a) in slots.iter().zip(achieved) {
-        for g in a {
-            obs.extend_from_slice(replay.first_obs(s));
-            goals.extend_from_slice(g);
+        for (j, g) in a.iter().enumerate() {
+            if j == 0 || a[j - 1] != *g {
+                obs.extend_from_slice(replay.first_obs(s));
+                goals.extend_from_slice(g);
+            }
         }
     }
     let (od, n) = (policy.obs_dim(), goals.len() / 3);
@@ -178,11 +182,24 @@ fn trajectory_values(
             .ok_or_else(|| LearnError::Goals("the policy has no critic".into()))?;
         flat.extend(q);
     }
+    tracing::debug!(
+        valued = n,
+        steps = achieved.iter().map(Vec::len).sum::<usize>(),
+        "HGG critic pass"
+    );
     let mut out = Vec::with_capacity(achieved.len());
     let mut at = 0;
     for a in achieved {
-        out.push(flat[at..at + a.len()].to_vec());
-        at += a.len();
+        let mut v = Vec::with_capacity(a.len());
+        for (j, g) in a.iter().enumerate() {
+            if j > 0 && a[j - 1] == *g {
+                v.push(v[j - 1]);
+            } else {
+                v.push(flat[at]);
+                at += 1;
+            }
+        }
+        out.push(v);
     }
     Ok(out)
 }
@@ -273,6 +290,21 @@ mod tests {
             }
             learner.store(&e).unwrap();
         }
+        let slots: Vec<usize> = learner.replay.newest_first().take(config.hgg_pool).collect();
+        let achieved: Vec<Vec<[f32; 3]>> = slots
+            .iter()
+            .map(|&s| {
+                learner
+                    .replay
+                    .achieved_trajectory(s)
+                    .chunks_exact(3)
+                    .map(point)
+                    .collect()
+            })
+            .collect();
+        let start = std::time::Instant::now();
+        trajectory_values(&learner.agent.policy(), &learner.replay, &slots, &achieved).unwrap();
+        eprintln!("of which the critic pass: {:.2} s", start.elapsed().as_secs_f64());
         for distance in [GoalDistance::Euclidean, GoalDistance::Graph] {
             let goals = Goals::new(task, distance, &config).unwrap();
             let seeds: Vec<u64> = (0..50).collect();
