@@ -71,7 +71,7 @@ fn read_config(dir: &Path) -> Result<RunConfig> {
 }
 
 /// The label of the run in `dir`: the method's name in the paper
-/// (`QMP-HER`, `HER`, `PickPlace&HER`), then each of ", grasped starts",
+/// (`QMP-HER`, `HER`, `PickPlace&HER`, `HGG`, `G-HGG`), then each of ", grasped starts",
 /// ", uniform replay", the switch kernel (", AMX int8 switch", ", AMX bf16
 /// switch", ", mixed switch kernels") and, per primitive, ", earlier NAME"
 /// (its manifest's digest is not that of
@@ -85,6 +85,8 @@ pub fn label(dir: &Path, shipped_primitives: &Path) -> Result<String> {
         "qmp" => "QMP-HER".to_string(),
         "her" => "HER".to_string(),
         "curriculum" => "PickPlace&HER".to_string(),
+        "hgg" => "HGG".to_string(),
+        "g-hgg" => "G-HGG".to_string(),
         other => other.to_string(),
     };
     if config.grasped_starts > 0.0 {
@@ -190,6 +192,8 @@ mod tests {
         assert_eq!(f.run("her", |r| (none(r), r.method = "her".into()).1, ENERGY), "HER");
         let curriculum = |r: &mut RunRecord| r.method = "curriculum".into();
         assert_eq!(f.run("curriculum", curriculum, ENERGY), "PickPlace&HER");
+        let g_hgg = |r: &mut RunRecord| (none(r), r.method = "g-hgg".into()).1;
+        assert_eq!(f.run("g-hgg", g_hgg, ENERGY), "G-HGG");
         let grasped = ENERGY.replace("grasped_starts = 0.0", "grasped_starts = 0.5");
         assert_eq!(f.run("grasped", |_| {}, &grasped), "QMP-HER, grasped starts");
         let uniform = ENERGY.replace("energy", "uniform");
