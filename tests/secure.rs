@@ -22,6 +22,27 @@ fn certs(dir: &Path, names: &[&str]) {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
 }
 
+/// A router listening on `endpoint` with the Zenoh configuration `config`, once ready.
+fn secured_router(dir: &Path, endpoint: &str, config: String) -> Role {
+    let router = Role::spawn(
+        dir,
+        "router",
+        &[
+            "router".into(),
+            "--listen".into(),
+            endpoint.into(),
+            "--zenoh-config".into(),
+            config,
+        ],
+    );
+    assert!(
+        wait_until(Duration::from_secs(10), || router.stderr().contains("router ready")),
+        "{}",
+        router.stderr()
+    );
+    router
+}
+
 /// A client session to `endpoint` with `tls` settings (JSON5 or empty);
 /// `Err` when it cannot join the router.
 fn rogue(endpoint: &str, tls: &str) -> zenoh::Result<zenoh::Session> {
@@ -69,22 +90,7 @@ fn without_the_runs_certificates_nobody_joins_reads_or_publishes() {
         v.extend(["--run".into(), run_id.into()]);
         v
     };
-    let router = Role::spawn(
-        &dir,
-        "router",
-        &[
-            "router".into(),
-            "--listen".into(),
-            endpoint.clone(),
-            "--zenoh-config".into(),
-            cfg("router"),
-        ],
-    );
-    assert!(
-        wait_until(Duration::from_secs(10), || router.stderr().contains("router ready")),
-        "{}",
-        router.stderr()
-    );
+    let _router = secured_router(&dir, &endpoint, cfg("router"));
     let client = |name: &str| {
         vec![
             "--mode".to_string(),
@@ -327,22 +333,7 @@ fn candidate_queries_over_tls_are_answered_under_load() {
     let run_id = "t-secure-load";
     let endpoint = format!("tls/127.0.0.1:{}", free_port());
     let cfg = |name: &str| certs_dir.join(format!("{name}.json5")).display().to_string();
-    let router = Role::spawn(
-        &dir,
-        "router",
-        &[
-            "router".into(),
-            "--listen".into(),
-            endpoint.clone(),
-            "--zenoh-config".into(),
-            cfg("router"),
-        ],
-    );
-    assert!(
-        wait_until(Duration::from_secs(10), || router.stderr().contains("router ready")),
-        "{}",
-        router.stderr()
-    );
+    let _router = secured_router(&dir, &endpoint, cfg("router"));
     let role = |name: &str, file: &str, args: &[&str]| {
         let mut v: Vec<String> = args.iter().map(|s| s.to_string()).collect();
         v.extend(
