@@ -111,6 +111,7 @@ impl Embedded {
 
 /// Runs `qmp train`: opens the run, trains it here, ends with one JSON line.
 pub fn command(args: &TrainArgs) -> Result<()> {
+    crate::roles::init_logging();
     let opened = run_dir::open(args, Acting::Here)?;
     let target = opened.target;
     let mut embedded = Embedded::new(opened);

@@ -151,7 +151,8 @@ pub struct TapCli {
     http: Option<String>,
 }
 
-fn init_logging() {
+/// Logs to stderr, filtered by `QMP_LOG` (default `info,zenoh=error`).
+pub(crate) fn init_logging() {
     let filter = tracing_subscriber::EnvFilter::try_from_env("QMP_LOG")
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=error"));
     let _ = tracing_subscriber::fmt()

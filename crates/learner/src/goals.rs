@@ -109,7 +109,8 @@ impl Goals {
             .iter()
             .map(|&s| replay.achieved_trajectory(s).chunks_exact(3).map(point).collect())
             .collect();
-        let values = trajectory_values(&learner.agent.policy(), replay, &slots, &achieved)?;
+        let threads = learner.config.threads;
+        let values = trajectory_values(&learner.agent.policy(), replay, &slots, &achieved, threads)?;
         let candidates: Vec<Candidate<'_>> = achieved
             .iter()
             .zip(&values)
@@ -153,12 +154,13 @@ fn target(task: Task, seed: u64) -> Target {
 /// The critic's value `Q(s0, g, pi(s0, g))` of each trajectory's first
 /// state with each of its achieved goals as the goal (the authors' `q_pi`).
 /// A goal equal to the one before it (the block at rest) has the same value:
-/// it is valued once.
+/// it is valued once. The rows are split over `threads` threads.
 fn trajectory_values(
     policy: &Policy,
     replay: &crate::replay::ReplayBuffer,
     slots: &[usize],
     achieved: &[Vec<[f32; 3]>],
+    threads: usize,
 ) -> Result<Vec<Vec<f32>>, LearnError> {
     const ROWS: usize = 8192;
     let mut obs = Vec::new();
@@ -172,15 +174,44 @@ fn trajectory_values(
         }
     }
     let (od, n) = (policy.obs_dim(), goals.len() / 3);
+    // Rows of `start..end`, valued in blocks of `ROWS`.
+    let value = |start: usize, end: usize| -> Result<Vec<f32>, LearnError> {
+        let mut q = Vec::with_capacity(end - start);
+        for at in (start..end).step_by(ROWS) {
+            let to = (at + ROWS).min(end);
+            let (o, g) = (&obs[at * od..to * od], &goals[at * 3..to * 3]);
+            let a = policy.act(o, g)?;
+            let v = policy
+                .q_values(o, g, &a)?
+                .ok_or_else(|| LearnError::Goals("the policy has no critic".into()))?;
+            q.extend(v);
+        }
+        Ok(q)
+    };
+    // The matrix products run on one thread each (`RAYON_NUM_THREADS=1`),
+    // so the rows are split over the learner's threads, in whole blocks:
+    // a row's value does not depend on the split.
+    let per_thread = n.div_ceil(ROWS).div_ceil(threads.max(1)) * ROWS;
+    let parts: Vec<Result<Vec<f32>, LearnError>> = if threads <= 1 || n <= ROWS {
+        vec![value(0, n)]
+    } else {
+        std::thread::scope(|scope| {
+            let handles: Vec<_> = (0..n)
+                .step_by(per_thread)
+                .map(|start| scope.spawn(move || value(start, (start + per_thread).min(n))))
+                .collect();
+            handles
+                .into_iter()
+                .map(|h| {
+                    h.join()
+                        .unwrap_or_else(|_| Err(LearnError::Goals("a valuing thread panicked".into())))
+                })
+                .collect()
+        })
+    };
     let mut flat = Vec::with_capacity(n);
-    for start in (0..n).step_by(ROWS) {
-        let end = (start + ROWS).min(n);
-        let (o, g) = (&obs[start * od..end * od], &goals[start * 3..end * 3]);
-        let a = policy.act(o, g)?;
-        let q = policy
-            .q_values(o, g, &a)?
-            .ok_or_else(|| LearnError::Goals("the policy has no critic".into()))?;
-        flat.extend(q);
+    for part in parts {
+        flat.extend(part?);
     }
     tracing::debug!(
         valued = n,
@@ -254,20 +285,14 @@ mod tests {
         assert!((d - qmp_hgg::euclidean(near, beside)).abs() < 1e-4, "{d}");
     }
 
-    /// What planning costs with a full pool: 1,000 PickObstacle-length
-    /// trajectories (121 achieved goals each) valued by the paper's networks,
-    /// matched to 50 targets, with both metrics. A benchmark, not a check:
-    /// `cargo test --release -p qmp-learner plan_cost -- --ignored --nocapture`.
-    #[test]
-    #[ignore]
-    fn plan_cost_with_a_full_pool() {
-        use rand::SeedableRng;
+    /// A PickObstacle learner whose replay holds `n` trajectories of 121
+    /// distinct achieved goals each (the worst case: no step repeats a goal),
+    /// with their slots and achieved goals, newest first.
+    fn moving_pool(n: usize, rng: &mut impl Rng) -> (Learner, Vec<usize>, Vec<Vec<[f32; 3]>>) {
         let task = Task::PickObstacle;
         let spec = task.spec();
-        let config = LearnerConfig::default();
-        let mut learner = Learner::new(spec, config.clone(), 1).unwrap();
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
-        for _ in 0..config.hgg_pool {
+        let mut learner = Learner::new(spec, LearnerConfig::default(), 1).unwrap();
+        for _ in 0..n {
             let mut e =
                 qmp_proto::Episode::with_capacity(spec.obs_dim, spec.goal_dim, spec.action_dim, spec.episode_len);
             let (start, goal) = qmp_sim::sampling::start_and_goal(task, rng.random());
@@ -290,8 +315,8 @@ mod tests {
             }
             learner.store(&e).unwrap();
         }
-        let slots: Vec<usize> = learner.replay.newest_first().take(config.hgg_pool).collect();
-        let achieved: Vec<Vec<[f32; 3]>> = slots
+        let slots: Vec<usize> = learner.replay.newest_first().take(n).collect();
+        let achieved = slots
             .iter()
             .map(|&s| {
                 learner
@@ -302,17 +327,97 @@ mod tests {
                     .collect()
             })
             .collect();
-        let start = std::time::Instant::now();
-        trajectory_values(&learner.agent.policy(), &learner.replay, &slots, &achieved).unwrap();
-        eprintln!("of which the critic pass: {:.2} s", start.elapsed().as_secs_f64());
+        (learner, slots, achieved)
+    }
+
+    #[test]
+    fn values_do_not_depend_on_how_many_threads_compute_them() {
+        use rand::SeedableRng;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        // 80 x 121 rows: more than one block, so two threads share them.
+        let (learner, slots, achieved) = moving_pool(80, &mut rng);
+        let policy = learner.agent.policy();
+        let one = trajectory_values(&policy, &learner.replay, &slots, &achieved, 1).unwrap();
+        let two = trajectory_values(&policy, &learner.replay, &slots, &achieved, 2).unwrap();
+        let three = trajectory_values(&policy, &learner.replay, &slots, &achieved, 3).unwrap();
+        assert_eq!(one.len(), 80);
+        assert!(one.iter().all(|v| v.len() == 121));
+        assert_eq!(one, two);
+        assert_eq!(one, three);
+    }
+
+    /// What planning costs with a full pool: 1,000 PickObstacle-length
+    /// trajectories (121 achieved goals each) valued by the paper's networks,
+    /// matched to 50 targets, with both metrics, the matrix products on one
+    /// thread each as in `qmp`. A benchmark, not a check (run it alone):
+    /// `cargo test --release -p qmp-learner plan_cost -- --ignored --nocapture`.
+    #[test]
+    #[ignore]
+    fn plan_cost_with_a_full_pool() {
+        use rand::SeedableRng;
+        // SAFETY: the benchmark runs on its own (see above); no other thread
+        // reads the environment while it is set.
+        unsafe { std::env::set_var("RAYON_NUM_THREADS", "1") };
+        let task = Task::PickObstacle;
+        let config = LearnerConfig::default();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
+        let (learner, slots, achieved) = moving_pool(config.hgg_pool, &mut rng);
+        for threads in [1, 2] {
+            let start = std::time::Instant::now();
+            trajectory_values(&learner.agent.policy(), &learner.replay, &slots, &achieved, threads).unwrap();
+            eprintln!(
+                "critic pass on {threads} thread(s): {:.2} s",
+                start.elapsed().as_secs_f64()
+            );
+        }
         for distance in [GoalDistance::Euclidean, GoalDistance::Graph] {
             let goals = Goals::new(task, distance, &config).unwrap();
             let seeds: Vec<u64> = (0..50).collect();
             let start = std::time::Instant::now();
             let plan = goals.plan(&learner, seeds, &mut rng).unwrap();
             eprintln!(
-                "{distance:?}: plan of 50 goals from {} trajectories in {:.2} s (mean distance {:.3} m)",
+                "{distance:?}: plan of 50 goals from {} trajectories on {} threads in {:.2} s (mean distance {:.3} m)",
                 config.hgg_pool,
+                config.threads,
+                start.elapsed().as_secs_f64(),
+                plan.mean_distance
+            );
+        }
+    }
+
+    /// What planning costs on a real run's pool: `QMP_PLAN_RUN` names a
+    /// copy of an HGG or G-HGG run's directory (resuming rewrites the episode
+    /// log's tail, so never a live run's), planned as its next cycle would be
+    /// on 1 and 2 threads. A benchmark, not a check (run it alone):
+    /// `QMP_PLAN_RUN=DIR cargo test --release --workspace plan_cost_on -- --ignored --nocapture`.
+    #[test]
+    #[ignore]
+    fn plan_cost_on_a_runs_pool() {
+        use rand::SeedableRng;
+        let Some(dir) = std::env::var_os("QMP_PLAN_RUN") else {
+            eprintln!("QMP_PLAN_RUN names no run: nothing measured");
+            return;
+        };
+        // SAFETY: the benchmark runs on its own; no other thread reads the
+        // environment while it is set.
+        unsafe { std::env::set_var("RAYON_NUM_THREADS", "1") };
+        let mut run = crate::run::Run::resume(std::path::Path::new(&dir), None).unwrap();
+        let distance = match run.state.record.method.as_str() {
+            "hgg" => GoalDistance::Euclidean,
+            "g-hgg" => GoalDistance::Graph,
+            other => panic!("{other} plans no goals"),
+        };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        for threads in [1, 2, 1, 2] {
+            run.learner.config.threads = threads;
+            let goals = Goals::new(run.state.task, distance, &run.learner.config).unwrap();
+            let seeds: Vec<u64> = (0..50).collect();
+            let start = std::time::Instant::now();
+            let plan = goals.plan(&run.learner, seeds, &mut rng).unwrap();
+            eprintln!(
+                "{} after cycle {}: plan on {threads} thread(s) in {:.2} s (mean distance {:.3} m)",
+                run.state.record.method,
+                run.state.cycle,
                 start.elapsed().as_secs_f64(),
                 plan.mean_distance
             );

@@ -113,6 +113,9 @@ impl Observer for Quiet {}
 /// restarts the cycle its last checkpoint ended).
 struct CycleAcc {
     start: Instant,
+    /// The clock started when the cycle's goals were planned (HGG), so the
+    /// first episode does not restart it: planning is part of the cycle.
+    planned: bool,
     episodes: usize,
     trains: usize,
     q_loss: f64,
@@ -128,6 +131,7 @@ impl CycleAcc {
     fn new() -> CycleAcc {
         CycleAcc {
             start: Instant::now(),
+            planned: false,
             episodes: 0,
             trains: 0,
             q_loss: 0.0,
@@ -277,8 +281,9 @@ impl Run {
             obs.episode(Phase::Warmup, self.state.episodes, total);
             return Ok(Received::Warmup);
         }
-        if self.acc.episodes == 0 && self.acc.trains == 0 {
-            // A cycle's clock starts with its first episode, not at warm-up or start-up.
+        if self.acc.episodes == 0 && self.acc.trains == 0 && !self.acc.planned {
+            // A cycle's clock starts with its first episode (or its plan),
+            // not at warm-up or start-up.
             self.acc.start = Instant::now();
         }
         for name in source_names {
@@ -374,10 +379,21 @@ impl Run {
         }
         let cycle = self.state.cycle + 1;
         if self.plan.as_ref().is_none_or(|p| p.cycle != cycle) {
+            if self.acc.episodes == 0 && self.acc.trains == 0 && !self.acc.planned {
+                self.acc.start = Instant::now();
+                self.acc.planned = true;
+            }
+            let started = Instant::now();
             let n = self.learner.config.episodes_per_cycle;
             let rng = &mut self.state.actor_rng;
             let seeds = (0..n).map(|_| rng.random()).collect();
             let plan = goals.plan(&self.learner, seeds, rng)?;
+            tracing::debug!(
+                cycle,
+                seconds = started.elapsed().as_secs_f64(),
+                mean_distance = plan.mean_distance,
+                "HGG plan"
+            );
             let stop = f64::from(self.learner.config.hgg_stop);
             if cycle > 1 && plan.inside > stop {
                 // G-HGG's stop rule: the generated goals are the targets' by now.

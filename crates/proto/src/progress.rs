@@ -19,7 +19,7 @@ pub struct ProgressRow {
     pub pi_loss: f64,
     /// Mean Q of the actor's actions.
     pub mean_q: f64,
-    /// Wall seconds of the cycle (collection, updates, tests).
+    /// Wall seconds of the cycle (HGG's planning, collection, updates, tests).
     pub seconds: f64,
     /// Share of executed actions per source (QMP diagnostics), by name.
     pub shares: Vec<(String, f64)>,
