@@ -394,8 +394,8 @@ impl Run {
                 mean_distance = plan.mean_distance,
                 "HGG plan"
             );
-            let stop = f64::from(self.learner.config.hgg_stop);
-            if cycle > 1 && plan.inside > stop {
+            let stop = self.learner.config.hgg_stop;
+            if cycle > 1 && plan.inside > f64::from(stop) {
                 // G-HGG's stop rule: the generated goals are the targets' by now.
                 self.state.hgg_stopped = true;
                 self.acc.goal_distance = Some(0.0);
