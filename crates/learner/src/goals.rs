@@ -402,15 +402,13 @@ mod tests {
         // environment while it is set.
         unsafe { std::env::set_var("RAYON_NUM_THREADS", "1") };
         let mut run = crate::run::Run::resume(std::path::Path::new(&dir), None).unwrap();
-        let distance = match run.state.record.method.as_str() {
-            "hgg" => GoalDistance::Euclidean,
-            "g-hgg" => GoalDistance::Graph,
-            other => panic!("{other} plans no goals"),
-        };
+        let goals = crate::run::goal_generator(&run.state)
+            .unwrap()
+            .unwrap_or_else(|| panic!("{} plans no goals", run.state.record.method));
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
         for threads in [1, 2, 1, 2] {
+            // The plan splits its critic pass over the learner's threads.
             run.learner.config.threads = threads;
-            let goals = Goals::new(run.state.task, distance, &run.learner.config).unwrap();
             let seeds: Vec<u64> = (0..50).collect();
             let start = std::time::Instant::now();
             let plan = goals.plan(&run.learner, seeds, &mut rng).unwrap();

@@ -112,10 +112,9 @@ impl Observer for Quiet {}
 /// Statistics of the cycle in progress (not checkpointed: a resumed run
 /// restarts the cycle its last checkpoint ended).
 struct CycleAcc {
-    start: Instant,
-    /// The clock started when the cycle's goals were planned (HGG), so the
-    /// first episode does not restart it: planning is part of the cycle.
-    planned: bool,
+    /// When the cycle began: its plan (HGG), first episode or first update,
+    /// whichever came first; not at warm-up or start-up.
+    start: Option<Instant>,
     episodes: usize,
     trains: usize,
     q_loss: f64,
@@ -130,8 +129,7 @@ struct CycleAcc {
 impl CycleAcc {
     fn new() -> CycleAcc {
         CycleAcc {
-            start: Instant::now(),
-            planned: false,
+            start: None,
             episodes: 0,
             trains: 0,
             q_loss: 0.0,
@@ -281,11 +279,7 @@ impl Run {
             obs.episode(Phase::Warmup, self.state.episodes, total);
             return Ok(Received::Warmup);
         }
-        if self.acc.episodes == 0 && self.acc.trains == 0 && !self.acc.planned {
-            // A cycle's clock starts with its first episode (or its plan),
-            // not at warm-up or start-up.
-            self.acc.start = Instant::now();
-        }
+        self.acc.start.get_or_insert_with(Instant::now);
         for name in source_names {
             if !self.acc.shares.iter().any(|(n, _)| n == name) {
                 self.acc.shares.push((name.clone(), 0));
@@ -331,7 +325,7 @@ impl Run {
             q_loss: acc.q_loss / k,
             pi_loss: acc.pi_loss / k,
             mean_q: acc.mean_q / k,
-            seconds: acc.start.elapsed().as_secs_f64(),
+            seconds: acc.start.map_or(0.0, |s| s.elapsed().as_secs_f64()),
             shares,
             goal_distance: acc.goal_distance,
         };
@@ -347,6 +341,7 @@ impl Run {
         if self.in_warmup() {
             return Ok(false);
         }
+        self.acc.start.get_or_insert_with(Instant::now);
         let s = self.learner.train()?;
         self.acc.q_loss += s.q_loss as f64;
         self.acc.pi_loss += s.pi_loss as f64;
@@ -379,10 +374,7 @@ impl Run {
         }
         let cycle = self.state.cycle + 1;
         if self.plan.as_ref().is_none_or(|p| p.cycle != cycle) {
-            if self.acc.episodes == 0 && self.acc.trains == 0 && !self.acc.planned {
-                self.acc.start = Instant::now();
-                self.acc.planned = true;
-            }
+            self.acc.start.get_or_insert_with(Instant::now);
             let started = Instant::now();
             let n = self.learner.config.episodes_per_cycle;
             let rng = &mut self.state.actor_rng;
@@ -444,7 +436,8 @@ impl Run {
 }
 
 /// The goal generator of a run whose method generates goals (`hgg`, `g-hgg`).
-fn goal_generator(state: &TrainState) -> Result<Option<Goals>, TrainError> {
+/// The run's goal generator: HGG's and G-HGG's, `None` for other methods.
+pub(crate) fn goal_generator(state: &TrainState) -> Result<Option<Goals>, TrainError> {
     let distance = match state.record.method.as_str() {
         "hgg" => GoalDistance::Euclidean,
         "g-hgg" => GoalDistance::Graph,
