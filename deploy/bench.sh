@@ -10,7 +10,8 @@
 #
 # With --secure it measures instead what the secured variant costs: env
 # steps/s of the plain compose run against deploy/secure.yaml's (mutual TLS
-# on every link, access control at the router), same replicas, alternating.
+# over QUIC on every link, access control at the router), same replicas,
+# alternating; and the candidate queries each missed (no answer in 200 ms).
 #
 #   deploy/bench.sh --secure [SECONDS [ROUNDS]]   # QMP_BENCH_ACTORS (default 2)
 set -uo pipefail
@@ -66,11 +67,12 @@ window() {
   timeout $((secs + 180)) "$qmp" tap --json --run "$QMP_RUN" "${tap_net[@]}" 2>/dev/null |
     python3 -c '
 import json, sys, time
-secs, start, rows, missed = float(sys.argv[1]), None, [], {}
+secs, start, rows, missed, misses = float(sys.argv[1]), None, [], {}, {}
 for line in sys.stdin:
     m = json.loads(line)
     if m.get("role") == "actor":                # steps acted without primitives, per actor
         missed[m.get("id")] = m.get("steps_without_primitives", 0)
+        misses[m.get("id")] = m.get("candidate_misses", 0)
     if m.get("role") != "learner" or m.get("warmup", True):
         continue
     start = start or time.time() + 2            # two seconds for the rates to settle
@@ -83,7 +85,8 @@ print(json.dumps({"env_steps_per_s": round(sum(steps) / max(len(steps), 1)),
                   "updates_per_s": round(sum(r["updates_per_s"] for r in rows) / max(len(rows), 1), 1),
                   "weights_per_s": round(sum(r.get("weights_per_s", 0) for r in rows) / max(len(rows), 1), 2),
                   "weights_bytes": rows[-1].get("weights_bytes", 0) if rows else 0,
-                  "steps_without_primitives": sum(missed.values())}))' "$secs"
+                  "steps_without_primitives": sum(missed.values()),
+                  "candidate_misses": sum(misses.values())}))' "$secs"
 }
 
 if [ -n "$secure" ]; then
@@ -98,7 +101,7 @@ if [ -n "$secure" ]; then
       p=$(window plain "$n")
       A down -v -t 5 >/dev/null 2>&1
       QMP_ACTORS=$n S up -d >/dev/null 2>&1
-      tap_net=(--mode client --connect "tls/127.0.0.1:$port" --zenoh-config "$certs/tap-host.json5")
+      tap_net=(--mode client --connect "quic/127.0.0.1:$port" --zenoh-config "$certs/tap-host.json5")
       s=$(window secured "$n")
       S down -v -t 5 >/dev/null 2>&1
       python3 -c '
@@ -108,6 +111,7 @@ cost = 1 - s["env_steps_per_s"] / max(p["env_steps_per_s"], 1)
 print(json.dumps({"bench": "secure", "actors": n, "round": r,
                   "plain_env_steps_per_s": p["env_steps_per_s"],
                   "secured_env_steps_per_s": s["env_steps_per_s"], "secured_cost": round(cost, 3),
+                  "candidate_misses": [p["candidate_misses"], s["candidate_misses"]],
                   "steps_without_primitives": [p["steps_without_primitives"], s["steps_without_primitives"]]}))' "$n" "$round" "$p" "$s"
     done
   done

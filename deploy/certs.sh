@@ -5,7 +5,7 @@
 # use, valid for the host names NAME, router and localhost and for
 # 127.0.0.1), and a Zenoh configuration NAME.json5 that turns TLS with
 # client certificates on for a role started with `--zenoh-config NAME.json5`
-# and `tls/...` endpoints.
+# and `quic/HOST:PORT` endpoints (Zenoh's QUIC link: TLS 1.3 over UDP).
 #
 #   deploy/certs.sh DIR [NAME...]      # names default to: router learner primitive-server actor tap
 #
@@ -119,7 +119,8 @@ for name in "${names[@]}"; do
     -days 825 -extfile "$ext" -out "$dir/$name.pem" 2>/dev/null
   rm -f "$dir/$name.csr" "$ext"
   cat >"$dir/$name.json5" <<EOF
-// Mutual TLS for \`$name\` (deploy/certs.sh): use with tls/HOST:PORT endpoints.
+// Mutual TLS for \`$name\` (deploy/certs.sh): use with quic/HOST:PORT endpoints.
+// (Zenoh's QUIC link reads its TLS settings from transport.link.tls.)
 {
   transport: {
     link: {

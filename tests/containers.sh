@@ -181,14 +181,14 @@ import json, sys
 sys.exit(0 if json.loads(sys.argv[1])["success_rate"] >= 0.9 else 1)' "$summary"
 check "cycle numbers continue without gaps to the end" cycles_continuous
 
-echo "== the secured variant: mutual TLS and access control (deploy/secure.yaml)"
+echo "== the secured variant: mutual TLS over QUIC and access control (deploy/secure.yaml)"
 A down -v -t 5 >/dev/null 2>&1
 QMP_CERTS_AT=/certs deploy/certs.sh "$certs" >/dev/null
 deploy/certs.sh "$certs" tap-host >/dev/null   # the host's tap: same authority, host paths
 export QMP_CERTS=$certs QMP_RUN=sec$$ QMP_CYCLES=1000 QMP_ACTORS=2
 S up -d >/dev/null 2>&1 || { S logs --tail 50; exit 1; }
-tap_net=(--mode client --connect "tls/127.0.0.1:$port" --zenoh-config "$certs/tap-host.json5")
-check "the secured run trains past cycle 1, read over TLS with a certificate" within 300 cycle_above 0
+tap_net=(--mode client --connect "quic/127.0.0.1:$port" --zenoh-config "$certs/tap-host.json5")
+check "the secured run trains past cycle 1, read over QUIC with a certificate" within 300 cycle_above 0
 check "the secured run has its 2 actors" within 60 actors_at_least 2
 deaf() { # a session without the run's certificate hears nothing of it
   local heard
@@ -197,7 +197,7 @@ deaf() { # a session without the run's certificate hears nothing of it
 }
 check "plain TCP to the secured router's port hears nothing" deaf --connect "tcp/127.0.0.1:$port"
 deploy/certs.sh "$certs/other" tap >/dev/null   # another authority
-check "a certificate of another authority hears nothing" deaf --connect "tls/127.0.0.1:$port" --zenoh-config "$certs/other/tap.json5"
+check "a certificate of another authority hears nothing" deaf --connect "quic/127.0.0.1:$port" --zenoh-config "$certs/other/tap.json5"
 before=$(cycle)
 check "the secured run goes on (past cycle $before)" within 120 cycle_above "$before"
 secured_log_clean() { ! S logs learner 2>&1 | grep -q "refused a message"; }

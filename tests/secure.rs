@@ -1,6 +1,6 @@
-//! A secured run: a router with mutual TLS and access control (certificates
-//! and configurations from `deploy/certs.sh`), a learner and an actor as its
-//! clients; rogue sessions without the run's credentials, which can neither
+//! A secured run: a router with mutual TLS over Zenoh's QUIC link and access
+//! control (certificates and configurations from `deploy/certs.sh`), a
+//! learner and an actor as its clients; rogue sessions without the run's credentials, which can neither
 //! join nor read nor publish; and certificate holders of one role, which
 //! cannot put what only another role may.
 
@@ -84,7 +84,7 @@ fn without_the_runs_certificates_nobody_joins_reads_or_publishes() {
     certs(&ours, &["router", "learner", "actor", "tap", "learner-2", "actor-2"]);
     certs(&theirs, &["actor"]);
     let run_id = "t-secure";
-    let endpoint = format!("tls/127.0.0.1:{}", free_port());
+    let endpoint = format!("quic/127.0.0.1:{}", free_port());
     let cfg = |name: &str| ours.join(format!("{name}.json5")).display().to_string();
     let with_run = |mut v: Vec<String>| {
         v.extend(["--run".into(), run_id.into()]);
@@ -150,13 +150,13 @@ fn without_the_runs_certificates_nobody_joins_reads_or_publishes() {
         "with the run's certificate the helper hears nothing"
     );
     drop(member);
-    let plain = endpoint.replacen("tls/", "tcp/", 1);
+    let plain = endpoint.replacen("quic/", "tcp/", 1);
     let other_ca = theirs.join("ca.pem").display().to_string();
     let (other_key, other_pem) = (theirs.join("actor.key"), theirs.join("actor.pem"));
     let attempts = [
         ("plain TCP", plain.as_str(), String::new()),
         (
-            "TLS without a client certificate",
+            "QUIC without a client certificate",
             endpoint.as_str(),
             format!(r#"{{ root_ca_certificate: "{ca}" }}"#),
         ),
@@ -319,19 +319,21 @@ fn access_control(endpoint: &str, certs: &Path, run: &str, learner: &Role) {
 }
 
 /// Candidate queries through mutual TLS under load: a free-running push
-/// learner, a primitive-server and two actors, all over TLS. Every query
-/// is answered in time (no step without primitives). Zenoh's own TLS link
-/// shares one rustls stream between its reading and writing tasks
-/// (eclipse-zenoh/zenoh#2557) and lost replies here; the workspace patches
-/// it (third_party/zenoh-link-tls).
+/// learner, a primitive-server and two actors, all over QUIC. Every query
+/// is answered within the actors' 200 ms (no candidate miss, no step
+/// without primitives). Zenoh's TLS-over-TCP link shares one rustls stream
+/// between its reading and writing tasks (eclipse-zenoh/zenoh#2557) and
+/// lost replies in this test; its QUIC link reads and writes separate
+/// streams. Then the server is paused for a second: the misses it causes
+/// are counted, so the check above sees lost replies when there are some.
 #[test]
-fn candidate_queries_over_tls_are_answered_under_load() {
+fn candidate_queries_over_quic_are_answered_under_load() {
     let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let dir = scratch("secure-load");
     let certs_dir = dir.join("certs");
     certs(&certs_dir, &["router", "learner", "primitive-server", "actor", "tap"]);
     let run_id = "t-secure-load";
-    let endpoint = format!("tls/127.0.0.1:{}", free_port());
+    let endpoint = format!("quic/127.0.0.1:{}", free_port());
     let cfg = |name: &str| certs_dir.join(format!("{name}.json5")).display().to_string();
     let _router = secured_router(&dir, &endpoint, cfg("router"));
     let role = |name: &str, file: &str, args: &[&str]| {
@@ -394,13 +396,35 @@ fn candidate_queries_over_tls_are_answered_under_load() {
     for (key, v) in &m {
         let steps = v["env_steps"].as_u64().unwrap_or(0);
         assert!(steps > 10_000, "{key} hardly stepped ({steps})");
-        assert_eq!(
-            v["steps_without_primitives"].as_u64(),
-            Some(0),
-            "{key}: candidate replies went missing over TLS (p99 {} ms)",
-            v["candidate_p99_ms"]
-        );
+        for counter in ["candidate_misses", "steps_without_primitives"] {
+            assert_eq!(
+                v[counter].as_u64(),
+                Some(0),
+                "{key}: candidate replies went missing over QUIC ({counter}; p99 {} ms)",
+                v["candidate_p99_ms"]
+            );
+        }
     }
+    // Replies that do not come are counted: the server paused past the timeout.
+    let signal = |sig: &str| {
+        let ok = Command::new("kill")
+            .args([sig, &server.child.id().to_string()])
+            .status()
+            .is_ok_and(|s| s.success());
+        assert!(ok, "kill {sig} the primitive-server");
+    };
+    signal("-STOP");
+    std::thread::sleep(Duration::from_millis(1500));
+    signal("-CONT");
+    let missed = |l: &ByKey| {
+        let m = l.lock().unwrap();
+        m.len() == 2 && m.values().all(|v| v["candidate_misses"].as_u64().unwrap_or(0) > 0)
+    };
+    assert!(
+        wait_until(Duration::from_secs(10), || missed(&latest)),
+        "a paused server's lost replies were not counted: {:?}",
+        latest.lock().unwrap()
+    );
     assert!(server.alive() && learner.alive(), "{}", learner.stderr());
     for a in &mut actors {
         a.kill();

@@ -244,6 +244,10 @@ pub struct ActorMetrics {
     pub candidate_p99_ms: f64,
     /// Steps acted without primitives because the server did not answer.
     pub steps_without_primitives: u64,
+    /// Candidate queries the server did not answer within the timeout
+    /// (`--candidate-timeout-ms`, 200 by default), or answered with an error.
+    #[serde(default)]
+    pub candidate_misses: u64,
     /// Seconds spent waiting for the learner (rate limiter).
     pub waited_s: f64,
     /// Seconds from joining the network to acting with the learner's weights.

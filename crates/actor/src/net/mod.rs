@@ -116,6 +116,7 @@ impl<'a> Edge<'a> {
 
     fn publish_metrics(&self, m: &mut ActorMetrics, pace: &Pace) {
         m.steps_without_primitives = self.runner.misses.load(Ordering::Relaxed);
+        m.candidate_misses = self.runner.failed_queries.load(Ordering::Relaxed);
         m.waited_s = pace.waited.as_secs_f64();
         m.bad_messages = self.member.bad.snapshot();
         let key = self.member.keys.metrics("actor", &self.args.id);

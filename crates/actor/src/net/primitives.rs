@@ -23,6 +23,8 @@ pub struct RemotePrimitives {
     pub latencies: Mutex<Vec<f64>>,
     /// Steps acted without primitives.
     pub misses: AtomicU64,
+    /// Queries that got no answer in time (or an error).
+    pub failed_queries: AtomicU64,
 }
 
 impl RemotePrimitives {
@@ -36,6 +38,7 @@ impl RemotePrimitives {
             down_until: Mutex::new(None),
             latencies: Mutex::new(Vec::new()),
             misses: AtomicU64::new(0),
+            failed_queries: AtomicU64::new(0),
         }
     }
 
@@ -94,6 +97,7 @@ impl PrimitiveRunner for RemotePrimitives {
                 }
                 *down = Some(Instant::now() + Duration::from_secs(1));
                 self.misses.fetch_add(1, Ordering::Relaxed);
+                self.failed_queries.fetch_add(1, Ordering::Relaxed);
                 Ok(None)
             }
         }
