@@ -9,20 +9,11 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rapier3d::prelude::*;
 
+use crate::physics::{Physics, PhysicsError};
 use crate::sampling;
-use crate::scene::{self, Bodies, SUBSTEPS};
+use crate::scene::{self, Bodies};
 use crate::task::*;
 
-/// Top speed of the palm servo, m/s.
-const SERVO_MAX_SPEED: f32 = 2.0;
-/// Largest acceleration of the palm servo, m/s²: an arm is not infinitely
-/// stiff, and a held block would slip out of force-limited fingers.
-const SERVO_MAX_ACCEL: f32 = 40.0;
-/// Fastest finger drive, m/s per finger. As with the reference's position
-/// actuators, `a[3]` moves the fingers' target `a[3]` metres from where they
-/// are, so a small action already closes them (the actor's action penalty
-/// keeps its actions small); the drive reaches that target at most this fast.
-const FINGER_MAX_SPEED: f32 = 0.4;
 /// Steps run with a zero action after reset so that the scene is at rest.
 const SETTLE_STEPS: usize = 2;
 
@@ -103,17 +94,33 @@ impl Episode {
 pub struct FetchEnv {
     task: Task,
     spec: TaskSpec,
+    physics: Physics,
     episode: Option<Episode>,
 }
 
 impl FetchEnv {
-    /// A new environment; call [`FetchEnv::reset`] before stepping.
+    /// A new environment with the shipped physics; call [`FetchEnv::reset`] before stepping.
     pub fn new(task: Task) -> Self {
         FetchEnv {
             task,
             spec: task.spec(),
+            physics: Physics::default(),
             episode: None,
         }
+    }
+
+    /// A new environment with other contact and drive parameters (calibration).
+    pub fn with_physics(task: Task, physics: Physics) -> Result<Self, PhysicsError> {
+        physics.validate()?;
+        Ok(FetchEnv {
+            physics,
+            ..FetchEnv::new(task)
+        })
+    }
+
+    /// The contact and drive parameters it runs with.
+    pub fn physics(&self) -> &Physics {
+        &self.physics
     }
 
     /// The task.
@@ -154,7 +161,7 @@ impl FetchEnv {
                 settle = [0.0, 0.0, 0.0, -1.0];
             }
         }
-        let (world, bodies) = scene::build(self.task, start, finger_q, block);
+        let (world, bodies) = scene::build(self.task, &self.physics, start, finger_q, block);
         self.episode = Some(Episode {
             world,
             bodies,
@@ -208,43 +215,51 @@ impl FetchEnv {
     }
 
     fn physics_step(&mut self, a: &[f32; 4]) {
-        let task = self.task;
+        let (task, ph) = (self.task, self.physics);
         let ep = self.episode.as_mut().expect("reset first");
         let [lo, hi] = task.workspace();
         let grip = ep.grip();
         ep.prev_grip = grip;
         ep.prev_fingers = ep.fingers();
-        let delta = Vector::new(a[0], a[1], a[2]) * ACTION_SCALE;
+        let delta = Vector::new(a[0], a[1], a[2]) * (ACTION_SCALE * ph.servo_gain);
         // The target is re-based on the gripper each step: a gripper held up by
         // the table or a wall does not wind the target up behind the obstacle.
         let from = grip;
         ep.target = (grip + delta).clamp(Vector::from(lo), Vector::from(hi));
         let sub_dt = ep.world.integration_parameters.dt;
 
-        let finger_vel = if task.fingers_locked() {
-            0.0
+        // As with the reference's position actuators, `a[3]` moves the
+        // fingers' target `a[3]` metres from where they are, so a small action
+        // already closes them (the actor's action penalty keeps its actions
+        // small); the drive reaches that target at most at its top speed.
+        let (finger_vel, finger_force) = if task.fingers_locked() {
+            (0.0, ph.finger_close_force)
+        } else if a[3] >= 0.0 {
+            ((a[3] / STEP_DT).min(ph.finger_open_speed), ph.finger_open_force)
         } else {
-            (a[3] / STEP_DT).clamp(-FINGER_MAX_SPEED, FINGER_MAX_SPEED)
+            ((a[3] / STEP_DT).max(-ph.finger_close_speed), ph.finger_close_force)
         };
         for &h in &ep.bodies.finger_joints {
             if let Some(j) = ep.world.impulse_joints.get_mut(h, true) {
                 j.data.set_motor_velocity(JointAxis::LinX, finger_vel, 1.0e4);
+                j.data.set_motor_max_force(JointAxis::LinX, finger_force);
             }
         }
 
-        for k in 0..SUBSTEPS {
+        let substeps = ph.substeps;
+        for k in 0..substeps {
             // Deadbeat servo toward a setpoint that slides from the old target
             // to the new one over the step: smooth motion, no jerk per substep.
-            let setpoint = from.lerp(ep.target, (k + 1) as f32 / SUBSTEPS as f32);
+            let setpoint = from.lerp(ep.target, (k + 1) as f32 / substeps as f32);
             let palm = &ep.world.bodies[ep.bodies.palm];
             let old = palm.linvel();
             let gap = setpoint - palm.translation();
             // Fastest speed from which the palm can still stop at the setpoint.
             let speed = (gap.length() / sub_dt)
-                .min((2.0 * SERVO_MAX_ACCEL * gap.length()).sqrt())
-                .min(SERVO_MAX_SPEED);
+                .min((2.0 * ph.servo_max_accel * gap.length()).sqrt())
+                .min(ph.servo_max_speed);
             let wanted = gap.normalize_or_zero() * speed;
-            let v = old + (wanted - old).clamp_length_max(SERVO_MAX_ACCEL * sub_dt);
+            let v = old + (wanted - old).clamp_length_max(ph.servo_max_accel * sub_dt);
             ep.world.bodies[ep.bodies.palm].set_linvel(v, true);
             // The fingers ride with the palm; only their sliding along y is
             // theirs, and it is kept symmetric, as in a parallel gripper whose

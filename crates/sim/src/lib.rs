@@ -9,6 +9,7 @@
 pub mod env;
 pub mod expert;
 pub mod lift;
+pub mod physics;
 pub mod render;
 pub mod rollout;
 pub mod sampling;
@@ -17,6 +18,7 @@ pub mod task;
 pub mod vec_env;
 
 pub use env::{FetchEnv, GoalObs, SimError, Snapshot, Step, compute_reward, goal_distance};
+pub use physics::Physics;
 pub use rollout::{Outcome, run_episode};
 pub use task::{Task, TaskSpec};
 pub use vec_env::VecEnv;

@@ -7,13 +7,15 @@
 
 use rapier3d::prelude::*;
 
+use crate::physics::Physics;
 use crate::task::*;
 
 /// Half extents of the palm box, which sits above the fingers.
 pub const PALM_HALF: [f32; 3] = [0.02, 0.07, 0.012];
 /// Height of the palm centre above the grip point.
 pub const PALM_OFFSET_Z: f32 = 0.044;
-/// Half extents of a finger pad (x, thickness, height).
+/// Half extents of a finger pad (x, thickness, height); this and the
+/// finger constants below are [`Physics::default`]'s values.
 pub const FINGER_HALF: [f32; 3] = [0.014, 0.008, 0.022];
 /// Height of a finger centre above the grip point.
 pub const FINGER_OFFSET_Z: f32 = 0.01;
@@ -93,18 +95,18 @@ pub struct Bodies {
     pub block: Option<RigidBodyHandle>,
 }
 
-/// Substeps per environment step.
-pub const SUBSTEPS: usize = 4;
-
 const GRIPPER_GROUP: Group = Group::GROUP_1;
 const WORLD_GROUP: Group = Group::GROUP_2;
 
-/// Solver settings: 4 world steps of 0.01 s per environment step, each
-/// solved with 4 internal substeps.
-fn integration_parameters() -> IntegrationParameters {
+/// Solver settings: `physics.substeps` world steps per environment step
+/// (4 of 0.01 s by default), each solved with `physics.solver_iterations`
+/// internal substeps.
+fn integration_parameters(physics: &Physics) -> IntegrationParameters {
+    let [hz, damping] = physics.contact_softness;
+    let [static_hz, static_damping] = physics.static_contact_softness;
     IntegrationParameters {
-        dt: STEP_DT / SUBSTEPS as f32,
-        num_solver_iterations: 4,
+        dt: STEP_DT / physics.substeps as f32,
+        num_solver_iterations: physics.solver_iterations,
         // Recycling keeps contact points until a pair moves 5 cm: far too coarse
         // for a 5 cm block between fingers, whose stale normals then jam the gripper.
         contact_recycling: false,
@@ -112,20 +114,23 @@ fn integration_parameters() -> IntegrationParameters {
         // over 200 episodes: throw success 0.745 against 0.66 with the default
         // simplified model, the other tasks unchanged, same speed.
         friction_model: FrictionModel::Coulomb,
-        // Less damped contacts than the defaults (60 Hz, damping 10 for fixed
-        // bodies, 30 Hz for others): a held block sits 0.5 mm from the grip
-        // point instead of 0.9 mm.
-        contact_softness: SpringCoefficients::new(60.0, 5.0),
-        static_contact_softness: SpringCoefficients::new(60.0, 5.0),
+        contact_softness: SpringCoefficients::new(hz, damping),
+        static_contact_softness: SpringCoefficients::new(static_hz, static_damping),
         ..Default::default()
     }
 }
 
 /// Builds the world with the gripper at `grip` (fingers at `finger_q`) and the block at `block`.
-pub fn build(task: Task, grip: [f32; 3], finger_q: f32, block: Option<[f32; 3]>) -> (PhysicsWorld, Bodies) {
+pub fn build(
+    task: Task,
+    physics: &Physics,
+    grip: [f32; 3],
+    finger_q: f32,
+    block: Option<[f32; 3]>,
+) -> (PhysicsWorld, Bodies) {
     let mut world = PhysicsWorld {
         gravity: Vector::new(0.0, 0.0, -9.81),
-        integration_parameters: integration_parameters(),
+        integration_parameters: integration_parameters(physics),
         ..Default::default()
     };
 
@@ -136,7 +141,7 @@ pub fn build(task: Task, grip: [f32; 3], finger_q: f32, block: Option<[f32; 3]>)
         world.insert(
             RigidBodyBuilder::fixed().translation(Vector::from(b.centre)),
             ColliderBuilder::cuboid(b.half[0], b.half[1], b.half[2])
-                .friction(TABLE_FRICTION)
+                .friction(physics.table_friction)
                 .friction_combine_rule(CoefficientCombineRule::Min)
                 .collision_groups(world_groups),
         );
@@ -148,7 +153,7 @@ pub fn build(task: Task, grip: [f32; 3], finger_q: f32, block: Option<[f32; 3]>)
                 RigidBodyBuilder::dynamic().translation(Vector::from(p)),
                 ColliderBuilder::cuboid(BLOCK_HALF_SIZE, BLOCK_HALF_SIZE, BLOCK_HALF_SIZE)
                     .mass(BLOCK_MASS)
-                    .friction(BLOCK_FRICTION)
+                    .friction(physics.block_friction)
                     .collision_groups(world_groups),
             )
             .0
@@ -166,16 +171,17 @@ pub fn build(task: Task, grip: [f32; 3], finger_q: f32, block: Option<[f32; 3]>)
             .friction(TABLE_FRICTION)
             .collision_groups(gripper_groups),
     );
+    let pad = physics.pad_half;
     let mut finger = |side: f32| {
         let (body, _) = world.insert(
             RigidBodyBuilder::dynamic()
                 .translation(grip_v + Vector::new(0.0, side * finger_q, 0.0))
                 .gravity_scale(0.0)
                 .lock_rotations(),
-            ColliderBuilder::cuboid(FINGER_HALF[0], FINGER_HALF[1], FINGER_HALF[2])
-                .translation(Vector::new(0.0, side * FINGER_HALF[1], FINGER_OFFSET_Z))
-                .mass(FINGER_MASS)
-                .friction(FINGER_FRICTION)
+            ColliderBuilder::cuboid(pad[0], pad[1], pad[2])
+                .translation(Vector::new(0.0, side * pad[1], physics.pad_offset_z))
+                .mass(physics.finger_mass)
+                .friction(physics.pad_friction)
                 .friction_combine_rule(CoefficientCombineRule::Max)
                 .collision_groups(gripper_groups),
         );
@@ -183,7 +189,7 @@ pub fn build(task: Task, grip: [f32; 3], finger_q: f32, block: Option<[f32; 3]>)
         let joint = PrismaticJointBuilder::new(Vector::new(0.0, side, 0.0))
             .limits([0.0, limit])
             .motor_velocity(0.0, 1.0e4)
-            .motor_max_force(FINGER_MAX_FORCE);
+            .motor_max_force(physics.finger_close_force);
         let handle = world.insert_impulse_joint(palm, body, joint);
         (body, handle)
     };

@@ -1,6 +1,7 @@
 //! A batch of environments stepped together (actors run many).
 
 use crate::env::{FetchEnv, GoalObs, SimError, Step};
+use crate::physics::{Physics, PhysicsError};
 use crate::task::{Task, TaskSpec};
 
 /// `n` environments of one task, stepped in lock-step.
@@ -16,6 +17,20 @@ impl VecEnv {
             envs: (0..n).map(|_| FetchEnv::new(task)).collect(),
             grasped: 0.0,
         }
+    }
+
+    /// The same environments with `physics` instead of the shipped one;
+    /// refused when a value is out of range ([`Physics::validate`]).
+    pub fn with_physics(mut self, physics: Physics) -> Result<Self, PhysicsError> {
+        for e in &mut self.envs {
+            *e = FetchEnv::with_physics(e.task(), physics)?;
+        }
+        Ok(self)
+    }
+
+    /// The physics its environments run with (the shipped one when empty).
+    pub fn physics(&self) -> Physics {
+        self.envs.first().map_or_else(Physics::default, |e| *e.physics())
     }
 
     /// Probability that a reset starts with the block grasped ([`FetchEnv::reset_with`]); 0 by default.

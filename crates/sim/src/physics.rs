@@ -1,0 +1,223 @@
+//! The tunable part of the physics: the gripper's servo, the finger drive,
+//! the pads, friction, contact softness and the solver.
+//!
+//! [`Physics::default`] is what every task runs with; the fields exist so
+//! that the contact and finger model can be calibrated against MuJoCo's
+//! Fetch (`lab/examples/calibrate.rs`, docs/sim.md) without a rebuild per
+//! candidate. The geometry that SPEC fixes (table, block, wall, bins) is not
+//! here: it lives in [`crate::task`].
+
+use serde::{Deserialize, Serialize};
+
+use crate::scene::{
+    BLOCK_FRICTION, FINGER_FRICTION, FINGER_HALF, FINGER_MASS, FINGER_MAX_FORCE, FINGER_OFFSET_Z, TABLE_FRICTION,
+};
+
+/// Contact and drive parameters of the scene.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Physics {
+    /// Share of the step `a[0..3] * 0.05` m that the palm's target moves
+    /// (1: the whole step; MuJoCo's Fetch covers about 0.64 of it per step,
+    /// its soft weld lagging the mocap target).
+    pub servo_gain: f32,
+    /// Top speed of the palm servo, m/s.
+    pub servo_max_speed: f32,
+    /// Largest acceleration of the palm servo, m/s²: an arm is not infinitely
+    /// stiff, and a held block would slip out of force-limited fingers.
+    pub servo_max_accel: f32,
+    /// Fastest opening of each finger, m/s. As with the reference's position
+    /// actuators, `a[3]` moves the fingers' target `a[3]` metres from where
+    /// they are; the drive reaches it at most this fast.
+    pub finger_open_speed: f32,
+    /// Fastest closing of each finger, m/s.
+    pub finger_close_speed: f32,
+    /// Largest force of a finger drive while opening, N.
+    pub finger_open_force: f32,
+    /// Largest force of a finger drive while closing (the squeeze), N.
+    pub finger_close_force: f32,
+    /// Mass of one finger, kg.
+    pub finger_mass: f32,
+    /// Half extents of a finger pad: along x, thickness along y, height.
+    pub pad_half: [f32; 3],
+    /// Height of a pad's centre above the grip point, m.
+    pub pad_offset_z: f32,
+    /// Friction coefficient of the pads (combined with the block's by max).
+    pub pad_friction: f32,
+    /// Friction coefficient of the block.
+    pub block_friction: f32,
+    /// Friction coefficient of the table, wall and bins (combined by min).
+    pub table_friction: f32,
+    /// Natural frequency (Hz) and damping ratio of contacts between moving bodies.
+    pub contact_softness: [f32; 2],
+    /// The same for contacts with fixed geometry (table, wall, bins).
+    pub static_contact_softness: [f32; 2],
+    /// World steps per 0.04 s environment step.
+    pub substeps: usize,
+    /// Solver iterations per world step.
+    pub solver_iterations: usize,
+}
+
+impl Default for Physics {
+    fn default() -> Self {
+        Physics {
+            servo_gain: 1.0,
+            servo_max_speed: 2.0,
+            servo_max_accel: 40.0,
+            finger_open_speed: 0.4,
+            finger_close_speed: 0.4,
+            finger_open_force: FINGER_MAX_FORCE,
+            finger_close_force: FINGER_MAX_FORCE,
+            finger_mass: FINGER_MASS,
+            pad_half: FINGER_HALF,
+            pad_offset_z: FINGER_OFFSET_Z,
+            pad_friction: FINGER_FRICTION,
+            block_friction: BLOCK_FRICTION,
+            table_friction: TABLE_FRICTION,
+            // Less damped than rapier's defaults (60 Hz, damping 10 for fixed
+            // bodies, 30 Hz for others): a held block sits 0.5 mm from the grip
+            // point instead of 0.9 mm.
+            contact_softness: [60.0, 5.0],
+            static_contact_softness: [60.0, 5.0],
+            substeps: 4,
+            solver_iterations: 4,
+        }
+    }
+}
+
+/// Why a [`Physics`] cannot run.
+#[derive(Debug, thiserror::Error, PartialEq)]
+#[error("physics: {0}")]
+pub struct PhysicsError(String);
+
+impl Physics {
+    /// The names [`Physics::preset`] knows.
+    pub const PRESETS: [&'static str; 2] = ["default", "calibrated"];
+
+    /// A named parameter set: `default` ([`Physics::default`], what every
+    /// run used before the calibration) or `calibrated` ([`Physics::calibrated`]).
+    pub fn preset(name: &str) -> Option<Physics> {
+        match name {
+            "default" => Some(Physics::default()),
+            "calibrated" => Some(Physics::calibrated()),
+            _ => None,
+        }
+    }
+
+    /// The candidate of the calibration against MuJoCo's exploration
+    /// fingerprint (`lab/examples/calibrate.rs`, docs/sim.md): a slicker
+    /// block, grippier and taller pads that reach 1.7 cm below the grip
+    /// point, light fingers that open with kilonewtons as MuJoCo's position
+    /// servos do and close faster and harder, softer less damped contacts.
+    /// Every scripted expert stays above its bar with it.
+    pub fn calibrated() -> Physics {
+        Physics {
+            block_friction: 0.747,
+            contact_softness: [58.7, 1.19],
+            finger_close_force: 362.0,
+            finger_close_speed: 0.62,
+            finger_mass: 0.5,
+            finger_open_force: 3000.0,
+            finger_open_speed: 0.84,
+            pad_friction: 2.0,
+            pad_half: [FINGER_HALF[0], FINGER_HALF[1], 0.0247],
+            pad_offset_z: 0.0073,
+            static_contact_softness: [33.2, 3.39],
+            ..Physics::default()
+        }
+    }
+
+    /// Checks that every value is finite and in a range the solver can run:
+    /// positive speeds, forces, masses, sizes and frequencies; 1-64 substeps
+    /// and solver iterations.
+    pub fn validate(&self) -> Result<(), PhysicsError> {
+        let positive = [
+            ("servo_gain", self.servo_gain),
+            ("servo_max_speed", self.servo_max_speed),
+            ("servo_max_accel", self.servo_max_accel),
+            ("finger_open_speed", self.finger_open_speed),
+            ("finger_close_speed", self.finger_close_speed),
+            ("finger_open_force", self.finger_open_force),
+            ("finger_close_force", self.finger_close_force),
+            ("finger_mass", self.finger_mass),
+            ("pad_half[0]", self.pad_half[0]),
+            ("pad_half[1]", self.pad_half[1]),
+            ("pad_half[2]", self.pad_half[2]),
+            ("contact_softness[0]", self.contact_softness[0]),
+            ("static_contact_softness[0]", self.static_contact_softness[0]),
+        ];
+        for (name, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(PhysicsError(format!("{name} is {v}; it must be a positive number")));
+            }
+        }
+        let non_negative = [
+            ("pad_friction", self.pad_friction),
+            ("block_friction", self.block_friction),
+            ("table_friction", self.table_friction),
+            ("contact_softness[1]", self.contact_softness[1]),
+            ("static_contact_softness[1]", self.static_contact_softness[1]),
+        ];
+        for (name, v) in non_negative {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(PhysicsError(format!("{name} is {v}; it must be a number >= 0")));
+            }
+        }
+        if !self.pad_offset_z.is_finite() {
+            return Err(PhysicsError(format!("pad_offset_z is {}", self.pad_offset_z)));
+        }
+        for (name, n) in [
+            ("substeps", self.substeps),
+            ("solver_iterations", self.solver_iterations),
+        ] {
+            if !(1..=64).contains(&n) {
+                return Err(PhysicsError(format!("{name} is {n}; use 1 to 64")));
+            }
+        }
+        Ok(())
+    }
+
+    /// How far below the grip point the pads reach, m.
+    pub fn pad_bottom_below_grip(&self) -> f32 {
+        self.pad_half[2] - self.pad_offset_z
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_are_valid_and_bad_values_are_named() {
+        Physics::default().validate().unwrap();
+        let bad = Physics {
+            finger_close_speed: f32::NAN,
+            ..Physics::default()
+        };
+        let e = bad.validate().unwrap_err().to_string();
+        assert!(e.contains("finger_close_speed"), "{e}");
+        let bad = Physics {
+            substeps: 0,
+            ..Physics::default()
+        };
+        assert!(bad.validate().unwrap_err().to_string().contains("substeps"));
+    }
+
+    #[test]
+    fn every_preset_is_valid_and_named() {
+        for name in Physics::PRESETS {
+            Physics::preset(name).unwrap().validate().unwrap();
+        }
+        assert_eq!(Physics::preset("default"), Some(Physics::default()));
+        assert_ne!(Physics::calibrated(), Physics::default());
+        assert_eq!(Physics::preset("mujoco"), None);
+    }
+
+    #[test]
+    fn reads_partial_json_and_refuses_unknown_keys() {
+        let p: Physics = serde_json::from_str(r#"{"finger_close_speed": 1.5}"#).unwrap();
+        assert_eq!(p.finger_close_speed, 1.5);
+        assert_eq!(p.finger_open_speed, Physics::default().finger_open_speed);
+        assert!(serde_json::from_str::<Physics>(r#"{"finger_speed": 1.5}"#).is_err());
+    }
+}
