@@ -2,7 +2,7 @@
 
 use std::time::Instant;
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use clap::Subcommand;
 use qmp_sim::{FetchEnv, Task};
 use rand::{Rng, SeedableRng};
@@ -21,6 +21,9 @@ pub enum Bench {
         /// Steps to time (resets included, as they occur every episode).
         #[arg(long, default_value_t = 50_000)]
         steps: u64,
+        /// The simulator's physics preset (default, calibrated).
+        #[arg(long, default_value = "default")]
+        physics: String,
     },
     /// DDPG updates per second with the paper's networks, and the wall time of one cycle.
     ///
@@ -165,7 +168,7 @@ pub enum Bench {
 /// Runs a benchmark.
 pub fn run(what: Bench) -> Result<()> {
     match what {
-        Bench::Sim { task, steps } => sim(task, steps),
+        Bench::Sim { task, steps, physics } => sim(task, steps, &physics),
         Bench::Memory { task, episodes } => memory(task, episodes),
         Bench::Fuzz {
             inputs,
@@ -234,14 +237,20 @@ pub(crate) fn round_to(x: f64, decimals: i32) -> f64 {
 }
 
 /// `qmp bench sim`: one line per task.
-fn sim(task: Option<Task>, steps: u64) -> Result<()> {
+fn sim(task: Option<Task>, steps: u64, physics: &str) -> Result<()> {
     anyhow::ensure!(steps > 0, "--steps must be at least 1");
+    let p = qmp_sim::Physics::preset(physics).with_context(|| {
+        format!(
+            "--physics {physics}: no such preset (known: {})",
+            qmp_sim::Physics::PRESETS.join(", ")
+        )
+    })?;
     let tasks = task.map_or(Task::ALL.to_vec(), |t| vec![t]);
     for t in tasks {
-        let rate = sim_steps_per_sec(t, steps)?;
+        let rate = sim_steps_per_sec(FetchEnv::with_physics(t, p)?, steps)?;
         println!(
             "{}",
-            serde_json::json!({"task": t.name(), "steps": steps, "steps_per_sec": rate.round()})
+            serde_json::json!({"task": t.name(), "physics": physics, "steps": steps, "steps_per_sec": rate.round()})
         );
     }
     Ok(())
@@ -314,6 +323,7 @@ fn cycle_seconds(task: Task, threads: usize, method: crate::run_dir::MethodArg) 
         config: None,
         set: vec![format!("threads={threads}")],
         cycles: Some(1),
+        stop_at: None,
         seed: 0,
         out: Some(dir.clone()),
         resume: None,
@@ -330,7 +340,14 @@ fn cycle_seconds(task: Task, threads: usize, method: crate::run_dir::MethodArg) 
     let run = &embedded.run;
     let test_start = Instant::now();
     let episodes = run.learner.config.test_episodes;
-    qmp_actor::agent::test_success(task, 0, 1, episodes, &run.learner.agent.policy())?;
+    qmp_actor::agent::test_success(
+        task,
+        qmp_sim::Physics::default(),
+        0,
+        1,
+        episodes,
+        &run.learner.agent.policy(),
+    )?;
     let test = test_start.elapsed().as_secs_f64();
     let _ = std::fs::remove_dir_all(&dir);
     println!(
@@ -349,8 +366,8 @@ fn cycle_seconds(task: Task, threads: usize, method: crate::run_dir::MethodArg) 
     Ok(())
 }
 
-fn sim_steps_per_sec(task: Task, steps: u64) -> Result<f64> {
-    let mut env = FetchEnv::new(task);
+fn sim_steps_per_sec(mut env: FetchEnv, steps: u64) -> Result<f64> {
+    let task = env.task();
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let bar = crate::progress(steps, &format!("bench sim {task}"));
     let mut episode = 0;

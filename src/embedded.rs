@@ -15,7 +15,7 @@ use qmp_learner::checkpoint::TrainState;
 use qmp_learner::{Observer, Received, Run, Tester};
 use qmp_nets::Policy;
 use qmp_proto::ProgressRow;
-use qmp_sim::{Task, VecEnv};
+use qmp_sim::{Physics, Task, VecEnv};
 use rand::RngCore;
 
 use crate::observer::CliObserver;
@@ -44,19 +44,23 @@ impl Embedded {
         }
     }
 
-    /// Trains until `cycles` cycles are complete: the random warm-up first
-    /// (skipped when done), then cycle after cycle.
-    pub fn train(&mut self, cycles: u64, obs: &mut dyn Observer) -> Result<()> {
+    /// Trains until `cycles` cycles are complete, or until a cycle's test
+    /// success reaches `stop_at`: the random warm-up first (skipped when
+    /// done), then cycle after cycle.
+    pub fn train(&mut self, cycles: u64, stop_at: Option<f64>, obs: &mut dyn Observer) -> Result<()> {
         self.warmup(obs)?;
         while self.run.state.cycle < cycles {
-            self.cycle(obs)?;
+            let row = self.cycle(obs)?;
+            if stop_at.is_some_and(|s| row.success_rate >= s) {
+                break;
+            }
         }
         Ok(())
     }
 
     /// Random-action episodes until `warmup_steps` environment steps.
     pub fn warmup(&mut self, obs: &mut dyn Observer) -> Result<()> {
-        let mut envs = self.envs();
+        let mut envs = self.envs()?;
         while self.run.in_warmup() {
             self.episode(&mut envs, true, obs)?;
         }
@@ -65,7 +69,7 @@ impl Embedded {
 
     /// Episodes until the learner completes a cycle; its progress row.
     pub fn cycle(&mut self, obs: &mut dyn Observer) -> Result<ProgressRow> {
-        let mut envs = self.envs();
+        let mut envs = self.envs()?;
         loop {
             let warmup = self.run.in_warmup();
             if let Received::Cycle(row) = self.episode(&mut envs, warmup, obs)? {
@@ -74,8 +78,9 @@ impl Embedded {
         }
     }
 
-    fn envs(&self) -> VecEnv {
-        VecEnv::new(self.run.state.task, 1).with_grasped_starts(self.actor.grasped_starts)
+    fn envs(&self) -> Result<VecEnv> {
+        let envs = VecEnv::new(self.run.state.task, 1).with_physics(self.actor.physics)?;
+        Ok(envs.with_grasped_starts(self.actor.grasped_starts))
     }
 
     /// The next episode's seed, and its exploration goal where HGG plans
@@ -102,8 +107,9 @@ impl Embedded {
         let b = behaviour(self.method, self.switch.as_ref(), &self.actor, &policy, &target, warmup);
         let goals: Vec<[f32; 3]> = goal.into_iter().collect();
         let episode = run_episodes_toward(envs, &[seed], &goals, &b, rng)?.remove(0).episode;
+        let physics = self.actor.physics;
         let mut tester = |task: Task, seed: u64, cycle: u64, episodes: usize, p: &Policy| {
-            test_success(task, seed, cycle, episodes, p).map_err(|e| e.to_string())
+            test_success(task, physics, seed, cycle, episodes, p).map_err(|e| e.to_string())
         };
         Ok(self.run.receive(&episode, &b.source_names(), true, &mut tester, obs)?)
     }
@@ -130,18 +136,18 @@ pub fn command(args: &TrainArgs) -> Result<()> {
         state.cycle + 1
     );
     let mut obs = CliObserver::new(&dir);
-    embedded.train(target, &mut obs)?;
+    embedded.train(target, args.stop_at, &mut obs)?;
     obs.finish();
     println!("{}", summary(&embedded.run.state, &dir));
     Ok(())
 }
 
-/// The test episodes of a cycle, as the actor runs them.
-pub struct ActorTests;
+/// The test episodes of a cycle, as the actor runs them, in the run's physics.
+pub struct ActorTests(pub Physics);
 
 impl Tester for ActorTests {
     fn success(&mut self, task: Task, seed: u64, cycle: u64, episodes: usize, policy: &Policy) -> Result<f64, String> {
-        test_success(task, seed, cycle, episodes, policy).map_err(|e| e.to_string())
+        test_success(task, self.0, seed, cycle, episodes, policy).map_err(|e| e.to_string())
     }
 }
 
@@ -179,6 +185,7 @@ mod tests {
             config: None,
             set: set.iter().map(|s| s.to_string()).collect(),
             cycles: Some(8),
+            stop_at: None,
             seed: 1,
             out: Some(dir.clone()),
             resume: None,
@@ -187,15 +194,12 @@ mod tests {
             primitives_dir: PathBuf::from("primitives"),
         };
         let mut e = Embedded::new(run_dir::open(&args, Acting::Here).unwrap());
-        e.warmup(&mut qmp_learner::Quiet).unwrap();
-        let mut best = 0.0;
-        for _ in 0..8 {
-            best = e.cycle(&mut qmp_learner::Quiet).unwrap().success_rate;
-            if best >= 0.8 {
-                break;
-            }
-        }
+        // --stop-at: the run ends at its first cycle at 0.8, or at cycle 8.
+        e.train(8, Some(0.8), &mut qmp_learner::Quiet).unwrap();
         let _ = std::fs::remove_dir_all(&dir);
+        let rows = &e.run.state.progress;
+        let best = rows.last().unwrap().success_rate;
         assert!(best >= 0.8, "reach success after {} cycles: {best}", e.run.state.cycle);
+        assert!(rows[..rows.len() - 1].iter().all(|r| r.success_rate < 0.8), "ran past its first 0.8");
     }
 }

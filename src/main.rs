@@ -110,6 +110,10 @@ enum Command {
         /// First seed.
         #[arg(long, default_value_t = 1_000_000)]
         seed: u64,
+        /// The simulator's physics, a preset (default, calibrated) [default:
+        /// a run's own, else default].
+        #[arg(long, value_name = "PRESET")]
+        physics: Option<String>,
     },
     /// What a run's training episodes did with the block, per cycle.
     ///
@@ -201,7 +205,12 @@ fn main() -> Result<()> {
         Command::PrimitiveServer(args) => roles::primitive_server(args),
         Command::Tap(args) => roles::tap(args),
         Command::Router(args) => roles::router(args),
-        Command::Eval { dir, episodes, seed } => policy::eval(&dir, episodes, seed),
+        Command::Eval {
+            dir,
+            episodes,
+            seed,
+            physics,
+        } => policy::eval(&dir, episodes, seed, physics.as_deref()),
         Command::Episodes { dir } => episodes::run(&dir),
         Command::ExportPrimitive { dir, out } => policy::export_primitive(&dir, &out),
         Command::Bench { what } => bench::run(what),

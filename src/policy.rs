@@ -8,7 +8,7 @@ use qmp_actor::{Behaviour, evaluate};
 use qmp_learner::Ddpg;
 use qmp_learner::checkpoint::TrainState;
 use qmp_nets::{Policy, SavedPolicy};
-use qmp_sim::{Task, VecEnv};
+use qmp_sim::{Physics, Task, VecEnv};
 use rand::SeedableRng;
 
 /// A policy from a run directory (its checkpoint) or a policy directory (`policy.json`).
@@ -31,11 +31,38 @@ pub fn load_policy(dir: &Path) -> Result<(Task, Policy, String)> {
     ))
 }
 
-/// Runs `qmp eval`.
-pub fn eval(dir: &Path, episodes: u64, seed: u64) -> Result<()> {
+/// The physics a run trained with (its config's `physics`); the default
+/// one for a policy directory.
+pub fn run_physics(dir: &Path) -> Result<Physics> {
+    if dir.join(qmp_nets::policy::META_FILE).exists() {
+        return Ok(Physics::default());
+    }
+    let state = TrainState::load(dir, None).with_context(|| format!("{} is not a run directory", dir.display()))?;
+    let actor: qmp_actor::ActorConfig = toml::from_str(&state.actor_config)
+        .with_context(|| format!("{}: the run's actor configuration", dir.display()))?;
+    Ok(actor.physics)
+}
+
+/// Runs `qmp eval`: in the physics `preset`, else the run's own.
+pub fn eval(dir: &Path, episodes: u64, seed: u64, preset: Option<&str>) -> Result<()> {
     anyhow::ensure!(episodes > 0, "--episodes must be at least 1");
     let (task, policy, what) = load_policy(dir)?;
-    eprintln!("evaluating {what} on {task}, {episodes} episodes");
+    let physics = match preset {
+        Some(name) => Physics::preset(name).with_context(|| {
+            format!(
+                "--physics {name}: no such preset (known: {})",
+                Physics::PRESETS.join(", ")
+            )
+        })?,
+        None => run_physics(dir)?,
+    };
+    let named = Physics::PRESETS
+        .into_iter()
+        .find(|n| Physics::preset(n) == Some(physics));
+    eprintln!(
+        "evaluating {what} on {task}, {episodes} episodes, physics {}",
+        named.unwrap_or("custom")
+    );
     let seeds: Vec<u64> = (0..episodes).map(|i| seed + i).collect();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     // Split by goal height: a goal more than the success threshold above the
@@ -43,7 +70,7 @@ pub fn eval(dir: &Path, episodes: u64, seed: u64) -> Result<()> {
     // its goals), so this tells pushing from lifting.
     let (mut ok, mut raised, mut raised_ok) = (0u64, 0u64, 0u64);
     for chunk in seeds.chunks(100) {
-        let mut envs = VecEnv::new(task, chunk.len());
+        let mut envs = VecEnv::new(task, chunk.len()).with_physics(physics)?;
         for r in qmp_actor::run_episodes(&mut envs, chunk, &Behaviour::Deterministic(&policy), &mut rng)? {
             let high = r.episode.goal[2] > qmp_sim::task::BLOCK_REST_Z + task.spec().threshold;
             ok += r.success as u64;
@@ -80,7 +107,7 @@ pub fn export_primitive(dir: &Path, out: &Path) -> Result<()> {
     // Measure what was exported, on the seeds `qmp eval` uses by default.
     let episodes = 100u64;
     let seeds: Vec<u64> = (0..episodes).map(|i| 1_000_000 + i).collect();
-    let mut envs = VecEnv::new(task, 100);
+    let mut envs = VecEnv::new(task, 100).with_physics(run_physics(dir)?)?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1_000_000);
     let success = evaluate(&mut envs, &seeds, &Behaviour::Deterministic(&saved.policy), &mut rng)?;
     let commands = std::fs::read_to_string(dir.join("commands.txt")).unwrap_or_default();

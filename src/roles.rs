@@ -212,8 +212,12 @@ fn host_name() -> String {
 pub fn learner(args: LearnerCli) -> Result<()> {
     init_logging();
     anyhow::ensure!(args.publish_every > 0, "--publish-every must be at least 1");
+    anyhow::ensure!(
+        args.train.stop_at.is_none(),
+        "--stop-at is for `qmp train`, not the learner"
+    );
     let opened = run_dir::open(&args.train, Acting::Actors)?;
-    let (run, target) = (opened.run, opened.target);
+    let (run, target, physics) = (opened.run, opened.target, opened.actor.physics);
     let dir = run.dir().to_path_buf();
     eprintln!(
         "learner: {} with {} into {} (cycles {}..={target}), run id `{}`",
@@ -230,7 +234,14 @@ pub fn learner(args: LearnerCli) -> Result<()> {
         id: args.id,
     };
     let mut obs = CliObserver::new(&dir);
-    let (state, m) = qmp_learner::net::run(run, target, &largs, &mut ActorTests, &mut obs, stop_on_signal()?)?;
+    let (state, m) = qmp_learner::net::run(
+        run,
+        target,
+        &largs,
+        &mut ActorTests(physics),
+        &mut obs,
+        stop_on_signal()?,
+    )?;
     obs.finish();
     let mut line = summary(&state, &dir);
     line["received"] = m.received.into();

@@ -62,6 +62,10 @@ pub struct TrainArgs {
     /// Train until this many cycles are complete (default 50; on resume, the run's last cycle).
     #[arg(long, env = "QMP_CYCLES")]
     pub cycles: Option<u64>,
+    /// Stop after the first cycle whose test success rate reaches this (for
+    /// example 0.9: a run to its first 90%), even before --cycles.
+    #[arg(long, value_name = "SUCCESS", value_parser = success_rate)]
+    pub stop_at: Option<f64>,
     /// Run seed.
     #[arg(long, env = "QMP_SEED", default_value_t = 0)]
     pub seed: u64,
@@ -271,6 +275,14 @@ fn record_command(dir: &Path) -> Result<()> {
         .with_context(|| format!("cannot write {}", path.display()))
 }
 
+/// A success rate in (0, 1].
+fn success_rate(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v > 0.0 && v <= 1.0 => Ok(v),
+        _ => Err(format!("`{s}` is not a success rate in (0, 1], e.g. 0.9")),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -290,6 +302,7 @@ mod tests {
                 config: None,
                 set: set.iter().map(|s| s.to_string()).collect(),
                 cycles: Some(0),
+                stop_at: None,
                 seed: 0,
                 out: Some(root.join(name)),
                 resume: None,

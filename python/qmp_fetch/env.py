@@ -125,18 +125,21 @@ class FetchEnv(GoalEnv):
     episode's seed from the environment's generator. Episodes end through the
     ``TimeLimit`` wrapper that ``gymnasium.make`` adds (the task's episode
     length), as in Gymnasium-Robotics: the environment itself never
-    terminates or truncates.
+    terminates or truncates. ``physics`` names the simulator's contact and
+    finger model: ``"default"``, or ``"calibrated"``, fitted to MuJoCo's
+    exploration (docs/sim.md); ``gym.make("qmp/FetchPickAndPlace-v0",
+    physics="calibrated")`` passes it on.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 25}
 
-    def __init__(self, task: str = "push", render_mode: str | None = None):
+    def __init__(self, task: str = "push", render_mode: str | None = None, physics: str = "default"):
         self.task = check_task(task)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.render_mode = render_mode
         self._obs_dim, _, self._action_dim, self.episode_len, self.distance_threshold = _native.task_spec(task)
-        self._native = _native.Env(task, record=render_mode == "rgb_array")
+        self._native = _native.Env(task, record=render_mode == "rgb_array", physics=physics)
         self._action_shape = (self._action_dim,)
         self.observation_space = observation_space(task)
         self.action_space = spaces.Box(-1.0, 1.0, shape=self._action_shape, dtype=np.float32)

@@ -34,6 +34,7 @@ class FetchVectorEnv(VectorEnv):
     released while they run); 1 steps them all on the calling thread.
     Episodes are truncated after ``max_episode_steps`` (default: the task's
     episode length); they never terminate, as in Gymnasium-Robotics.
+    ``physics`` names the simulator's preset, as for ``FetchEnv``.
     """
 
     metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
@@ -45,6 +46,7 @@ class FetchVectorEnv(VectorEnv):
         max_episode_steps: int | None = None,
         num_threads: int = 1,
         render_mode: str | None = None,
+        physics: str = "default",
     ):
         self.task = check_task(task)
         num_envs, num_threads = _positive("num_envs", num_envs), _positive("num_threads", num_threads)
@@ -58,7 +60,7 @@ class FetchVectorEnv(VectorEnv):
         self.distance_threshold = threshold
         self.render_mode = None
         self._obs_dim = obs_dim
-        self._native = _native.VecEnv(task, num_envs, num_threads)
+        self._native = _native.VecEnv(task, num_envs, num_threads, physics=physics)
         self.single_observation_space = observation_space(task)
         self.single_action_space = gym.spaces.Box(-1.0, 1.0, shape=(action_dim,), dtype=np.float32)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)

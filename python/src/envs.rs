@@ -4,7 +4,7 @@ use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyByteArray, PyBytes};
 use qmp_sim::render::Renderer;
-use qmp_sim::{FetchEnv, SimError, Snapshot, Step, TaskSpec};
+use qmp_sim::{FetchEnv, Physics, SimError, Snapshot, Step, Task, TaskSpec};
 
 use crate::{float_bytes, floats, parse_task, push_row};
 
@@ -14,6 +14,18 @@ fn sim_error(e: SimError) -> PyErr {
         SimError::NotReset => PyRuntimeError::new_err("call reset() before step()"),
         other => PyValueError::new_err(format!("action: {other}")),
     }
+}
+
+/// An environment of `task` in the physics preset `physics` (`default`,
+/// `calibrated`: `qmp_sim::Physics::PRESETS`).
+fn make_env(task: Task, physics: &str) -> PyResult<FetchEnv> {
+    let p = Physics::preset(physics).ok_or_else(|| {
+        PyValueError::new_err(format!(
+            "physics: no preset {physics:?} (known: {})",
+            Physics::PRESETS.join(", ")
+        ))
+    })?;
+    FetchEnv::with_physics(task, p).map_err(|e| PyValueError::new_err(e.to_string()))
 }
 
 /// One Fetch environment; with `record`, the snapshots of the current
@@ -36,11 +48,11 @@ impl Env {
 #[pymethods]
 impl Env {
     #[new]
-    #[pyo3(signature = (task, record=false))]
-    fn new(task: &str, record: bool) -> PyResult<Self> {
+    #[pyo3(signature = (task, record=false, physics="default"))]
+    fn new(task: &str, record: bool, physics: &str) -> PyResult<Self> {
         let task = parse_task(task)?;
         Ok(Env {
-            env: FetchEnv::new(task),
+            env: make_env(task, physics)?,
             history: record.then(Vec::new),
             renderer: record.then(|| Renderer::new(task)),
         })
@@ -240,8 +252,8 @@ impl VecEnv {
 #[pymethods]
 impl VecEnv {
     #[new]
-    #[pyo3(signature = (task, num_envs, threads=1))]
-    fn new(task: &str, num_envs: usize, threads: usize) -> PyResult<Self> {
+    #[pyo3(signature = (task, num_envs, threads=1, physics="default"))]
+    fn new(task: &str, num_envs: usize, threads: usize, physics: &str) -> PyResult<Self> {
         let task = parse_task(task)?;
         if num_envs == 0 {
             return Err(PyValueError::new_err("num_envs: must be at least 1"));
@@ -250,7 +262,9 @@ impl VecEnv {
             return Err(PyValueError::new_err("num_threads: must be at least 1"));
         }
         Ok(VecEnv {
-            envs: (0..num_envs).map(|_| FetchEnv::new(task)).collect(),
+            envs: (0..num_envs)
+                .map(|_| make_env(task, physics))
+                .collect::<PyResult<_>>()?,
             spec: task.spec(),
             threads: threads.min(num_envs),
             reset_once: false,

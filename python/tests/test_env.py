@@ -59,6 +59,29 @@ def test_same_seed_same_episode(env_id):
     assert first.tobytes() != run(4).tobytes()
 
 
+def test_the_physics_preset_changes_the_contacts_not_the_goal():
+    acts = actions(2, 50)
+
+    def run(**kwargs):
+        env = gym.make("qmp/FetchPickAndPlace-v0", **kwargs)
+        start, _ = env.reset(seed=5)
+        trace = [flat(start)]
+        for a in acts:
+            obs, *_ = env.step(a)
+            trace.append(flat(obs))
+        return flat(start), np.concatenate(trace)
+
+    start, default = run()
+    cal_start, calibrated = run(physics="calibrated")
+    assert start[-3:].tobytes() == cal_start[-3:].tobytes()
+    assert default.tobytes() == run(physics="default")[1].tobytes()
+    assert default.tobytes() != calibrated.tobytes()
+    with pytest.raises(ValueError, match="calibrated"):
+        gym.make("qmp/FetchPush-v0", physics="mujoco")
+    with pytest.raises(ValueError, match="calibrated"):
+        qmp_fetch.FetchVectorEnv(2, "push", physics="mujoco")
+
+
 def test_unseeded_resets_follow_the_seeded_one():
     def episodes(env):
         first = flat(env.reset(seed=11)[0])

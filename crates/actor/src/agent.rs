@@ -6,7 +6,7 @@ use std::path::Path;
 use std::sync::Arc;
 
 use qmp_nets::Policy;
-use qmp_sim::{Task, VecEnv};
+use qmp_sim::{Physics, Task, VecEnv};
 use rand::{RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -130,10 +130,17 @@ fn usage(message: String) -> ActError {
 
 /// Deterministic test success of `policy` after cycle `cycle` of a run
 /// seeded `seed`: `episodes` episodes on seeds that depend only on those two,
-/// stepped `episodes.min(100)` at a time.
-pub fn test_success(task: Task, seed: u64, cycle: u64, episodes: usize, policy: &Policy) -> Result<f64> {
+/// stepped `episodes.min(100)` at a time, in a simulator with `physics`.
+pub fn test_success(
+    task: Task,
+    physics: Physics,
+    seed: u64,
+    cycle: u64,
+    episodes: usize,
+    policy: &Policy,
+) -> Result<f64> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ (cycle.wrapping_mul(0x9e37_79b9_7f4a_7c15)));
     let seeds: Vec<u64> = (0..episodes).map(|_| rng.next_u64()).collect();
-    let mut envs = VecEnv::new(task, episodes.min(100));
+    let mut envs = VecEnv::new(task, episodes.min(100)).with_physics(physics)?;
     evaluate(&mut envs, &seeds, &Behaviour::Deterministic(policy), &mut rng)
 }

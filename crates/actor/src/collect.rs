@@ -100,7 +100,8 @@ pub fn evaluate<R: Rng>(envs: &mut VecEnv, seeds: &[u64], behaviour: &Behaviour,
         let mut sub = if chunk.len() == n {
             None
         } else {
-            Some(VecEnv::new(envs.spec().expect("non-empty").task, chunk.len()))
+            let task = envs.spec().expect("non-empty").task;
+            Some(VecEnv::new(task, chunk.len()).with_physics(envs.physics())?)
         };
         let target = sub.as_mut().unwrap_or(envs);
         ok += run_episodes(target, chunk, behaviour, rng)?

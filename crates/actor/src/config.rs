@@ -7,6 +7,7 @@ use serde::{Deserialize, Serialize};
 use qmp_nets::SwitchKernel;
 use qmp_proto::InvalidKey;
 use qmp_proto::invalid::check;
+use qmp_sim::Physics;
 
 use crate::qmp::QmpConfig;
 
@@ -29,6 +30,43 @@ pub struct ActorConfig {
     pub switch_kernel: SwitchKernel,
     /// QMP's primitives and objectives, the curriculum baseline's schedule.
     pub qmp: QmpConfig,
+    /// The simulator's contact and finger model, for training and test
+    /// episodes alike: a preset's name (`physics = "calibrated"`, see
+    /// [`Physics::PRESETS`]) or a table of [`Physics`] fields over the
+    /// defaults, which may name its base (`physics = { preset =
+    /// "calibrated", pad_friction = 1.8 }`). A run's config.toml holds
+    /// every field.
+    #[serde(deserialize_with = "physics_setting")]
+    pub physics: Physics,
+}
+
+/// A [`Physics`] from a preset's name or a table of fields over a base.
+fn physics_setting<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Physics, D::Error> {
+    use serde::de::Error;
+    let known = || Physics::PRESETS.join(", ");
+    let preset = |name: &str| {
+        Physics::preset(name)
+            .ok_or_else(|| D::Error::custom(format!("no physics preset `{name}` (known: {})", known())))
+    };
+    match toml::Value::deserialize(d)? {
+        toml::Value::String(name) => preset(&name),
+        toml::Value::Table(mut fields) => {
+            let base = match fields.remove("preset") {
+                None => Physics::default(),
+                Some(toml::Value::String(name)) => preset(&name)?,
+                Some(v) => return Err(D::Error::custom(format!("physics.preset must be a name, not {v}"))),
+            };
+            let mut table = toml::Table::try_from(base).map_err(D::Error::custom)?;
+            table.extend(fields);
+            table
+                .try_into()
+                .map_err(|e: toml::de::Error| D::Error::custom(format!("physics: {}", e.message())))
+        }
+        v => Err(D::Error::custom(format!(
+            "physics must be a preset's name ({}) or a table of its fields, not {v}",
+            known()
+        ))),
+    }
 }
 
 impl Default for ActorConfig {
@@ -39,13 +77,21 @@ impl Default for ActorConfig {
             grasped_starts: 0.0,
             switch_kernel: SwitchKernel::F32,
             qmp: QmpConfig::default(),
+            physics: Physics::default(),
         }
     }
 }
 
 impl ActorConfig {
     /// The top-level keys this configuration reads.
-    pub const KEYS: [&'static str; 5] = ["random_eps", "noise_eps", "grasped_starts", "switch_kernel", "qmp"];
+    pub const KEYS: [&'static str; 6] = [
+        "random_eps",
+        "noise_eps",
+        "grasped_starts",
+        "switch_kernel",
+        "qmp",
+        "physics",
+    ];
 
     /// Checks every value against its range.
     pub fn validate(&self) -> Result<(), InvalidKey> {
@@ -62,7 +108,12 @@ impl ActorConfig {
             "grasped_starts",
             self.grasped_starts,
             unit,
-        )
+        )?;
+        self.physics.validate().map_err(|e| InvalidKey {
+            key: "physics",
+            value: e.to_string(),
+            rule: "every field in its range",
+        })
     }
 }
 
@@ -78,6 +129,45 @@ mod tests {
         keys.sort();
         want.sort();
         assert_eq!(keys, want);
+    }
+
+    #[test]
+    fn physics_is_a_preset_or_a_table_over_one() {
+        let read = |text: &str| toml::from_str::<ActorConfig>(text).map(|c| c.physics);
+        assert_eq!(read("").unwrap(), Physics::default());
+        assert_eq!(read("physics = \"calibrated\"").unwrap(), Physics::calibrated());
+        let p = read("physics = { preset = \"calibrated\", pad_friction = 1.8 }").unwrap();
+        assert_eq!(
+            (p.pad_friction, p.block_friction),
+            (1.8, Physics::calibrated().block_friction)
+        );
+        let p = read("[physics]\nsubsteps = 6").unwrap();
+        assert_eq!(
+            p,
+            Physics {
+                substeps: 6,
+                ..Physics::default()
+            }
+        );
+        let e = read("physics = \"mujoco\"").unwrap_err().to_string();
+        assert!(e.contains("mujoco") && e.contains("calibrated"), "{e}");
+        let e = read("physics = { pad_frict = 1.0 }").unwrap_err().to_string();
+        assert!(e.contains("pad_frict"), "{e}");
+        // A run's config.toml holds every field, and reads back the same.
+        let c = ActorConfig {
+            physics: Physics::calibrated(),
+            ..ActorConfig::default()
+        };
+        let back: ActorConfig = toml::from_str(&toml::to_string(&c).unwrap()).unwrap();
+        assert_eq!(back, c);
+        let c = ActorConfig {
+            physics: Physics {
+                substeps: 0,
+                ..Physics::default()
+            },
+            ..ActorConfig::default()
+        };
+        assert!(c.validate().unwrap_err().to_string().contains("substeps"));
     }
 
     #[test]

@@ -35,6 +35,9 @@ pub enum ActError {
     /// The environment refused an action.
     #[error(transparent)]
     Sim(#[from] qmp_sim::SimError),
+    /// The simulator's physics is out of range.
+    #[error(transparent)]
+    Physics(#[from] qmp_sim::physics::PhysicsError),
     /// QMP set-up.
     #[error(transparent)]
     Qmp(#[from] qmp::QmpError),

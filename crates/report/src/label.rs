@@ -26,6 +26,9 @@ struct RunConfig {
     prioritization: Prioritization,
     #[serde(default)]
     grasped_starts: f64,
+    /// Absent in runs made before the key existed: the default physics.
+    #[serde(default)]
+    physics: Option<qmp_sim::Physics>,
 }
 
 /// How replay episodes are sampled.
@@ -72,7 +75,7 @@ fn read_config(dir: &Path) -> Result<RunConfig> {
 
 /// The label of the run in `dir`: the method's name in the paper
 /// (`QMP-HER`, `HER`, `PickPlace&HER`, `HGG`, `G-HGG`), then each of ", grasped starts",
-/// ", uniform replay", the switch kernel (", AMX int8 switch", ", AMX bf16
+/// ", uniform replay", ", calibrated physics" or ", custom physics", the switch kernel (", AMX int8 switch", ", AMX bf16
 /// switch", ", mixed switch kernels") and, per primitive, ", earlier NAME"
 /// (its manifest's digest is not that of
 /// `shipped_primitives/NAME/manifest.json`), ", unrecorded NAME" (no digest
@@ -94,6 +97,12 @@ pub fn label(dir: &Path, shipped_primitives: &Path) -> Result<String> {
     }
     if config.prioritization == Prioritization::Uniform {
         label += ", uniform replay";
+    }
+    match config.physics {
+        None => {}
+        Some(p) if p == qmp_sim::Physics::default() => {}
+        Some(p) if p == qmp_sim::Physics::calibrated() => label += ", calibrated physics",
+        Some(_) => label += ", custom physics",
     }
     label += match record.switch.as_str() {
         switch::AMX_INT8 => ", AMX int8 switch",
@@ -200,6 +209,19 @@ mod tests {
         assert_eq!(f.run("uniform", |_| {}, &uniform), "QMP-HER, uniform replay");
         let both = grasped.replace("energy", "uniform");
         assert_eq!(f.run("both", |_| {}, &both), "QMP-HER, grasped starts, uniform replay");
+        let physics = |p: qmp_sim::Physics| {
+            let table = toml::Table::from_iter([("physics".to_string(), toml::Value::try_from(p).unwrap())]);
+            format!("{ENERGY}{}", toml::to_string(&table).unwrap())
+        };
+        let default = physics(qmp_sim::Physics::default());
+        assert_eq!(f.run("default-physics", |_| {}, &default), "QMP-HER");
+        let calibrated = physics(qmp_sim::Physics::calibrated());
+        assert_eq!(f.run("calibrated", |_| {}, &calibrated), "QMP-HER, calibrated physics");
+        let custom = physics(qmp_sim::Physics {
+            substeps: 6,
+            ..qmp_sim::Physics::default()
+        });
+        assert_eq!(f.run("custom", |_| {}, &custom), "QMP-HER, custom physics");
     }
 
     #[test]

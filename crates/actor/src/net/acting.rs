@@ -97,6 +97,7 @@ impl Acting {
         let method =
             Method::from_name(&w.run.method).ok_or_else(|| usage(format!("unknown method `{}`", w.run.method)))?;
         let config: ActorConfig = toml::from_str(&w.run.config_toml).map_err(usage)?;
+        config.validate().map_err(usage)?;
         qmp_nets::amx::select(config.switch_kernel)?;
         let switch = remote_switch(method, &config, task, &w.run.primitives, runner.clone())?;
         if let Some(sw) = &switch {
@@ -124,7 +125,7 @@ impl Acting {
     pub fn test(&self, actor: &str, envs: usize, request: u64, episodes: u32, seed: u64) -> Result<TestResult> {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let seeds: Vec<u64> = (0..episodes).map(|_| rng.next_u64()).collect();
-        let mut envs = VecEnv::new(self.task, envs.min(seeds.len()).max(1));
+        let mut envs = VecEnv::new(self.task, envs.min(seeds.len()).max(1)).with_physics(self.config.physics)?;
         let success_rate = evaluate(&mut envs, &seeds, &Behaviour::Deterministic(&self.policy), &mut rng)?;
         Ok(TestResult {
             request,

@@ -239,9 +239,10 @@ fn receive_weights(edge: &Edge, s: &mut State, w: qmp_proto::Weights, joined: In
     }
     if s.envs
         .as_ref()
-        .is_none_or(|e| e.spec().map(|sp| sp.task) != Some(a.task))
+        .is_none_or(|e| e.spec().map(|sp| sp.task) != Some(a.task) || e.physics() != a.config.physics)
     {
-        s.envs = Some(VecEnv::new(a.task, edge.args.envs).with_grasped_starts(a.config.grasped_starts));
+        let envs = VecEnv::new(a.task, edge.args.envs).with_physics(a.config.physics)?;
+        s.envs = Some(envs.with_grasped_starts(a.config.grasped_starts));
     }
     s.acting = Some(a);
     Ok(())
