@@ -5,7 +5,9 @@
 # Needs python3 (3.9 or later; $PYTHON picks another) with pip and venv, the
 # Rust toolchain, and PyPI and crates.io. A shared $CARGO_TARGET_DIR (as
 # .ci/run sets) reuses the Rust builds. The tests compare the experts'
-# success rates with `qmp expert`'s: the CLI is built unless $QMP_BIN names one.
+# success rates with `qmp expert`'s and train the push policy that
+# tests/test_transfer.py moves to MuJoCo: the CLI is built unless $QMP_BIN
+# names one.
 #
 #   python/ci.sh --prepare DIR   only makes the virtual environment DIR with
 #                                maturin and the package's dependencies
@@ -59,6 +61,18 @@ if [ -z "${QMP_BIN:-}" ]; then
     export QMP_BIN="$target/release/qmp"
 fi
 [ -x "$QMP_BIN" ] || { echo "QMP_BIN=$QMP_BIN is not an executable qmp" >&2; exit 1; }
+
+# A freshly trained push policy for tests/test_transfer.py (the main job's
+# training, 30 cycles; about 4 minutes on 2 cores). QMP_PUSH_POLICY=DIR
+# names one already made instead.
+if [ -z "${QMP_PUSH_POLICY:-}" ]; then
+    echo "== a push policy to transfer: qmp train push --cycles 30"
+    "$QMP_BIN" train push --cycles 30 --seed 0 --out "$work/push-run" >"$work/push-train.log" 2>&1 ||
+        { tail -20 "$work/push-train.log"; exit 1; }
+    tail -n 1 "$work/push-train.log"
+    "$QMP_BIN" export-primitive "$work/push-run" --out "$work/push-policy"
+    export QMP_PUSH_POLICY="$work/push-policy"
+fi
 
 venv="${QMP_PY_VENV:-$work/venv}"
 if [ -z "${QMP_PY_VENV:-}" ]; then
