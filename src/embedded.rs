@@ -200,6 +200,9 @@ mod tests {
         let rows = &e.run.state.progress;
         let best = rows.last().unwrap().success_rate;
         assert!(best >= 0.8, "reach success after {} cycles: {best}", e.run.state.cycle);
-        assert!(rows[..rows.len() - 1].iter().all(|r| r.success_rate < 0.8), "ran past its first 0.8");
+        assert!(
+            rows[..rows.len() - 1].iter().all(|r| r.success_rate < 0.8),
+            "ran past its first 0.8"
+        );
     }
 }
