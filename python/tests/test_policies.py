@@ -27,9 +27,9 @@ def qmp_cli():
     return str(found)
 
 
-def python_success_rate(task, episodes, seed):
+def python_success_rate(task, episodes, seed, **kwargs):
     """The CLI's `qmp expert` loop through Gymnasium: episode i has seed seed + i, success at the last step."""
-    env = gym.make(qmp_fetch.ENV_IDS[task])
+    env = gym.make(qmp_fetch.ENV_IDS[task], **kwargs)
     policy = qmp_fetch.expert(task)
     ok = 0
     for i in range(episodes):
@@ -50,6 +50,17 @@ def test_expert_success_equals_the_cli(task):
     cli = json.loads(out.stdout.strip().splitlines()[-1])
     assert cli["episodes"] == EPISODES
     assert python_success_rate(task, EPISODES, FIRST_SEED) == cli["success_rate"]
+
+
+# SPEC's bars for the scripted experts.
+BARS = {"reach": 0.99, "push": 0.90, "pick-and-place": 0.95, "pick-obstacle": 0.90, "pick-and-throw": 0.40}
+
+
+@pytest.mark.parametrize("task", list(qmp_fetch.ENV_IDS))
+def test_experts_hold_their_bars_in_the_calibrated_physics(task):
+    """The calibration's constraint (docs/sim.md), on its held-out seeds 900000 on."""
+    rate = python_success_rate(task, EPISODES, 900_000, physics="calibrated")
+    assert rate >= BARS[task], f"{task} expert: {rate} with the calibrated physics, bar {BARS[task]}"
 
 
 def test_expert_acts_on_batches_as_on_rows():
