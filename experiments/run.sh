@@ -32,7 +32,10 @@ for want in "${names[@]}"; do
   [ -n "$line" ] || { echo "no run named $want in $plan" >&2; exit 2; }
   read -r name task method seed cycles extra <<<"$line"
   if [ -f "runs/$name/checkpoint.bin" ]; then
-    "$qmp" train --resume "runs/$name" --cycles "$cycles"
+    # The run keeps its configuration; only --stop-at is an argument of the call.
+    stop=$(grep -oE -- '--stop-at [0-9.]+' <<<"$extra" || true)
+    # shellcheck disable=SC2086 # stop is empty or `--stop-at S`
+    "$qmp" train --resume "runs/$name" --cycles "$cycles" $stop
   else
     # shellcheck disable=SC2086 # extra holds further `--set key=value` arguments
     "$qmp" train "$task" --method "$method" --seed "$seed" --cycles "$cycles" --out "runs/$name" $extra
