@@ -171,30 +171,16 @@ pub fn build(
             .friction(TABLE_FRICTION)
             .collision_groups(gripper_groups),
     );
-    let pad = physics.pad_half;
-    let mut finger = |side: f32| {
-        let (body, _) = world.insert(
-            RigidBodyBuilder::dynamic()
-                .translation(grip_v + Vector::new(0.0, side * finger_q, 0.0))
-                .gravity_scale(0.0)
-                .lock_rotations(),
-            ColliderBuilder::cuboid(pad[0], pad[1], pad[2])
-                .translation(Vector::new(0.0, side * pad[1], physics.pad_offset_z))
-                .mass(physics.finger_mass)
-                .friction(physics.pad_friction)
-                .friction_combine_rule(CoefficientCombineRule::Max)
-                .collision_groups(gripper_groups),
-        );
-        let limit = if task.fingers_locked() { 0.0 } else { FINGER_TRAVEL };
-        let joint = PrismaticJointBuilder::new(Vector::new(0.0, side, 0.0))
-            .limits([0.0, limit])
-            .motor_velocity(0.0, 1.0e4)
-            .motor_max_force(physics.finger_close_force);
-        let handle = world.insert_impulse_joint(palm, body, joint);
-        (body, handle)
+    let fingers = Fingers {
+        task,
+        physics,
+        palm,
+        grip: grip_v,
+        opening: finger_q,
+        groups: gripper_groups,
     };
-    let (finger_left, jl) = finger(1.0);
-    let (finger_right, jr) = finger(-1.0);
+    let (finger_left, jl) = fingers.add(&mut world, 1.0);
+    let (finger_right, jr) = fingers.add(&mut world, -1.0);
     (
         world,
         Bodies {
@@ -205,6 +191,41 @@ pub fn build(
             block,
         },
     )
+}
+
+/// What a finger pad and its prismatic joint on the palm are built from.
+struct Fingers<'a> {
+    task: Task,
+    physics: &'a Physics,
+    palm: RigidBodyHandle,
+    grip: Vector,
+    opening: f32,
+    groups: InteractionGroups,
+}
+
+impl Fingers<'_> {
+    /// The pad on `side` (+1 left, -1 right) and its joint.
+    fn add(&self, world: &mut PhysicsWorld, side: f32) -> (RigidBodyHandle, ImpulseJointHandle) {
+        let (physics, pad) = (self.physics, self.physics.pad_half);
+        let (body, _) = world.insert(
+            RigidBodyBuilder::dynamic()
+                .translation(self.grip + Vector::new(0.0, side * self.opening, 0.0))
+                .gravity_scale(0.0)
+                .lock_rotations(),
+            ColliderBuilder::cuboid(pad[0], pad[1], pad[2])
+                .translation(Vector::new(0.0, side * pad[1], physics.pad_offset_z))
+                .mass(physics.finger_mass)
+                .friction(physics.pad_friction)
+                .friction_combine_rule(CoefficientCombineRule::Max)
+                .collision_groups(self.groups),
+        );
+        let limit = if self.task.fingers_locked() { 0.0 } else { FINGER_TRAVEL };
+        let joint = PrismaticJointBuilder::new(Vector::new(0.0, side, 0.0))
+            .limits([0.0, limit])
+            .motor_velocity(0.0, 1.0e4)
+            .motor_max_force(physics.finger_close_force);
+        (body, world.insert_impulse_joint(self.palm, body, joint))
+    }
 }
 
 #[cfg(test)]
