@@ -283,11 +283,11 @@ fn draw(task: Task, frames: &[qmp_sim::Snapshot], out: &std::path::Path, what: &
 }
 
 fn render_policy(task: Option<Task>, dir: &std::path::Path, seed: u64, out: &std::path::Path) -> Result<()> {
-    let (policy_task, policy, what) = policy::load_policy(dir)?;
+    let (policy_task, policy, what, physics) = policy::load_policy(dir)?;
     if let Some(t) = task {
         anyhow::ensure!(t == policy_task, "{what} was trained on {policy_task}, not {t}");
     }
-    let mut env = FetchEnv::new(policy_task);
+    let mut env = FetchEnv::with_physics(policy_task, physics)?;
     let mut frames = Vec::new();
     let mut failure = None;
     let outcome = run_episode(

@@ -11,15 +11,24 @@ use qmp_nets::{Policy, SavedPolicy};
 use qmp_sim::{Physics, Task, VecEnv};
 use rand::SeedableRng;
 
-/// A policy from a run directory (its checkpoint) or a policy directory (`policy.json`).
-pub fn load_policy(dir: &Path) -> Result<(Task, Policy, String)> {
+/// A policy from a run directory (its checkpoint) or a policy directory
+/// (`policy.json`), with the physics it was trained in (a run's config's
+/// `physics`; the default one for a policy directory).
+pub fn load_policy(dir: &Path) -> Result<(Task, Policy, String, Physics)> {
     if dir.join(qmp_nets::policy::META_FILE).exists() {
         let saved = SavedPolicy::load(dir)?;
         let task: Task = saved.meta.task.parse()?;
-        return Ok((task, saved.policy, format!("policy {}", dir.display())));
+        return Ok((
+            task,
+            saved.policy,
+            format!("policy {}", dir.display()),
+            Physics::default(),
+        ));
     }
     let state = TrainState::load(dir, None)
         .with_context(|| format!("{} is neither a run nor a policy directory", dir.display()))?;
+    let actor: qmp_actor::ActorConfig = toml::from_str(&state.actor_config)
+        .with_context(|| format!("{}: the run's actor configuration", dir.display()))?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
     let spec = state.task.spec();
     let mut agent = Ddpg::new(spec.obs_dim, spec.goal_dim, spec.action_dim, &state.config, &mut rng)?;
@@ -28,25 +37,14 @@ pub fn load_policy(dir: &Path) -> Result<(Task, Policy, String)> {
         state.task,
         agent.policy(),
         format!("run {} after cycle {}", dir.display(), state.cycle),
+        actor.physics,
     ))
-}
-
-/// The physics a run trained with (its config's `physics`); the default
-/// one for a policy directory.
-pub fn run_physics(dir: &Path) -> Result<Physics> {
-    if dir.join(qmp_nets::policy::META_FILE).exists() {
-        return Ok(Physics::default());
-    }
-    let state = TrainState::load(dir, None).with_context(|| format!("{} is not a run directory", dir.display()))?;
-    let actor: qmp_actor::ActorConfig = toml::from_str(&state.actor_config)
-        .with_context(|| format!("{}: the run's actor configuration", dir.display()))?;
-    Ok(actor.physics)
 }
 
 /// Runs `qmp eval`: in the physics `preset`, else the run's own.
 pub fn eval(dir: &Path, episodes: u64, seed: u64, preset: Option<&str>) -> Result<()> {
     anyhow::ensure!(episodes > 0, "--episodes must be at least 1");
-    let (task, policy, what) = load_policy(dir)?;
+    let (task, policy, what, own) = load_policy(dir)?;
     let physics = match preset {
         Some(name) => Physics::preset(name).with_context(|| {
             format!(
@@ -54,7 +52,7 @@ pub fn eval(dir: &Path, episodes: u64, seed: u64, preset: Option<&str>) -> Resul
                 Physics::PRESETS.join(", ")
             )
         })?,
-        None => run_physics(dir)?,
+        None => own,
     };
     let named = Physics::PRESETS
         .into_iter()
@@ -100,14 +98,14 @@ pub fn eval(dir: &Path, episodes: u64, seed: u64, preset: Option<&str>) -> Resul
 /// Runs `qmp export-primitive`.
 pub fn export_primitive(dir: &Path, out: &Path) -> Result<()> {
     let state = TrainState::load(dir, None).with_context(|| format!("{} is not a run directory", dir.display()))?;
-    let (task, policy, _) = load_policy(dir)?;
+    let (task, policy, _, physics) = load_policy(dir)?;
     let meta = qmp_learner::run::policy_meta(task, &state.config, true);
     let saved = SavedPolicy { meta, policy };
     saved.save(out)?;
     // Measure what was exported, on the seeds `qmp eval` uses by default.
     let episodes = 100u64;
     let seeds: Vec<u64> = (0..episodes).map(|i| 1_000_000 + i).collect();
-    let mut envs = VecEnv::new(task, 100).with_physics(run_physics(dir)?)?;
+    let mut envs = VecEnv::new(task, 100).with_physics(physics)?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1_000_000);
     let success = evaluate(&mut envs, &seeds, &Behaviour::Deterministic(&saved.policy), &mut rng)?;
     let commands = std::fs::read_to_string(dir.join("commands.txt")).unwrap_or_default();
