@@ -331,7 +331,7 @@ fn cycle_seconds(task: Task, threads: usize, method: crate::run_dir::MethodArg) 
         primitives: Vec::new(),
         primitives_dir: "primitives".into(),
     };
-    let mut embedded = crate::embedded::Embedded::new(crate::run_dir::open(&args, crate::run_dir::Acting::Here)?);
+    let mut embedded = crate::embedded::Embedded::new(crate::run_dir::open(&args, crate::run_dir::Acting::Here)?)?;
     let mut quiet = qmp_learner::Quiet;
     embedded.warmup(&mut quiet)?;
     let start = Instant::now();
@@ -369,7 +369,7 @@ fn cycle_seconds(task: Task, threads: usize, method: crate::run_dir::MethodArg) 
 fn sim_steps_per_sec(mut env: FetchEnv, steps: u64) -> Result<f64> {
     let task = env.task();
     let mut rng = ChaCha8Rng::seed_from_u64(0);
-    let bar = crate::progress(steps, &format!("bench sim {task}"));
+    let bar = crate::observer::progress(steps, &format!("bench sim {task}"));
     let mut episode = 0;
     env.reset(episode);
     let start = Instant::now();
@@ -408,7 +408,7 @@ fn memory(task: Task, episodes: usize) -> Result<()> {
         buffer_episodes: episodes,
         ..Default::default()
     };
-    let mut learner = qmp_learner::learner::Learner::new(task.spec(), config, 0)?;
+    let mut learner = qmp_learner::learner::Learner::new(qmp_learner::checkpoint::fetch_shape(task), config, 0)?;
     let mut envs = qmp_sim::VecEnv::new(task, 10);
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let real = qmp_actor::run_episodes(
@@ -417,7 +417,7 @@ fn memory(task: Task, episodes: usize) -> Result<()> {
         &qmp_actor::Behaviour::Random,
         &mut rng,
     )?;
-    let bar = crate::progress(episodes as u64, "fill replay");
+    let bar = crate::observer::progress(episodes as u64, "fill replay");
     for i in 0..episodes {
         learner.store(&real[i % real.len()].episode)?;
         if i % 500 == 0 {

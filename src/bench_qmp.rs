@@ -13,7 +13,7 @@ use crate::bench::{random_batch, round_to};
 
 /// What `qmp bench qmp` times next to the simulator.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub(crate) enum BenchBehaviour {
+pub enum BenchBehaviour {
     /// QMP's Q-switch.
     Qmp,
     /// HER's noisy actor.
@@ -31,7 +31,7 @@ impl BenchBehaviour {
 
 /// `qmp bench qmp` with `n` environments: `steps` lock-step steps, each
 /// episode run with the switch and then replayed without it; one JSON line.
-pub(crate) fn qmp_cost(
+pub fn qmp_cost(
     task: Task,
     n: usize,
     steps: usize,
@@ -43,7 +43,7 @@ pub(crate) fn qmp_cost(
     let mut bench = SwitchBench::new(task, n, dir, random_eps, behaviour)?;
     let len = task.spec().episode_len;
     let mut timings = SwitchTimings::new(len);
-    let bar = crate::progress(steps as u64, &format!("switch, {n} env"));
+    let bar = crate::observer::progress(steps as u64, &format!("switch, {n} env"));
     let (mut t, mut episode) = (0, 0u64);
     while t < steps {
         let seeds: Vec<u64> = (0..n as u64).map(|i| episode * n as u64 + i).collect();
@@ -165,9 +165,13 @@ impl SwitchBench {
     /// switch or from HER's noisy actor.
     fn act(&mut self, learner: &qmp_nets::Policy, o: &[f32], g: &[f32]) -> Result<Vec<f32>> {
         let (actions, _) = match self.behaviour {
-            BenchBehaviour::Her => {
-                qmp_actor::Behaviour::Explore(learner, self.explore).actions(0, o, g, self.action_dim, &mut self.rng)?
-            }
+            BenchBehaviour::Her => qmp_actor::Behaviour::Explore(learner, self.explore).actions(
+                0,
+                o,
+                g,
+                (3, self.action_dim),
+                &mut self.rng,
+            )?,
             BenchBehaviour::Qmp => self.switch.choose(learner, o, g, false, &mut self.rng)?,
         };
         Ok(actions)

@@ -8,14 +8,14 @@
 
 use anyhow::Result;
 use qmp_actor::agent::{behaviour, test_success};
-use qmp_actor::{ActorConfig, Method, QmpSwitch, run_episodes_toward};
+use qmp_actor::{ActorConfig, GoalEnvs, Method, QmpSwitch, run_episodes_toward};
 use std::path::Path;
 
-use qmp_learner::checkpoint::TrainState;
+use qmp_learner::checkpoint::{RunEnv, TrainState};
 use qmp_learner::{Observer, Received, Run, Tester};
 use qmp_nets::Policy;
 use qmp_proto::ProgressRow;
-use qmp_sim::{Physics, Task, VecEnv};
+use qmp_sim::{Physics, VecEnv};
 use rand::RngCore;
 
 use crate::observer::CliObserver;
@@ -30,17 +30,45 @@ pub struct Embedded {
     switch: Option<QmpSwitch>,
     /// HGG: the cycle whose plan the episodes follow, and the next entry.
     planned: (u64, usize),
+    /// Where training episodes run, one at a time.
+    envs: Box<dyn GoalEnvs>,
+    tests: Box<dyn Tester>,
 }
 
 impl Embedded {
-    /// The run `opened` (with [`crate::run_dir::Acting::Here`]), acted here.
-    pub fn new(opened: Opened) -> Embedded {
+    /// The run `opened` (with [`crate::run_dir::Acting::Here`]), acted here
+    /// in qmp's simulator: one environment for training episodes, its test
+    /// episodes as [`ActorTests`] runs them.
+    pub fn new(opened: Opened) -> Result<Embedded> {
+        let task = opened
+            .run
+            .state
+            .env
+            .fetch_task("acting in qmp's simulator")
+            .map_err(anyhow::Error::msg)?;
+        let physics = opened.actor.physics;
+        let envs = VecEnv::new(task, 1)
+            .with_physics(physics)?
+            .with_grasped_starts(opened.actor.grasped_starts);
+        Ok(Embedded::with_envs(
+            opened,
+            Box::new(envs),
+            Box::new(ActorTests(physics)),
+        ))
+    }
+
+    /// The run `opened`, acted here in `envs` (one episode at a time: the
+    /// paper's protocol stores each before the next), its test episodes
+    /// measured by `tests`.
+    pub fn with_envs(opened: Opened, envs: Box<dyn GoalEnvs>, tests: Box<dyn Tester>) -> Embedded {
         Embedded {
             run: opened.run,
             method: opened.method,
             actor: opened.actor,
             switch: opened.switch,
             planned: (0, 0),
+            envs,
+            tests,
         }
     }
 
@@ -60,27 +88,20 @@ impl Embedded {
 
     /// Random-action episodes until `warmup_steps` environment steps.
     pub fn warmup(&mut self, obs: &mut dyn Observer) -> Result<()> {
-        let mut envs = self.envs()?;
         while self.run.in_warmup() {
-            self.episode(&mut envs, true, obs)?;
+            self.episode(true, obs)?;
         }
         Ok(())
     }
 
     /// Episodes until the learner completes a cycle; its progress row.
     pub fn cycle(&mut self, obs: &mut dyn Observer) -> Result<ProgressRow> {
-        let mut envs = self.envs()?;
         loop {
             let warmup = self.run.in_warmup();
-            if let Received::Cycle(row) = self.episode(&mut envs, warmup, obs)? {
+            if let Received::Cycle(row) = self.episode(warmup, obs)? {
                 return Ok(row);
             }
         }
-    }
-
-    fn envs(&self) -> Result<VecEnv> {
-        let envs = VecEnv::new(self.run.state.task, 1).with_physics(self.actor.physics)?;
-        Ok(envs.with_grasped_starts(self.actor.grasped_starts))
     }
 
     /// The next episode's seed, and its exploration goal where HGG plans
@@ -99,19 +120,19 @@ impl Embedded {
     }
 
     /// One episode with the current networks, handed to the learner.
-    fn episode(&mut self, envs: &mut VecEnv, warmup: bool, obs: &mut dyn Observer) -> Result<Received> {
+    fn episode(&mut self, warmup: bool, obs: &mut dyn Observer) -> Result<Received> {
         let (seed, goal) = self.next_episode()?;
         let rng = &mut self.run.state.actor_rng;
         let agent = &self.run.learner.agent;
         let (policy, target) = (agent.policy(), agent.target_policy());
         let b = behaviour(self.method, self.switch.as_ref(), &self.actor, &policy, &target, warmup);
         let goals: Vec<[f32; 3]> = goal.into_iter().collect();
-        let episode = run_episodes_toward(envs, &[seed], &goals, &b, rng)?.remove(0).episode;
-        let physics = self.actor.physics;
-        let mut tester = |task: Task, seed: u64, cycle: u64, episodes: usize, p: &Policy| {
-            test_success(task, physics, seed, cycle, episodes, p).map_err(|e| e.to_string())
-        };
-        Ok(self.run.receive(&episode, &b.source_names(), true, &mut tester, obs)?)
+        let episode = run_episodes_toward(&mut *self.envs, &[seed], &goals, &b, rng)?
+            .remove(0)
+            .episode;
+        Ok(self
+            .run
+            .receive(&episode, &b.source_names(), true, &mut *self.tests, obs)?)
     }
 }
 
@@ -120,7 +141,7 @@ pub fn command(args: &TrainArgs) -> Result<()> {
     crate::roles::init_logging();
     let opened = run_dir::open(args, Acting::Here)?;
     let target = opened.target;
-    let mut embedded = Embedded::new(opened);
+    let mut embedded = Embedded::new(opened)?;
     let state = &embedded.run.state;
     let dir = embedded.run.dir().to_path_buf();
     // The switch's kernel changes a run's numbers (docs/qmp.md): say which.
@@ -130,7 +151,7 @@ pub fn command(args: &TrainArgs) -> Result<()> {
     };
     eprintln!(
         "training {} with {} into {} (cycles {}..={target}{switch})",
-        state.task,
+        state.env,
         state.record.method,
         dir.display(),
         state.cycle + 1
@@ -146,7 +167,15 @@ pub fn command(args: &TrainArgs) -> Result<()> {
 pub struct ActorTests(pub Physics);
 
 impl Tester for ActorTests {
-    fn success(&mut self, task: Task, seed: u64, cycle: u64, episodes: usize, policy: &Policy) -> Result<f64, String> {
+    fn success(
+        &mut self,
+        env: &RunEnv,
+        seed: u64,
+        cycle: u64,
+        episodes: usize,
+        policy: &Policy,
+    ) -> Result<f64, String> {
+        let task = env.fetch_task("test episodes in qmp's simulator")?;
         test_success(task, self.0, seed, cycle, episodes, policy).map_err(|e| e.to_string())
     }
 }
@@ -155,7 +184,7 @@ impl Tester for ActorTests {
 pub fn summary(state: &TrainState, dir: &Path) -> serde_json::Value {
     let last = state.progress.last().map_or(0.0, |r| r.success_rate);
     serde_json::json!({
-        "task": state.task.name(), "method": state.record.method, "cycles": state.cycle,
+        "task": state.env.name(), "method": state.record.method, "cycles": state.cycle,
         "success_rate": last, "run": dir.display().to_string(),
     })
 }
@@ -166,6 +195,7 @@ mod tests {
 
     use super::*;
     use crate::run_dir::MethodArg;
+    use qmp_sim::Task;
 
     /// A short end-to-end run: DDPG + HER must learn Reach, embedded.
     #[test]
@@ -193,7 +223,7 @@ mod tests {
             primitives: Vec::new(),
             primitives_dir: PathBuf::from("primitives"),
         };
-        let mut e = Embedded::new(run_dir::open(&args, Acting::Here).unwrap());
+        let mut e = Embedded::new(run_dir::open(&args, Acting::Here).unwrap()).unwrap();
         // --stop-at: the run ends at its first cycle at 0.8, or at cycle 8.
         e.train(8, Some(0.8), &mut qmp_learner::Quiet).unwrap();
         let _ = std::fs::remove_dir_all(&dir);

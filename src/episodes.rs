@@ -29,8 +29,15 @@ fn lift(ep: &Episode) -> Lift {
 /// warm-up) to stdout.
 pub fn run(dir: &Path) -> Result<()> {
     let state = TrainState::load(dir, None).with_context(|| format!("{} is not a run directory", dir.display()))?;
-    if !state.task.has_block() {
-        bail!("{} has no block: its achieved goal is the gripper", state.task);
+    let Some(task) = state.env.task() else {
+        bail!(
+            "{} trained in `{}`: no block of qmp's tasks to follow",
+            dir.display(),
+            state.env
+        );
+    };
+    if !task.has_block() {
+        bail!("{task} has no block: its achieved goal is the gripper");
     }
     eprintln!("reading {} logged episodes of {}", state.episodes_logged, dir.display());
     // One `Lift` per episode, not the episodes: a long run's log is large.

@@ -23,6 +23,7 @@ use std::path::Path;
 use std::time::Instant;
 
 use anyhow::{Context, Result};
+use qmp_learner::checkpoint::RunEnv;
 use qmp_nets::{Activation, InputNormalizer, Mlp, Policy, PolicyMeta, SavedPolicy};
 use qmp_proto::{CandidateReply, CandidateRequest, Control, ControlMsg, EpisodeMsg, Weights};
 use qmp_sim::Task;
@@ -131,7 +132,7 @@ impl Targets {
         match prefix {
             "episode" => qmp_proto::decode::<EpisodeMsg>(input).is_ok_and(|m| {
                 for task in Task::ALL {
-                    let _ = qmp_learner::net::run_shape(task).episode(&m);
+                    let _ = qmp_learner::net::run_shape(&RunEnv::Fetch(task)).episode(&m);
                 }
                 true
             }),
@@ -142,7 +143,7 @@ impl Targets {
                     .run
                     .task
                     .parse::<Task>()
-                    .map(|t| qmp_learner::net::run_shape(t).run_info(&w.run));
+                    .map(|t| qmp_learner::net::run_shape(&RunEnv::Fetch(t)).run_info(&w.run));
                 true
             }),
             "policy" => SavedPolicy::from_bytes(input, "policy").is_ok_and(|p| {
@@ -425,7 +426,9 @@ mod tests {
         }
         std::fs::remove_dir_all(&dir).unwrap();
         let m = qmp_proto::decode::<EpisodeMsg>(&committed.iter().find(|f| f.0 == "episode-push").unwrap().1).unwrap();
-        qmp_learner::net::run_shape(Task::Push).episode(&m).unwrap();
+        qmp_learner::net::run_shape(&RunEnv::Fetch(Task::Push))
+            .episode(&m)
+            .unwrap();
         let w = qmp_proto::decode::<Weights>(&committed.iter().find(|f| f.0 == "weights-reach").unwrap().1).unwrap();
         SavedPolicy::from_bytes(&w.policy, "w").unwrap();
         let lib = qmp_primitive_server::PrimitiveLibrary::load_all(&root().join("primitives")).unwrap();

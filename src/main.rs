@@ -1,30 +1,12 @@
-//! `qmp`: the command-line front end and the two wirings of the roles.
-//!
-//! A thin layer over the library crates: it parses arguments, loads a run's
-//! configuration and gives each role its part ([`config`]), opens run
-//! directories with their records ([`run_dir`]), wires the roles either in
-//! this process ([`embedded`]) or over the network ([`roles`]), shows
-//! progress and prints results. The simulation, acting, learning and the
-//! primitives live in the crates it calls.
-
-mod bench;
-mod bench_distributed;
-mod bench_qmp;
-mod config;
-mod embedded;
-mod episodes;
-mod fuzz;
-mod observer;
-mod policy;
-mod render;
-mod roles;
-mod run_dir;
+//! `qmp`: the command line, a thin layer over the `qmp` library (src/lib.rs):
+//! it parses arguments and calls the library's commands.
 
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
-use indicatif::{ProgressBar, ProgressStyle};
+use qmp::observer::progress;
+use qmp::{bench, embedded, episodes, policy, render, roles, run_dir};
 use qmp_sim::{FetchEnv, Outcome, Task, expert::Expert, run_episode};
 
 /// QMP-HER: DDPG + HER with Q-switched primitive reuse on rapier3d Fetch tasks.
@@ -225,18 +207,6 @@ fn main() -> Result<()> {
             Ok(())
         }
     }
-}
-
-/// A progress bar on stderr (hidden when stderr is not a terminal).
-pub(crate) fn progress(len: u64, what: &str) -> ProgressBar {
-    let bar = ProgressBar::new(len);
-    bar.set_style(
-        ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} {msg} ({elapsed})")
-            .expect("valid template")
-            .progress_chars("=> "),
-    );
-    bar.set_prefix(what.to_string());
-    bar
 }
 
 fn expert(task: Task, episodes: u64, seed: u64) -> Result<()> {

@@ -4,7 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
-use indicatif::ProgressBar;
+use indicatif::{ProgressBar, ProgressStyle};
 use qmp_learner::checkpoint::TrainState;
 use qmp_learner::{Observer, Phase};
 use qmp_proto::ProgressRow;
@@ -60,7 +60,7 @@ impl CliObserver {
     /// An observer drawing DIR/success.png every cycle.
     pub fn new(dir: &Path) -> CliObserver {
         CliObserver {
-            bar: crate::progress(1, "warm-up"),
+            bar: progress(1, "warm-up"),
             dir: dir.to_path_buf(),
             last_success: None,
         }
@@ -106,10 +106,21 @@ fn success_chart(state: &TrainState) -> Chart {
         });
     }
     Chart {
-        title: format!("{} ({}): test success", state.task, state.record.method),
+        title: format!("{} ({}): test success", state.env, state.record.method),
         x_label: "cycle".into(),
         y_label: "success rate".into(),
         series,
         y_range: Some((0.0, 1.0)),
     }
+}
+/// A progress bar on stderr (hidden when stderr is not a terminal).
+pub fn progress(len: u64, what: &str) -> ProgressBar {
+    let bar = ProgressBar::new(len);
+    bar.set_style(
+        ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} {msg} ({elapsed})")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    bar.set_prefix(what.to_string());
+    bar
 }

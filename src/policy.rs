@@ -6,7 +6,7 @@ use std::path::Path;
 use anyhow::{Context, Result};
 use qmp_actor::{Behaviour, evaluate};
 use qmp_learner::Ddpg;
-use qmp_learner::checkpoint::TrainState;
+use qmp_learner::checkpoint::{RunEnv, TrainState};
 use qmp_nets::{Policy, SavedPolicy};
 use qmp_sim::{Physics, Task, VecEnv};
 use rand::SeedableRng;
@@ -29,12 +29,19 @@ pub fn load_policy(dir: &Path) -> Result<(Task, Policy, String, Physics)> {
         .with_context(|| format!("{} is neither a run nor a policy directory", dir.display()))?;
     let actor: qmp_actor::ActorConfig = toml::from_str(&state.actor_config)
         .with_context(|| format!("{}: the run's actor configuration", dir.display()))?;
+    let task = state.env.task().with_context(|| {
+        format!(
+            "{} trained in `{}`, which is none of qmp's tasks: qmp's simulator cannot act it",
+            dir.display(),
+            state.env
+        )
+    })?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
-    let spec = state.task.spec();
+    let spec = state.env.shape();
     let mut agent = Ddpg::new(spec.obs_dim, spec.goal_dim, spec.action_dim, &state.config, &mut rng)?;
     state.agent.restore(&mut agent, dir)?;
     Ok((
-        state.task,
+        task,
         agent.policy(),
         format!("run {} after cycle {}", dir.display(), state.cycle),
         actor.physics,
@@ -99,7 +106,7 @@ pub fn eval(dir: &Path, episodes: u64, seed: u64, preset: Option<&str>) -> Resul
 pub fn export_primitive(dir: &Path, out: &Path) -> Result<()> {
     let state = TrainState::load(dir, None).with_context(|| format!("{} is not a run directory", dir.display()))?;
     let (task, policy, _, physics) = load_policy(dir)?;
-    let meta = qmp_learner::run::policy_meta(task, &state.config, true);
+    let meta = qmp_learner::run::policy_meta(&RunEnv::Fetch(task), &state.config, true);
     let saved = SavedPolicy { meta, policy };
     saved.save(out)?;
     // Measure what was exported, on the seeds `qmp eval` uses by default.

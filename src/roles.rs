@@ -221,7 +221,7 @@ pub fn learner(args: LearnerCli) -> Result<()> {
     let dir = run.dir().to_path_buf();
     eprintln!(
         "learner: {} with {} into {} (cycles {}..={target}), run id `{}`",
-        run.state.task,
+        run.state.env,
         run.state.record.method,
         dir.display(),
         run.state.cycle + 1,

@@ -6,9 +6,10 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use qmp_actor::agent::{local_switch, primitive_specs};
 use qmp_actor::{ActorConfig, Method, QmpSwitch};
+use qmp_learner::checkpoint::RunEnv;
 use qmp_learner::{Run, StartOptions};
 use qmp_proto::record::switch;
-use qmp_proto::{PrimitiveRecord, RunRecord};
+use qmp_proto::{GymEnv, PrimitiveRecord, RunRecord};
 use qmp_sim::Task;
 
 use crate::config::RunConfig;
@@ -105,6 +106,9 @@ pub enum Acting {
 pub struct Opened {
     /// The learner's side.
     pub run: Run,
+    /// The qmp task the run trains, or whose layout and configuration its
+    /// Gymnasium env shares; `None` for an env of its own.
+    pub task: Option<Task>,
     /// Train until this cycle.
     pub target: u64,
     /// The run's method.
@@ -135,11 +139,18 @@ pub fn open(args: &TrainArgs, acting: Acting) -> Result<Opened> {
                 primitives: Vec::new(),
                 ..args.clone()
             };
-            resume(&continuing, dir, acting)?
+            resume(&continuing, dir, acting, false)?
         }
-        Some(dir) => resume(args, dir, acting)?,
+        Some(dir) => resume(args, dir, acting, false)?,
         None => start(args, acting)?,
     };
+    invoked(&mut opened, resumed.is_some(), acting)?;
+    Ok(opened)
+}
+
+/// Selects the switch kernel of a run acting here, and records this
+/// invocation (its kernel and commit, and the command line).
+fn invoked(opened: &mut Opened, resumed: bool, acting: Acting) -> Result<()> {
     if acting == Acting::Here {
         qmp_nets::amx::select(opened.actor.switch_kernel)?;
     }
@@ -149,21 +160,31 @@ pub fn open(args: &TrainArgs, acting: Acting) -> Result<Opened> {
         Acting::Actors => switch::ACTORS,
     };
     let run = &mut opened.run;
-    if resumed.is_some() {
+    if resumed {
         run.state.record.invoked(kernel, &git_commit());
     } else {
         run.state.record.switch = kernel.to_string();
     }
     run.state.save_record(run.dir())?;
-    record_command(run.dir())?;
-    Ok(opened)
+    record_command(run.dir())
 }
 
-fn resume(args: &TrainArgs, dir: &Path, acting: Acting) -> Result<Opened> {
+fn resume(args: &TrainArgs, dir: &Path, acting: Acting, gym: bool) -> Result<Opened> {
     if args.config.is_some() || !args.set.is_empty() || !args.primitives.is_empty() {
         bail!("--resume continues with the run's own configuration; --config, --set and --primitive do not apply");
     }
     let run = Run::resume(dir, args.task).with_context(|| format!("cannot resume {}", dir.display()))?;
+    if let RunEnv::Gym(g) = &run.state.env
+        && !gym
+    {
+        bail!(
+            "{} trained in the Gymnasium env `{}` from Python: continue it with qmp_fetch.train(..., resume=\"{}\")",
+            dir.display(),
+            g.id,
+            dir.display()
+        );
+    }
+    let task = run.state.env.task();
     let record = &run.state.record;
     let method = Method::from_name(&record.method).with_context(|| {
         format!(
@@ -177,13 +198,14 @@ fn resume(args: &TrainArgs, dir: &Path, acting: Acting) -> Result<Opened> {
     let switch = match acting {
         Acting::Here => {
             let prims = Path::new(&record.primitives_dir);
-            local_switch(method, &actor, run.state.task, prims, &run.state.primitive_choices)?
+            switch_for(method, &actor, task, prims, &run.state.primitive_choices)?
         }
         Acting::Actors => None,
     };
     let target = args.cycles.unwrap_or(run.state.cycle.max(1));
     Ok(Opened {
         run,
+        task,
         target,
         method,
         actor,
@@ -195,22 +217,47 @@ fn start(args: &TrainArgs, acting: Acting) -> Result<Opened> {
     let task = args
         .task
         .context("name a task (e.g. `qmp train push`), or continue a run with --resume DIR")?;
-    let load = |method| RunConfig::for_task(task, args.config.as_deref(), method, &args.set);
+    start_in(RunEnv::Fetch(task), args, acting)
+}
+
+/// Starts a run in `env` as `args` describe it (`args.task` is not read):
+/// its configuration is the shipped one of the qmp task it is or shares a
+/// layout with, or else the defaults, under `--config` and `--set`.
+fn start_in(env: RunEnv, args: &TrainArgs, acting: Acting) -> Result<Opened> {
+    let task = env.task();
+    let load = |method| match task {
+        Some(task) => RunConfig::for_task(task, args.config.as_deref(), method, &args.set),
+        // Energy prioritisation reads heights off a block's path: an env
+        // of its own samples its replay uniformly unless told otherwise.
+        None => RunConfig::load_over(
+            "prioritization = \"uniform\"\n",
+            "the defaults",
+            args.config.as_deref(),
+            method,
+            &args.set,
+        ),
+    };
     let method = match args.method {
         Some(m) => m.into(),
         None if load(None)?.actor.qmp.primitives.is_empty() => Method::Her,
         None => Method::Qmp,
     };
     let config = load(Some(method))?;
+    if let RunEnv::Gym(g) = &env {
+        gym_fits(g, method, &config)?;
+    }
     // Primitives that cannot be loaded are refused before a run is made of them.
     let switch = match acting {
-        Acting::Here => local_switch(method, &config.actor, task, &args.primitives_dir, &args.primitives)?,
+        Acting::Here => switch_for(method, &config.actor, task, &args.primitives_dir, &args.primitives)?,
         Acting::Actors => None,
     };
-    let specs = primitive_specs(method, &config.actor, task, &args.primitives)?;
+    let specs = match task {
+        Some(task) => primitive_specs(method, &config.actor, task, &args.primitives)?,
+        None => Vec::new(),
+    };
     let dir = &args.primitives_dir;
     let record = RunRecord {
-        task: task.name().to_string(),
+        task: env.name(),
         method: method.name().to_string(),
         seed: args.seed,
         switch: switch::NONE.to_string(),
@@ -224,12 +271,12 @@ fn start(args: &TrainArgs, acting: Acting) -> Result<Opened> {
             .collect(),
         commits: vec![git_commit()],
     };
-    let out = args
-        .out
-        .clone()
-        .unwrap_or_else(|| PathBuf::from(format!("runs/{task}-{}-s{}", method.name(), args.seed)));
+    let out = args.out.clone().unwrap_or_else(|| {
+        let name = env.name().replace(['/', ' '], "-");
+        PathBuf::from(format!("runs/{name}-{}-s{}", method.name(), args.seed))
+    });
     let run = Run::start(&StartOptions {
-        task,
+        env,
         config: config.learner.clone(),
         actor_config: toml::to_string(&config.actor).expect("config serialises"),
         record,
@@ -240,11 +287,73 @@ fn start(args: &TrainArgs, acting: Acting) -> Result<Opened> {
     std::fs::write(&path, config.to_toml()).with_context(|| format!("cannot write {}", path.display()))?;
     Ok(Opened {
         run,
+        task,
         target: args.cycles.unwrap_or(50),
         method,
         actor: config.actor,
         switch,
     })
+}
+
+/// The switch over primitives for `method` acting here; a run in an env of
+/// its own (no qmp task's layout) has no primitives to read it.
+fn switch_for(
+    method: Method,
+    actor: &ActorConfig,
+    task: Option<Task>,
+    dir: &Path,
+    only: &[String],
+) -> Result<Option<QmpSwitch>> {
+    match task {
+        Some(task) => Ok(local_switch(method, actor, task, dir, only)?),
+        None if method.uses_primitives() => bail!(
+            "--method {} needs primitives, and they read the observation fields of qmp's Fetch tasks (grip_pos, block_pos, ...): an env of its own has none of them; train it with her",
+            method.name()
+        ),
+        None => Ok(None),
+    }
+}
+
+/// Refuses what a Gymnasium env cannot do: methods that plan in qmp's
+/// simulator, and settings of qmp's simulator.
+fn gym_fits(env: &GymEnv, method: Method, config: &RunConfig) -> Result<()> {
+    if matches!(method, Method::Hgg | Method::GHgg) {
+        bail!(
+            "--method {} plans its goals in qmp's simulator (the tasks' block and goal distributions); `{}` is not one of them: train it with her or qmp",
+            method.name(),
+            env.id
+        );
+    }
+    if config.actor.physics != qmp_sim::Physics::default() || config.actor.grasped_starts != 0.0 {
+        bail!(
+            "`physics` and `grasped_starts` set qmp's simulator; `{}` is stepped from Python: configure it where it is made",
+            env.id
+        );
+    }
+    Ok(())
+}
+
+/// Opens a run in a Gymnasium env (the Python trainer, `qmp_fetch.train`):
+/// a new one in `args.out` when `args.resume` is `None`, else the run in
+/// `args.resume`, which must have trained in an env of the same id and shape.
+pub fn open_gym(env: GymEnv, args: &TrainArgs) -> Result<Opened> {
+    let mut opened = match &args.resume {
+        Some(dir) => {
+            let opened = resume(args, dir, Acting::Here, true)?;
+            match &opened.run.state.env {
+                RunEnv::Gym(g) if g.id == env.id && g.shape == env.shape => {}
+                other => bail!(
+                    "{} trained in `{other}`, not in `{}` of this shape: resume it with the env it trained in",
+                    dir.display(),
+                    env.id
+                ),
+            }
+            opened
+        }
+        None => start_in(RunEnv::Gym(env), args, Acting::Here)?,
+    };
+    invoked(&mut opened, args.resume.is_some(), Acting::Here)?;
+    Ok(opened)
 }
 
 /// The commit of the source tree this binary runs in, if it is a git

@@ -139,8 +139,16 @@ pub fn test_success(
     episodes: usize,
     policy: &Policy,
 ) -> Result<f64> {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ (cycle.wrapping_mul(0x9e37_79b9_7f4a_7c15)));
-    let seeds: Vec<u64> = (0..episodes).map(|_| rng.next_u64()).collect();
+    let (seeds, mut rng) = test_seeds(seed, cycle, episodes);
     let mut envs = VecEnv::new(task, episodes.min(100)).with_physics(physics)?;
     evaluate(&mut envs, &seeds, &Behaviour::Deterministic(policy), &mut rng)
+}
+
+/// The seeds of the test episodes after cycle `cycle` of a run seeded
+/// `seed`, and the randomness that drew them (any environment's tests use
+/// the same).
+pub fn test_seeds(seed: u64, cycle: u64, episodes: usize) -> (Vec<u64>, ChaCha8Rng) {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ (cycle.wrapping_mul(0x9e37_79b9_7f4a_7c15)));
+    let seeds: Vec<u64> = (0..episodes).map(|_| rng.next_u64()).collect();
+    (seeds, rng)
 }

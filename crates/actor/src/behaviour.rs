@@ -68,16 +68,17 @@ impl Behaviour<'_> {
     }
 
     /// Actions (row-major, `action_dim` per row) for rows of observations and
-    /// goals at step `t` of the episode, and the source of each.
+    /// goals (`goal_dim` wide) at step `t` of the episode, and the source of
+    /// each. The switches over primitives read qmp's Fetch goals (width 3).
     pub fn actions<R: Rng>(
         &self,
         t: usize,
         obs: &[f32],
         goals: &[f32],
-        action_dim: usize,
+        (goal_dim, action_dim): (usize, usize),
         rng: &mut R,
     ) -> Result<(Vec<f32>, Vec<SourceId>)> {
-        let rows = goals.len() / 3;
+        let rows = goals.len() / goal_dim.max(1);
         match self {
             Behaviour::Random => Ok((
                 (0..rows).flat_map(|_| random_action(rng, action_dim)).collect(),

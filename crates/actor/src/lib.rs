@@ -5,7 +5,9 @@
 //! uniform random warm-up, HER's noisy actor, QMP's Q-switch over
 //! primitives ([`qmp`]), the curriculum baseline) and what a method builds
 //! of them ([`agent`]); lock-step episode collection over a batch of
-//! environments ([`collect`]) that returns [`qmp_proto::Episode`]s;
+//! environments ([`collect`]) that returns [`qmp_proto::Episode`]s, run
+//! against the environment seam ([`envs`]: qmp's simulator or any batch
+//! of goal environments);
 //! deterministic evaluation ([`collect::evaluate`], [`agent::test_success`]);
 //! and the distributed actor role, the edge where its messages cross the
 //! network ([`net`]).
@@ -16,6 +18,7 @@ pub mod agent;
 pub mod behaviour;
 pub mod collect;
 pub mod config;
+pub mod envs;
 pub mod method;
 pub mod net;
 pub mod qmp;
@@ -23,6 +26,7 @@ pub mod qmp;
 pub use behaviour::{Behaviour, Exploration};
 pub use collect::{EpisodeResult, evaluate, run_episodes, run_episodes_toward};
 pub use config::ActorConfig;
+pub use envs::{Frame, GoalEnvs};
 pub use method::Method;
 pub use qmp::{QmpConfig, QmpError, QmpSwitch};
 
@@ -50,6 +54,10 @@ pub enum ActError {
     /// A run that does not fit, or a bad argument.
     #[error("{0}")]
     Usage(String),
+    /// An environment outside qmp's simulator failed or showed something
+    /// that does not fit its shape.
+    #[error("environment: {0}")]
+    Env(String),
 }
 
 /// Result alias of this crate.

@@ -14,7 +14,7 @@ use std::io::{BufReader, BufWriter, Read, Write};
 use std::path::{Path, PathBuf};
 
 use qmp_nets::{Adam, InputNormalizer, Mlp, MlpState};
-use qmp_proto::{Episode, ProgressRow, RunRecord};
+use qmp_proto::{EnvShape, Episode, GymEnv, ProgressRow, RunRecord};
 use qmp_sim::Task;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -22,10 +22,12 @@ use serde::{Deserialize, Serialize};
 use crate::config::LearnerConfig;
 use crate::ddpg::Ddpg;
 
-/// Version of the checkpoint layout. 4 holds the run's record (what made
-/// it) and the actor's configuration apart from the learner's; earlier
+/// Version of the checkpoint layout. 6 names the run's environment (a qmp
+/// task or a Gymnasium env, [`RunEnv`]) and reads 5 (a qmp task) as well;
+/// 5 holds HGG's goal-generation state, 4 the run's record (what made it)
+/// and the actor's configuration apart from the learner's; earlier
 /// checkpoints are refused with a message that says so.
-pub const CHECKPOINT_VERSION: u32 = 5;
+pub const CHECKPOINT_VERSION: u32 = 6;
 /// Checkpoint file name.
 pub const STATE_FILE: &str = "checkpoint.bin";
 /// Episode log file name.
@@ -43,13 +45,72 @@ pub struct AgentState {
     norm: InputNormalizer,
 }
 
+/// The environment a run trains in.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub enum RunEnv {
+    /// One of qmp's Fetch tasks, stepped by qmp's simulator.
+    Fetch(Task),
+    /// A Gymnasium goal environment stepped from Python (`qmp_fetch.train`).
+    Gym(GymEnv),
+}
+
+impl RunEnv {
+    /// Its widths, episode length and success distance.
+    pub fn shape(&self) -> EnvShape {
+        match self {
+            RunEnv::Fetch(t) => fetch_shape(*t),
+            RunEnv::Gym(g) => g.shape,
+        }
+    }
+
+    /// The qmp task it is, or whose layout and configuration it shares
+    /// (`FetchPush-v4`: push); `None` for an environment of its own.
+    pub fn task(&self) -> Option<Task> {
+        match self {
+            RunEnv::Fetch(t) => Some(*t),
+            RunEnv::Gym(g) => g.like.as_deref().and_then(|l| l.parse().ok()),
+        }
+    }
+
+    /// The qmp task for work that needs qmp's simulator, or an error that
+    /// says what the run trained in instead (`doing`: what was asked).
+    pub fn fetch_task(&self, doing: &str) -> Result<Task, String> {
+        match self {
+            RunEnv::Fetch(t) => Ok(*t),
+            RunEnv::Gym(g) => Err(format!(
+                "{doing} needs a run of one of qmp's own tasks; this one trained in the Gymnasium env `{}` from Python: continue it with qmp_fetch.train(..., resume=DIR)",
+                g.id
+            )),
+        }
+    }
+
+    /// The name tables and messages use: the task's, or the env's id.
+    pub fn name(&self) -> String {
+        match self {
+            RunEnv::Fetch(t) => t.name().to_string(),
+            RunEnv::Gym(g) => g.id.clone(),
+        }
+    }
+}
+
+impl std::fmt::Display for RunEnv {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.name())
+    }
+}
+
+/// The shape of one of qmp's Fetch tasks.
+pub fn fetch_shape(task: Task) -> EnvShape {
+    task.spec().shape()
+}
+
 /// Everything but the replay buffer.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct TrainState {
     /// [`CHECKPOINT_VERSION`] of the writer.
     pub version: u32,
-    /// The task.
-    pub task: Task,
+    /// The environment: a qmp task, or a Gymnasium env stepped from Python.
+    pub env: RunEnv,
     /// What made the run (method, seed, switch kernel, primitives, commits).
     pub record: RunRecord,
     /// Primitives chosen with `--primitive` (empty: the configuration's).
@@ -175,9 +236,14 @@ impl TrainState {
         self.save_record(dir)
     }
 
-    /// Writes `dir/run.json`, the record alone.
+    /// Writes `dir/run.json`: the record, and for a run in a Gymnasium env
+    /// that env (`env`: its id, shape, the qmp task it is, package versions).
     pub fn save_record(&self, dir: &Path) -> Result<(), CheckpointError> {
-        let json = serde_json::to_string_pretty(&self.record).expect("records serialise") + "\n";
+        let mut value = serde_json::to_value(&self.record).expect("records serialise");
+        if let (RunEnv::Gym(g), Some(map)) = (&self.env, value.as_object_mut()) {
+            map.insert("env".into(), serde_json::to_value(g).expect("envs serialise"));
+        }
+        let json = serde_json::to_string_pretty(&value).expect("records serialise") + "\n";
         qmp_nets::policy::write_atomic(&dir.join(qmp_proto::record::RECORD_FILE), json.as_bytes())?;
         Ok(())
     }
@@ -186,7 +252,13 @@ impl TrainState {
     /// `expect_task` is given, other tasks.
     pub fn load(dir: &Path, expect_task: Option<Task>) -> Result<Self, CheckpointError> {
         let path = dir.join(STATE_FILE);
-        let bytes = std::fs::read(&path).map_err(io(&path))?;
+        let mut bytes = std::fs::read(&path).map_err(io(&path))?;
+        // Format 5 is format 6 with the task where the environment goes: the
+        // version's varint is one byte, and `RunEnv::Fetch` is variant 0.
+        if bytes.first() == Some(&5) {
+            bytes[0] = 6;
+            bytes.insert(1, 0);
+        }
         // The version is the first field: read it alone so that a layout
         // change is reported as such rather than as garbage.
         let (version, _): (u32, usize) = bincode::serde::decode_from_slice(&bytes, BINCODE)
@@ -212,13 +284,13 @@ impl TrainState {
 
 fn check_task(state: TrainState, expect_task: Option<Task>, path: &Path) -> Result<TrainState, CheckpointError> {
     if let Some(task) = expect_task
-        && task != state.task
+        && state.env != RunEnv::Fetch(task)
     {
         return Err(bad(
             path,
             format!(
                 "this run trains {}, not {task}: resume it without naming a task, or pick another directory",
-                state.task
+                state.env
             ),
         ));
     }
@@ -349,8 +421,70 @@ mod tests {
         let e = TrainState::load(&dir, None).unwrap_err().to_string();
         std::fs::remove_dir_all(&dir).unwrap();
         assert!(
-            e.contains("version 3") && e.contains("reads 5") && e.contains("start a new run"),
+            e.contains("version 3") && e.contains("reads 6") && e.contains("start a new run"),
             "{e}"
         );
+    }
+
+    /// A format-5 checkpoint (a qmp task where the environment now goes)
+    /// reads as the same run; a Gymnasium env round-trips.
+    #[test]
+    fn format_5_reads_as_a_fetch_run_and_gym_envs_round_trip() {
+        let dir = std::env::temp_dir().join(format!("qmp-ckpt-v5-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let start = |env: RunEnv, out: PathBuf| crate::run::StartOptions {
+            env,
+            config: LearnerConfig {
+                hidden: vec![8],
+                ..LearnerConfig::default()
+            },
+            actor_config: String::new(),
+            record: RunRecord {
+                task: "push".into(),
+                method: "her".into(),
+                seed: 3,
+                switch: "none".into(),
+                primitives_dir: "primitives".into(),
+                primitives: Vec::new(),
+                commits: vec!["test".into()],
+            },
+            primitive_choices: Vec::new(),
+            out,
+        };
+        let run = crate::run::Run::start(&start(RunEnv::Fetch(Task::Push), dir.join("fetch"))).unwrap();
+        run.state.save(&dir.join("fetch")).unwrap();
+        let mut bytes = std::fs::read(dir.join("fetch").join(STATE_FILE)).unwrap();
+        assert_eq!(&bytes[..2], &[6, 0], "version 6, then RunEnv::Fetch");
+        bytes.remove(1);
+        bytes[0] = 5;
+        std::fs::write(dir.join("fetch").join(STATE_FILE), bytes).unwrap();
+        let old = TrainState::load(&dir.join("fetch"), Some(Task::Push)).unwrap();
+        assert_eq!(
+            (old.env, old.version, old.record.seed),
+            (RunEnv::Fetch(Task::Push), 6, 3)
+        );
+        let gym = RunEnv::Gym(GymEnv {
+            id: "FetchPush-v4".into(),
+            shape: fetch_shape(Task::Push),
+            like: Some("push".into()),
+            packages: vec![("mujoco".into(), "3.3.7".into())],
+        });
+        let run = crate::run::Run::start(&start(gym.clone(), dir.join("gym"))).unwrap();
+        run.state.save(&dir.join("gym")).unwrap();
+        let back = TrainState::load(&dir.join("gym"), None).unwrap();
+        assert_eq!(back.env, gym);
+        let json = std::fs::read_to_string(dir.join("gym").join(qmp_proto::record::RECORD_FILE)).unwrap();
+        let record: RunRecord = serde_json::from_str(&json).unwrap();
+        assert_eq!(record, back.record, "run.json still reads as a record");
+        assert!(
+            json.contains("\"mujoco\"") && json.contains("\"like\": \"push\""),
+            "{json}"
+        );
+        assert_eq!(back.env.task(), Some(Task::Push));
+        let e = TrainState::load(&dir.join("gym"), Some(Task::Push))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("FetchPush-v4"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -290,7 +290,7 @@ mod tests {
     /// with their slots and achieved goals, newest first.
     fn moving_pool(n: usize, rng: &mut impl Rng) -> (Learner, Vec<usize>, Vec<Vec<[f32; 3]>>) {
         let task = Task::PickObstacle;
-        let spec = task.spec();
+        let spec = crate::checkpoint::fetch_shape(task);
         let mut learner = Learner::new(spec, LearnerConfig::default(), 1).unwrap();
         for _ in 0..n {
             let mut e =

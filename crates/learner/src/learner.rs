@@ -1,7 +1,7 @@
 //! The learner role: takes finished episodes, keeps replay, trains.
 
+use qmp_proto::EnvShape;
 use qmp_proto::Episode;
-use qmp_sim::{TaskSpec, compute_reward};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -31,15 +31,15 @@ pub struct Learner {
     pub replay: ReplayBuffer,
     /// Hyperparameters.
     pub config: LearnerConfig,
-    /// The task's dimensions and threshold.
-    pub spec: TaskSpec,
+    /// The environment's widths, episode length and success distance.
+    pub spec: EnvShape,
     /// Sampling randomness.
     pub rng: ChaCha8Rng,
 }
 
 impl Learner {
-    /// A fresh learner for `spec`.
-    pub fn new(spec: TaskSpec, config: LearnerConfig, seed: u64) -> Result<Self, LearnError> {
+    /// A fresh learner for environments of shape `spec`.
+    pub fn new(spec: EnvShape, config: LearnerConfig, seed: u64) -> Result<Self, LearnError> {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let agent = Ddpg::new(spec.obs_dim, spec.goal_dim, spec.action_dim, &config, &mut rng)?;
         let replay = ReplayBuffer::new(
@@ -58,9 +58,14 @@ impl Learner {
         })
     }
 
-    /// The task's reward, as HER recomputes it on relabelled goals.
+    /// The sparse reward, as HER recomputes it on relabelled goals: 0
+    /// within `threshold` of the goal (Euclidean), -1 elsewhere; for goals
+    /// of width 3 the same float as `qmp_sim::compute_reward`.
     fn reward(threshold: f32) -> impl Fn(&[f32], &[f32]) -> f32 {
-        move |a: &[f32], g: &[f32]| compute_reward(&[a[0], a[1], a[2]], &[g[0], g[1], g[2]], threshold)
+        move |a: &[f32], g: &[f32]| {
+            let d = a.iter().zip(g).fold(0.0f32, |s, (x, y)| s + (x - y).powi(2)).sqrt();
+            -((d > threshold) as u8 as f32)
+        }
     }
 
     /// Stores an episode and updates the input statistics from relabelled

@@ -17,7 +17,9 @@ use qmp_sim::Task;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::checkpoint::{AgentState, CHECKPOINT_VERSION, CheckpointError, EpisodeLog, TrainState, read_episodes};
+use crate::checkpoint::{
+    AgentState, CHECKPOINT_VERSION, CheckpointError, EpisodeLog, RunEnv, TrainState, read_episodes,
+};
 use crate::config::LearnerConfig;
 use crate::goals::{GoalDistance, Goals};
 use crate::learner::{LearnError, Learner};
@@ -60,8 +62,8 @@ impl From<zenoh::Error> for TrainError {
 /// What a new run is.
 #[derive(Clone, Debug)]
 pub struct StartOptions {
-    /// The task.
-    pub task: Task,
+    /// The environment: a qmp task, or a Gymnasium env stepped from Python.
+    pub env: RunEnv,
     /// The learner's hyperparameters.
     pub config: LearnerConfig,
     /// The actor's configuration as TOML (kept for actors and resumes).
@@ -78,14 +80,9 @@ pub struct StartOptions {
 /// the actor's code how (the wiring passes it in).
 pub trait Tester {
     /// Success of `policy` over `episodes` test episodes after cycle `cycle`
-    /// of a `task` run seeded `seed`.
-    fn success(&mut self, task: Task, seed: u64, cycle: u64, episodes: usize, policy: &Policy) -> Result<f64, String>;
-}
-
-impl<F: FnMut(Task, u64, u64, usize, &Policy) -> Result<f64, String>> Tester for F {
-    fn success(&mut self, task: Task, seed: u64, cycle: u64, episodes: usize, policy: &Policy) -> Result<f64, String> {
-        self(task, seed, cycle, episodes, policy)
-    }
+    /// of a run in `env` seeded `seed`.
+    fn success(&mut self, env: &RunEnv, seed: u64, cycle: u64, episodes: usize, policy: &Policy)
+    -> Result<f64, String>;
 }
 
 /// Hooks for progress display; all default to doing nothing.
@@ -183,10 +180,12 @@ impl Run {
             cause: source,
         })?;
         let seed = opts.record.seed;
-        let learner = Learner::new(opts.task.spec(), opts.config.clone(), seed ^ 0x5eed_1ea4)?;
+        let shape = opts.env.shape();
+        shape.check().map_err(TrainError::Usage)?;
+        let learner = Learner::new(shape, opts.config.clone(), seed ^ 0x5eed_1ea4)?;
         let state = TrainState {
             version: CHECKPOINT_VERSION,
-            task: opts.task,
+            env: opts.env.clone(),
             record: opts.record.clone(),
             primitive_choices: opts.primitive_choices.clone(),
             config: opts.config.clone(),
@@ -216,7 +215,7 @@ impl Run {
     /// Reopens a run from its last checkpoint.
     pub fn resume(dir: &Path, expect_task: Option<Task>) -> Result<Run, TrainError> {
         let state = TrainState::load(dir, expect_task)?;
-        let mut learner = Learner::new(state.task.spec(), state.config.clone(), 0)?;
+        let mut learner = Learner::new(state.env.shape(), state.config.clone(), 0)?;
         state
             .agent
             .restore(&mut learner.agent, &dir.join(crate::checkpoint::STATE_FILE))?;
@@ -310,7 +309,7 @@ impl Run {
         let cfg = &self.learner.config;
         let success_rate = tester
             .success(
-                self.state.task,
+                &self.state.env,
                 self.state.record.seed,
                 n,
                 cfg.test_episodes,
@@ -443,23 +442,33 @@ pub(crate) fn goal_generator(state: &TrainState) -> Result<Option<Goals>, TrainE
         "g-hgg" => GoalDistance::Graph,
         _ => return Ok(None),
     };
-    Ok(Some(Goals::new(state.task, distance, &state.config)?))
+    let task = state
+        .env
+        .fetch_task("HGG's goal generation")
+        .map_err(TrainError::Usage)?;
+    Ok(Some(Goals::new(task, distance, &state.config)?))
 }
 
-/// What the policy files of a `task` run with `config` mean.
-pub fn policy_meta(task: Task, config: &LearnerConfig, has_critic: bool) -> qmp_nets::PolicyMeta {
-    let spec = task.spec();
-    qmp_nets::PolicyMeta {
-        format_version: qmp_nets::FORMAT_VERSION,
-        task: task.name().to_string(),
-        obs_fields: task
+/// What the policy files of a run in `env` with `config` mean. An env of
+/// its own (no qmp task shares its layout) has one observation field,
+/// `observation`, as wide as its observations.
+pub fn policy_meta(env: &RunEnv, config: &LearnerConfig, has_critic: bool) -> qmp_nets::PolicyMeta {
+    let shape = env.shape();
+    let obs_fields = match env.task() {
+        Some(task) => task
             .observation_fields()
             .iter()
             .map(|(n, w)| (n.to_string(), *w))
             .collect(),
-        obs_dim: spec.obs_dim,
-        goal_dim: spec.goal_dim,
-        action_dim: spec.action_dim,
+        None => vec![("observation".to_string(), shape.obs_dim)],
+    };
+    qmp_nets::PolicyMeta {
+        format_version: qmp_nets::FORMAT_VERSION,
+        task: env.name(),
+        obs_fields,
+        obs_dim: shape.obs_dim,
+        goal_dim: shape.goal_dim,
+        action_dim: shape.action_dim,
         hidden: config.hidden.clone(),
         has_critic,
     }

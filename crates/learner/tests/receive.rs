@@ -2,6 +2,7 @@
 //! learner and the embedded loop feed it: warm-up, the update ratio,
 //! cycles, free-running actors.
 
+use qmp_learner::checkpoint::RunEnv;
 use qmp_learner::{LearnerConfig, Quiet, Received, Run, StartOptions, Tester};
 use qmp_nets::Policy;
 use qmp_proto::{Episode, RunRecord};
@@ -30,7 +31,7 @@ fn run(name: &str) -> Run {
         commits: vec!["test".into()],
     };
     Run::start(&StartOptions {
-        task: Task::Reach,
+        env: RunEnv::Fetch(Task::Reach),
         config,
         actor_config: String::new(),
         record,
@@ -72,7 +73,7 @@ fn episodes(n: u64) -> Vec<Episode> {
 struct Counting(u32);
 
 impl Tester for Counting {
-    fn success(&mut self, _: Task, _: u64, cycle: u64, episodes: usize, _: &Policy) -> Result<f64, String> {
+    fn success(&mut self, _: &RunEnv, _: u64, cycle: u64, episodes: usize, _: &Policy) -> Result<f64, String> {
         assert_eq!((cycle, episodes), (1, 2), "cycle 1's test, with the config's episodes");
         self.0 += 1;
         Ok(0.5)

@@ -2,7 +2,7 @@
 //! queries and replies, weights with a version, control and metrics; the
 //! key expressions they travel on ([`keys`]); and the envelope that frames
 //! every binary message ([`wire`]); whether a message fits its run
-//! ([`fit`]); a run's provenance ([`record`]) and progress rows ([`progress`]); and,
+//! ([`fit`]); the environment of a run stepped from Python ([`env`]); a run's provenance ([`record`]) and progress rows ([`progress`]); and,
 //! with the `zenoh` feature, the Zenoh session every role opens and the
 //! edge where bytes become messages ([`session`]).
 //!
@@ -10,6 +10,7 @@
 //! so every process (and any outside client) can share them.
 //! What it is not: a role. The roles' loops live in their own crates.
 
+pub mod env;
 pub mod episode;
 pub mod fit;
 pub mod invalid;
@@ -21,6 +22,7 @@ pub mod record;
 pub mod session;
 pub mod wire;
 
+pub use env::{EnvShape, GymEnv};
 pub use episode::{Episode, SourceId};
 pub use fit::{RunShape, Unfit};
 pub use invalid::InvalidKey;

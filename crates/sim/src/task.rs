@@ -125,6 +125,19 @@ pub struct TaskSpec {
     pub threshold: f32,
 }
 
+impl TaskSpec {
+    /// What a learner needs of it: widths, episode length and threshold.
+    pub fn shape(&self) -> qmp_proto::EnvShape {
+        qmp_proto::EnvShape {
+            obs_dim: self.obs_dim,
+            goal_dim: self.goal_dim,
+            action_dim: self.action_dim,
+            episode_len: self.episode_len,
+            threshold: self.threshold,
+        }
+    }
+}
+
 impl Task {
     /// All tasks, in the paper's order.
     pub const ALL: [Task; 5] = [

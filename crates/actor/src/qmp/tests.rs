@@ -259,7 +259,7 @@ fn curriculum_follows_its_stages_then_hands_over_to_the_actor() {
         (39, "a/goal", 0.2),
         (40, "actor", -0.5),
     ] {
-        let (a, src) = b.actions(t, &o, &g, 4, &mut rng).unwrap();
+        let (a, src) = b.actions(t, &o, &g, (3, 4), &mut rng).unwrap();
         assert_eq!(sw.sources.names[src[0] as usize], source, "step {t}");
         assert!((a[0] - a0).abs() < 1e-5, "step {t}: {}", a[0]);
     }

@@ -225,7 +225,7 @@ pub fn run(
     // One learner per run: actors follow the one whose weights they adopted.
     let member = args.net.join_sole("learner", &args.id, &[LEARNER_ENDPOINT], &[])?;
     let inbox = Arc::new(Inbox::default());
-    let (_subscriptions, rx) = inbox.subscribe(&member, run_shape(run.state.task))?;
+    let (_subscriptions, rx) = inbox.subscribe(&member, run_shape(&run.state.env))?;
     let mut weights = WeightsOut::open(&member.session, &member.keys, &run, &args.id)?;
     let progress = ProgressOut::open(&member.session, &member.keys, &run)?;
     let _relay = relay_test_requests(&member, &weights.from)?;
@@ -279,14 +279,14 @@ pub fn run(
     Ok((run.state, m))
 }
 
-/// What the run's episodes must look like ([`qmp_proto::RunShape`]): `task`'s widths and length.
-pub fn run_shape(task: qmp_sim::Task) -> qmp_proto::RunShape {
-    let spec = task.spec();
+/// What the run's episodes must look like ([`qmp_proto::RunShape`]): `env`'s widths and length.
+pub fn run_shape(env: &crate::checkpoint::RunEnv) -> qmp_proto::RunShape {
+    let shape = env.shape();
     qmp_proto::RunShape {
-        task: task.name().to_string(),
-        obs_dim: spec.obs_dim,
-        goal_dim: spec.goal_dim,
-        action_dim: spec.action_dim,
-        max_len: spec.episode_len,
+        task: env.name(),
+        obs_dim: shape.obs_dim,
+        goal_dim: shape.goal_dim,
+        action_dim: shape.action_dim,
+        max_len: shape.episode_len,
     }
 }

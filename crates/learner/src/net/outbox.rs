@@ -60,7 +60,7 @@ impl WeightsOut {
             .wait()?;
         let state = &run.state;
         let info = RunInfo {
-            task: state.task.name().to_string(),
+            task: state.env.name(),
             method: state.record.method.clone(),
             config_toml: state.actor_config.clone(),
             primitives: state.primitive_choices.clone(),
@@ -100,15 +100,15 @@ impl WeightsOut {
 
     fn publish(&mut self, run: &Run) -> Result<(), TrainError> {
         let agent = &run.learner.agent;
-        let (task, cfg) = (run.state.task, &run.learner.config);
+        let (env, cfg) = (&run.state.env, &run.learner.config);
         let online = SavedPolicy {
-            meta: policy_meta(task, cfg, true),
+            meta: policy_meta(env, cfg, true),
             policy: agent.policy(),
         };
         let mut target = agent.target_policy();
         target.critic = None;
         let target = SavedPolicy {
-            meta: policy_meta(task, cfg, false),
+            meta: policy_meta(env, cfg, false),
             policy: target,
         };
         let w = Weights {
@@ -162,7 +162,7 @@ impl ProgressOut {
     /// Declares the queryable, holding `run`'s progress so far.
     pub fn open(session: &Session, keys: &Keys, run: &Run) -> Result<ProgressOut, TrainError> {
         let reply = Arc::new(Mutex::new(ProgressReply {
-            task: run.state.task.name().to_string(),
+            task: run.state.env.name(),
             method: run.state.record.method.clone(),
             rows: run.state.progress.clone(),
         }));
