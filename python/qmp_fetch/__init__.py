@@ -13,6 +13,11 @@ Importing the package registers five environments with Gymnasium::
 
 The scripted experts and the shipped primitives act on the same observations:
 ``qmp_fetch.expert("push").act(obs)``, ``qmp_fetch.primitive("reach", task="push").act(obs)``.
+
+qmp's trainer runs on any Gymnasium goal env, MuJoCo's Fetch included::
+
+    import gymnasium_robotics  # registers FetchPush-v4
+    qmp_fetch.train("FetchPush-v4", method="qmp", primitives=["reach"], cycles=40, seed=0)
 """
 
 from __future__ import annotations
@@ -22,6 +27,7 @@ import gymnasium as gym
 from . import _native
 from .env import FetchEnv, GoalEnv
 from .policies import Expert, Primitive, expert, load_primitive, primitive, shipped_primitives
+from .train import GoalEnvBatch, train
 from .vector import FetchVectorEnv
 
 __all__ = [
@@ -30,12 +36,14 @@ __all__ = [
     "FetchEnv",
     "FetchVectorEnv",
     "GoalEnv",
+    "GoalEnvBatch",
     "Primitive",
     "expert",
     "load_primitive",
     "primitive",
     "register_envs",
     "shipped_primitives",
+    "train",
 ]
 
 #: Gymnasium ids of the five tasks, by the CLI's task name.

@@ -1,8 +1,9 @@
-//! `qmp_fetch._native`: the Python face of the Fetch tasks (`qmp-sim`) and
-//! of saved policies (`qmp-nets`).
+//! `qmp_fetch._native`: the Python face of the Fetch tasks (`qmp-sim`), of
+//! saved policies (`qmp-nets`) and of qmp's trainer (the `qmp` library).
 //!
 //! What it is: thin pyo3 classes over [`qmp_sim::FetchEnv`], a batch of
-//! them stepped in Rust per call, the scripted experts and policy files.
+//! them stepped in Rust per call, the scripted experts and policy files, and
+//! [`train::train`], qmp's embedded run over environments stepped by Python.
 //! Arrays cross as native-endian `float32` bytes (numpy's `tobytes` and
 //! `frombuffer` on the Python side), so the module needs no numpy headers
 //! and builds as one abi3 wheel. What it is not: the Gymnasium API; the
@@ -11,6 +12,7 @@
 
 mod envs;
 mod policies;
+mod train;
 
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
@@ -80,6 +82,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<envs::VecEnv>()?;
     m.add_class::<policies::Expert>()?;
     m.add_class::<policies::Policy>()?;
+    m.add_function(wrap_pyfunction!(train::train, m)?)?;
     m.add_function(wrap_pyfunction!(task_spec, m)?)?;
     m.add_function(wrap_pyfunction!(task_names, m)?)?;
     m.add_function(wrap_pyfunction!(frame_shape, m)?)?;
