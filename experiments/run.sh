@@ -13,6 +13,15 @@ cd "$(dirname "$0")/.."
 plan=experiments/plan.txt
 qmp=${QMP:-target/release/qmp}
 [ -x "$qmp" ] || cargo build --release
+# Runs whose task is a Gymnasium id (FetchPush-v4, qmp/FetchPush-v0) train
+# from Python (experiments/train_gym.py), with the same arguments.
+python=${QMP_PYTHON:-python3}
+trainer() { # task: the command that trains it
+  case "$1" in
+    *-v[0-9]*) echo "$python experiments/train_gym.py" ;;
+    *) echo "$qmp train" ;;
+  esac
+}
 
 lines() { grep -v '^\s*#' "$plan" | grep -v '^\s*$'; }
 
@@ -35,10 +44,10 @@ for want in "${names[@]}"; do
     # The run keeps its configuration; only --stop-at is an argument of the call.
     stop=$(grep -oE -- '--stop-at [0-9.]+' <<<"$extra" || true)
     # shellcheck disable=SC2086 # stop is empty or `--stop-at S`
-    "$qmp" train --resume "runs/$name" --cycles "$cycles" $stop
+    $(trainer "$task") --resume "runs/$name" --cycles "$cycles" $stop
   else
     # shellcheck disable=SC2086 # extra holds further `--set key=value` arguments
-    "$qmp" train "$task" --method "$method" --seed "$seed" --cycles "$cycles" --out "runs/$name" $extra
+    $(trainer "$task") "$task" --method "$method" --seed "$seed" --cycles "$cycles" --out "runs/$name" $extra
   fi
   mkdir -p "docs/runs/$name"
   cp "runs/$name/progress.csv" "runs/$name/config.toml" "runs/$name/commands.txt" "docs/runs/$name/"
