@@ -74,7 +74,8 @@ fn read_config(dir: &Path) -> Result<RunConfig> {
 }
 
 /// The label of the run in `dir`: the method's name in the paper
-/// (`QMP-HER`, `HER`, `PickPlace&HER`, `HGG`, `G-HGG`), then each of ", grasped starts",
+/// (`QMP-HER`, `HER`, `PickPlace&HER`, `HGG`, `G-HGG`), " in ENV" for a run
+/// in a Gymnasium env (`in FetchPush-v4`), then each of ", grasped starts",
 /// ", uniform replay", ", calibrated physics" or ", custom physics", the switch kernel (", AMX int8 switch", ", AMX bf16
 /// switch", ", mixed switch kernels") and, per primitive, ", earlier NAME"
 /// (its manifest's digest is not that of
@@ -92,6 +93,10 @@ pub fn label(dir: &Path, shipped_primitives: &Path) -> Result<String> {
         "g-hgg" => "G-HGG".to_string(),
         other => other.to_string(),
     };
+    // A run in a Gymnasium env (the Python trainer) says which.
+    if record.task.parse::<qmp_sim::Task>().is_err() {
+        label += &format!(" in {}", record.task);
+    }
     if config.grasped_starts > 0.0 {
         label += ", grasped starts";
     }
@@ -222,6 +227,8 @@ mod tests {
             ..qmp_sim::Physics::default()
         });
         assert_eq!(f.run("custom", |_| {}, &custom), "QMP-HER, custom physics");
+        let mujoco = |r: &mut RunRecord| r.task = "FetchPush-v4".into();
+        assert_eq!(f.run("mujoco", mujoco, &uniform), "QMP-HER in FetchPush-v4, uniform replay");
     }
 
     #[test]
