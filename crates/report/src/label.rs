@@ -228,7 +228,10 @@ mod tests {
         });
         assert_eq!(f.run("custom", |_| {}, &custom), "QMP-HER, custom physics");
         let mujoco = |r: &mut RunRecord| r.task = "FetchPush-v4".into();
-        assert_eq!(f.run("mujoco", mujoco, &uniform), "QMP-HER in FetchPush-v4, uniform replay");
+        assert_eq!(
+            f.run("mujoco", mujoco, &uniform),
+            "QMP-HER in FetchPush-v4, uniform replay"
+        );
     }
 
     #[test]
