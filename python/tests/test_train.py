@@ -198,7 +198,9 @@ def test_ctrl_c_leaves_a_run_that_resumes(tmp_path):
         "import qmp_fetch\n"
         f"qmp_fetch.train('qmp/FetchReach-v0', method='her', seed=6, cycles=1000, set={SHORT!r}, out={str(out)!r})\n"
     )
-    p = subprocess.Popen([sys.executable, "-c", code], stderr=subprocess.PIPE, text=True)
+    # `python -c` puts its working directory on sys.path: run it away from
+    # python/ so that the installed package, not the source tree, is imported.
+    p = subprocess.Popen([sys.executable, "-c", code], stderr=subprocess.PIPE, text=True, cwd=tmp_path)
 
     def cycles_done():
         return len(table(out)) - 1 if (out / "progress.csv").exists() else 0
