@@ -137,8 +137,10 @@ impl Targets {
                 true
             }),
             "weights" => qmp_proto::decode::<Weights>(input).is_ok_and(|w| {
-                let _ = SavedPolicy::from_bytes(&w.policy, "weights.policy");
-                let _ = SavedPolicy::from_bytes(&w.target_actor, "weights.target_actor");
+                let _ = SavedPolicy::from_bytes(&w.acting, "weights.acting");
+                if let Some(online) = &w.online_actor {
+                    let _ = SavedPolicy::from_bytes(online, "weights.online_actor");
+                }
                 let _ = w
                     .run
                     .task
@@ -250,7 +252,8 @@ pub fn write_corpus(dir: &Path) -> Result<()> {
         )?;
     }
     let mut rng = ChaCha8Rng::seed_from_u64(7);
-    let policy = small_policy(Task::Reach, &mut rng)?.to_bytes()?;
+    let small = small_policy(Task::Reach, &mut rng)?;
+    let policy = small.to_bytes()?;
     write("policy-reach", &policy)?;
     let weights = Weights {
         learner_id: "learner".into(),
@@ -263,8 +266,8 @@ pub fn write_corpus(dir: &Path) -> Result<()> {
             config_toml: "random_eps = 0.3\nnoise_eps = 0.2\n".into(),
             primitives: vec![],
         },
-        target_actor: policy.clone(),
-        policy,
+        acting: small.to_bytes_as(qmp_nets::Precision::F16)?,
+        online_actor: Some(policy),
         plan: Some(qmp_proto::GoalPlan {
             cycle: 3,
             seeds: vec![11, 12],
@@ -430,7 +433,8 @@ mod tests {
             .episode(&m)
             .unwrap();
         let w = qmp_proto::decode::<Weights>(&committed.iter().find(|f| f.0 == "weights-reach").unwrap().1).unwrap();
-        SavedPolicy::from_bytes(&w.policy, "w").unwrap();
+        SavedPolicy::from_bytes(&w.acting, "w").unwrap();
+        SavedPolicy::from_bytes(w.online_actor.as_ref().unwrap(), "w").unwrap();
         let lib = qmp_primitive_server::PrimitiveLibrary::load_all(&root().join("primitives")).unwrap();
         let r = qmp_proto::decode::<CandidateRequest>(&committed.iter().find(|f| f.0 == "request-push").unwrap().1)
             .unwrap();

@@ -64,6 +64,11 @@ pub struct RouterCli {
     /// Zenoh endpoint to listen on (repeatable; default tcp/0.0.0.0:7447).
     #[arg(long, env = "QMP_LISTEN", value_name = "ENDPOINT", value_delimiter = ',')]
     listen: Vec<String>,
+    /// Another router to link with (repeatable): a machine's own router
+    /// connects to the run's, so weights cross between the machines once
+    /// and fan out to its actors here.
+    #[arg(long, env = "QMP_CONNECT", value_name = "ENDPOINT", value_delimiter = ',')]
+    connect: Vec<String>,
     /// Zenoh configuration file (JSON5): TLS, access control, ...
     #[arg(long, env = "QMP_ZENOH_CONFIG", value_name = "FILE")]
     zenoh_config: Option<PathBuf>,
@@ -83,9 +88,16 @@ pub struct LearnerCli {
     /// possible, instead of the paper's 20 updates per received episode.
     #[arg(long, env = "QMP_FREE_RUN")]
     free_run: bool,
-    /// Publish weights after this many updates.
+    /// Publish weights after this many updates (and no sooner than
+    /// --publish-interval-ms after the last publication).
     #[arg(long, env = "QMP_PUBLISH_EVERY", default_value_t = 20)]
     publish_every: u64,
+    /// The shortest time between two publications of the weights, in
+    /// milliseconds: each actor receives at most the weights' size (about
+    /// 0.6 MB for push with QMP-HER) this many times a second over 1000.
+    /// A new actor, the end of warm-up and a new HGG plan publish at once.
+    #[arg(long, env = "QMP_PUBLISH_INTERVAL_MS", default_value_t = 500)]
+    publish_interval_ms: u64,
     /// Instance id in metrics and liveliness.
     #[arg(long, env = "QMP_LEARNER_ID", default_value = "learner")]
     id: String,
@@ -184,6 +196,7 @@ pub fn router(args: RouterCli) -> Result<()> {
     let stop = stop_on_signal()?;
     let net = NetArgs {
         listen: (!args.listen.is_empty()).then(|| args.listen.clone()),
+        connect: (!args.connect.is_empty()).then(|| args.connect.clone()),
         zenoh_config: args.zenoh_config,
         ready_file: args.ready_file,
         ..Default::default()
@@ -230,7 +243,10 @@ pub fn learner(args: LearnerCli) -> Result<()> {
     let largs = qmp_learner::net::LearnerArgs {
         net: args.net.args(),
         free_run: args.free_run,
-        publish_every: args.publish_every,
+        publish: qmp_learner::net::Schedule {
+            every: args.publish_every,
+            interval: std::time::Duration::from_millis(args.publish_interval_ms),
+        },
         id: args.id,
     };
     let mut obs = CliObserver::new(&dir);

@@ -237,7 +237,7 @@ fn put(session: &zenoh::Session, key: &str, bytes: Vec<u8>) {
 }
 
 /// Encoded weights of learner `id` (process `learner`) for a HER reach run,
-/// both networks the bytes `policy`.
+/// acting with the bytes `policy`.
 fn reach_weights(id: &str, learner: u64, version: u64, policy: Vec<u8>) -> Vec<u8> {
     qmp_proto::encode(&qmp_proto::Weights {
         learner_id: id.into(),
@@ -250,8 +250,8 @@ fn reach_weights(id: &str, learner: u64, version: u64, policy: Vec<u8>) -> Vec<u
             config_toml: String::new(),
             primitives: vec![],
         },
-        target_actor: policy.clone(),
-        policy,
+        acting: policy,
+        online_actor: None,
         plan: None,
     })
 }

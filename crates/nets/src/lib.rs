@@ -53,7 +53,7 @@ pub use adam::Adam;
 pub use kernel::SwitchKernel;
 pub use mlp::{Activation, Grads, Mlp, MlpState, Trace};
 pub use normalizer::{InputNormalizer, Normalizer};
-pub use policy::{FORMAT_VERSION, FieldMismatch, ObsAdapter, Policy, PolicyMeta, SavedPolicy};
+pub use policy::{FORMAT_VERSION, FieldMismatch, ObsAdapter, Policy, PolicyMeta, Precision, SavedPolicy};
 
 use std::path::Path;
 

@@ -212,6 +212,15 @@ impl Policy {
     }
 }
 
+/// How a policy's network parameters are stored in its safetensors file.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Precision {
+    /// Exact: policy files and checkpoints.
+    F32,
+    /// Half the bytes, about three decimal digits: weight messages.
+    F16,
+}
+
 struct Raw {
     dtype: Dtype,
     shape: Vec<usize>,
@@ -241,6 +250,19 @@ fn f32_raw(data: &[f32], shape: Vec<usize>) -> Raw {
     }
 }
 
+/// Rounds to the nearest f16; a value beyond f16's range becomes an
+/// infinity, which [`SavedPolicy::from_bytes`] refuses.
+fn f16_raw(data: &[f32], shape: Vec<usize>) -> Raw {
+    Raw {
+        dtype: Dtype::F16,
+        shape,
+        bytes: data
+            .iter()
+            .flat_map(|&x| half::f16::from_f32(x).to_le_bytes())
+            .collect(),
+    }
+}
+
 fn f64_raw(data: &[f64], shape: Vec<usize>) -> Raw {
     Raw {
         dtype: Dtype::F64,
@@ -262,6 +284,13 @@ impl SavedPolicy {
     /// under `qmp`): what `policy.safetensors` holds, and what weight
     /// messages carry.
     pub fn to_bytes(&self) -> Result<Vec<u8>> {
+        self.to_bytes_as(Precision::F32)
+    }
+
+    /// [`SavedPolicy::to_bytes`] with the networks' parameters stored at
+    /// `precision` (the normaliser stays exact): f16 halves a weight
+    /// message. [`SavedPolicy::from_bytes`] reads either, into f32 networks.
+    pub fn to_bytes_as(&self, precision: Precision) -> Result<Vec<u8>> {
         let mut raws: Vec<(String, Raw)> = Vec::new();
         let mut nets = vec![("actor", &self.policy.actor)];
         if let Some(c) = &self.policy.critic {
@@ -269,7 +298,14 @@ impl SavedPolicy {
         }
         for (prefix, net) in nets {
             for (name, t) in net.named_tensors(prefix) {
-                raws.push((name, with_f32(&t, |d| f32_raw(d, t.dims().to_vec()))?));
+                let shape = t.dims().to_vec();
+                raws.push((
+                    name,
+                    with_f32(&t, |d| match precision {
+                        Precision::F32 => f32_raw(d, shape),
+                        Precision::F16 => f16_raw(d, shape),
+                    })?,
+                ));
             }
         }
         for (part, n) in [("obs", &self.policy.norm.obs), ("goal", &self.policy.norm.goal)] {
@@ -418,11 +454,30 @@ impl<'a> Tensors<'a> {
     }
 
     /// Network `prefix` (`actor`, `critic`) with layer widths `sizes`.
+    /// The values of network parameter `name` (f32, or f16 widened to f32),
+    /// and its shape; NaN or infinity is refused.
+    fn params(&self, name: &str) -> Result<(Vec<f32>, Vec<usize>)> {
+        let t = self
+            .st
+            .tensor(name)
+            .map_err(|_| NetError::bad_file(self.path, format!("missing tensor `{name}`")))?;
+        if t.dtype() != Dtype::F16 {
+            return self.f32s(name);
+        }
+        let v: Vec<f32> = t
+            .data()
+            .chunks_exact(2)
+            .map(|c| half::f16::from_le_bytes([c[0], c[1]]).to_f32())
+            .collect();
+        self.finite(name, v.iter().all(|x| x.is_finite()))?;
+        Ok((v, t.shape().to_vec()))
+    }
+
     fn mlp(&self, prefix: &str, sizes: &[usize], out: Activation) -> Result<Mlp> {
         let mut layers = Vec::new();
         for (i, s) in sizes.windows(2).enumerate() {
-            let (w, ws) = self.f32s(&format!("{prefix}.{i}.w"))?;
-            let (b, bs) = self.f32s(&format!("{prefix}.{i}.b"))?;
+            let (w, ws) = self.params(&format!("{prefix}.{i}.w"))?;
+            let (b, bs) = self.params(&format!("{prefix}.{i}.b"))?;
             if ws != [s[0], s[1]] || bs != [s[1]] {
                 return Err(NetError::bad_file(
                     self.path,
@@ -576,6 +631,54 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(err.contains("`norm.obs.mean` holds NaN or infinity"), "{err}");
+    }
+
+    /// f16 networks take about half the bytes, act within f16's rounding of
+    /// the f32 ones, keep the normaliser exact, and an overflow is refused.
+    #[test]
+    fn f16_networks_are_half_the_bytes_and_round_to_three_digits() {
+        let p = policy();
+        let (full, half) = (p.to_bytes().unwrap(), p.to_bytes_as(Precision::F16).unwrap());
+        let q = SavedPolicy::from_bytes(&half, "msg").unwrap();
+        assert_eq!(q.policy.norm, p.policy.norm);
+        assert_eq!(q.meta, p.meta);
+        let near = |a: Vec<f32>, b: Vec<f32>| {
+            for (x, y) in a.iter().zip(&b) {
+                assert!((x - y).abs() <= 2e-3 * (1.0 + y.abs()), "{a:?} vs {b:?}");
+            }
+            a != b
+        };
+        let rounded = near(q.policy.act(&OBS, &GOALS).unwrap(), p.policy.act(&OBS, &GOALS).unwrap());
+        let q_rounded = near(
+            q.policy.q_values(&OBS, &GOALS, &ACTS).unwrap().unwrap(),
+            p.policy.q_values(&OBS, &GOALS, &ACTS).unwrap().unwrap(),
+        );
+        assert!(rounded && q_rounded, "f16 parameters should round the outputs");
+        let params = |m: &Mlp| {
+            m.to_state()
+                .unwrap()
+                .params
+                .iter()
+                .map(|(w, b)| w.len() + b.len())
+                .sum::<usize>()
+        };
+        let n = params(&p.policy.actor) + params(p.policy.critic.as_ref().unwrap());
+        // Two bytes saved per parameter, give or take the header's padding and offsets.
+        assert!(
+            (full.len() - half.len()).abs_diff(2 * n) <= 64,
+            "{} {} {n}",
+            full.len(),
+            half.len()
+        );
+
+        let mut big = policy();
+        let mut state = big.policy.actor.to_state().unwrap();
+        state.params[0].0[3] = 1e6;
+        big.policy.actor = Mlp::from_state(&state).unwrap().unwrap();
+        let err = SavedPolicy::from_bytes(&big.to_bytes_as(Precision::F16).unwrap(), "msg")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("`actor.0.w` holds NaN or infinity"), "{err}");
     }
 
     #[test]

@@ -42,6 +42,12 @@ pub struct RunInfo {
     pub primitives: Vec<String>,
 }
 
+/// Whether `method`'s behaviour policy acts with the learner's target actor
+/// and online critic (QMP-HER's Q-switch), rather than the online actor.
+pub fn acts_with_target(method: &str) -> bool {
+    method == "qmp"
+}
+
 /// The learner's networks, published every few updates.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Weights {
@@ -56,10 +62,15 @@ pub struct Weights {
     pub warmup: bool,
     /// The run.
     pub run: RunInfo,
-    /// Online actor, critic and normaliser: a safetensors file (as `policy.safetensors`).
-    pub policy: Vec<u8>,
-    /// Target actor and normaliser: a safetensors file.
-    pub target_actor: Vec<u8>,
+    /// What the run's behaviour policy acts with, one safetensors file (as
+    /// `policy.safetensors`, networks in f16): the online actor for HER,
+    /// HGG, G-HGG and the curriculum; the target actor with the online
+    /// critic for QMP-HER ([`acts_with_target`]).
+    pub acting: Vec<u8>,
+    /// The online actor (safetensors, f16), which test episodes run, where
+    /// `acting` holds the target one; `None` in pushed weights, which carry
+    /// only what actors act with, and set in the queryable's replies.
+    pub online_actor: Option<Vec<u8>>,
     /// HGG and G-HGG: the plan of the learner's cycle in progress, which
     /// the actors' episodes follow; `None` for other methods, in warm-up and
     /// once goal generation has stopped.

@@ -36,10 +36,13 @@ pub struct Acting {
     pub method: Method,
     /// Its acting configuration.
     pub config: ActorConfig,
-    /// Online actor and critic.
-    pub policy: Policy,
-    /// Target actor with the online critic.
-    pub target: Policy,
+    /// What the behaviour policy acts with: the online actor, or for
+    /// QMP-HER the target actor with the online critic (see
+    /// [`qmp_proto::acts_with_target`]).
+    pub acts: Policy,
+    /// The online actor, which test episodes run, when the weights carried
+    /// it (`acts` is the online actor itself unless QMP-HER).
+    pub online: Option<Policy>,
     /// Primitives and objectives (QMP and curriculum).
     pub switch: Option<QmpSwitch>,
     /// The learner's goal plan for its cycle in progress (HGG, G-HGG).
@@ -63,23 +66,7 @@ impl Acting {
     /// server cannot feed) are an error and leave `current` as it was.
     pub fn adopt(w: Weights, current: &mut Option<Acting>, runner: &Arc<RemotePrimitives>) -> Result<()> {
         let task: Task = w.run.task.parse().map_err(usage)?;
-        let spec = task.spec();
-        let online = SavedPolicy::from_bytes(&w.policy, "weights.policy")?;
-        let target_actor = SavedPolicy::from_bytes(&w.target_actor, "weights.target_actor")?;
-        for m in [&online.meta, &target_actor.meta] {
-            if (m.obs_dim, m.goal_dim, m.action_dim) != (spec.obs_dim, spec.goal_dim, spec.action_dim) {
-                return Err(usage(format!(
-                    "networks for {}-wide observations, {}-wide goals and {}-wide actions; {task} has {}, {} and {}",
-                    m.obs_dim, m.goal_dim, m.action_dim, spec.obs_dim, spec.goal_dim, spec.action_dim
-                )));
-            }
-        }
-        let online = online.policy;
-        let target = Policy {
-            actor: target_actor.policy.actor,
-            critic: online.critic.clone(),
-            norm: online.norm.clone(),
-        };
+        let (acts, online) = parse_nets(&w, task)?;
         if current.as_ref().is_some_and(|o| o.info == w.run) {
             let old = current.take().expect("checked");
             *current = Some(Acting {
@@ -87,8 +74,8 @@ impl Acting {
                 learner: w.learner,
                 version: w.version,
                 warmup: w.warmup,
-                policy: online,
-                target,
+                acts,
+                online,
                 plan: w.plan,
                 ..old
             });
@@ -112,29 +99,72 @@ impl Acting {
             task,
             method,
             config,
-            policy: online,
-            target,
+            acts,
+            online,
             switch,
             plan: w.plan,
         });
         Ok(())
     }
 
-    /// Deterministic episodes of the current online actor, as the learner's
-    /// own tests run them ([`evaluate`]), on at most `envs` environments.
-    pub fn test(&self, actor: &str, envs: usize, request: u64, episodes: u32, seed: u64) -> Result<TestResult> {
+    /// Deterministic episodes of `online` (the online actor of weights
+    /// `version`), as the learner's own tests run them ([`evaluate`]), on
+    /// at most `envs` environments.
+    pub fn test(
+        &self,
+        (online, version): (&Policy, u64),
+        actor: &str,
+        envs: usize,
+        request: u64,
+        episodes: u32,
+        seed: u64,
+    ) -> Result<TestResult> {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let seeds: Vec<u64> = (0..episodes).map(|_| rng.next_u64()).collect();
         let mut envs = VecEnv::new(self.task, envs.min(seeds.len()).max(1)).with_physics(self.config.physics)?;
-        let success_rate = evaluate(&mut envs, &seeds, &Behaviour::Deterministic(&self.policy), &mut rng)?;
+        let success_rate = evaluate(&mut envs, &seeds, &Behaviour::Deterministic(online), &mut rng)?;
         Ok(TestResult {
             request,
             actor: actor.to_string(),
-            version: self.version,
+            version,
             episodes,
             success_rate,
         })
     }
+}
+
+/// The networks of `w` for `task`: what the behaviour acts with and, when
+/// carried or the same, the online actor. Files that do not parse, other
+/// widths than the task's, or QMP-HER's acting networks without a critic
+/// are refused.
+pub fn parse_nets(w: &Weights, task: Task) -> Result<(Policy, Option<Policy>)> {
+    let spec = task.spec();
+    let acts = SavedPolicy::from_bytes(&w.acting, "weights.acting")?;
+    let online = match &w.online_actor {
+        Some(bytes) => Some(SavedPolicy::from_bytes(bytes, "weights.online_actor")?),
+        None => None,
+    };
+    for m in std::iter::once(&acts.meta).chain(online.as_ref().map(|o| &o.meta)) {
+        if (m.obs_dim, m.goal_dim, m.action_dim) != (spec.obs_dim, spec.goal_dim, spec.action_dim) {
+            return Err(usage(format!(
+                "networks for {}-wide observations, {}-wide goals and {}-wide actions; {task} has {}, {} and {}",
+                m.obs_dim, m.goal_dim, m.action_dim, spec.obs_dim, spec.goal_dim, spec.action_dim
+            )));
+        }
+    }
+    let with_target = qmp_proto::acts_with_target(&w.run.method);
+    if with_target && acts.policy.critic.is_none() {
+        return Err(usage(format!(
+            "{} acts with the learner's critic, and the weights carry none",
+            w.run.method
+        )));
+    }
+    let online = match online {
+        Some(o) => Some(o.policy),
+        None if !with_target => Some(acts.policy.clone()),
+        None => None,
+    };
+    Ok((acts.policy, online))
 }
 
 /// Refuses primitives the task cannot feed now, not at every step.
@@ -152,5 +182,93 @@ fn probe(sw: &QmpSwitch, task: Task, runner: &RemotePrimitives) -> Result<()> {
             tracing::warn!("primitive-server not answering yet: acting without primitives until it does");
             Ok(())
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use qmp_nets::{Activation, InputNormalizer, Mlp, PolicyMeta, Precision};
+
+    /// A small reach policy, with or without a critic, as weight bytes (f16).
+    fn nets(critic: bool, seed: u64) -> Vec<u8> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let s = Task::Reach.spec();
+        let input = s.obs_dim + s.goal_dim;
+        SavedPolicy {
+            meta: PolicyMeta {
+                format_version: qmp_nets::FORMAT_VERSION,
+                task: "reach".into(),
+                obs_fields: Task::Reach
+                    .observation_fields()
+                    .iter()
+                    .map(|(n, w)| (n.to_string(), *w))
+                    .collect(),
+                obs_dim: s.obs_dim,
+                goal_dim: s.goal_dim,
+                action_dim: s.action_dim,
+                hidden: vec![8],
+                has_critic: critic,
+            },
+            policy: Policy {
+                actor: Mlp::new(&[input, 8, s.action_dim], Activation::Tanh, &mut rng).unwrap(),
+                critic: critic.then(|| Mlp::new(&[input + s.action_dim, 8, 1], Activation::Linear, &mut rng).unwrap()),
+                norm: InputNormalizer::new(s.obs_dim, s.goal_dim),
+            },
+        }
+        .to_bytes_as(Precision::F16)
+        .unwrap()
+    }
+
+    fn weights(method: &str, acting: Vec<u8>, online_actor: Option<Vec<u8>>) -> Weights {
+        Weights {
+            learner_id: "learner".into(),
+            learner: 1,
+            version: 40,
+            warmup: false,
+            run: RunInfo {
+                task: "reach".into(),
+                method: method.into(),
+                config_toml: String::new(),
+                primitives: vec![],
+            },
+            acting,
+            online_actor,
+            plan: None,
+        }
+    }
+
+    /// HER acts with the online actor, which its tests run too; QMP-HER's
+    /// push holds the target actor and critic only, its queryable reply the
+    /// online actor as well; QMP-HER weights without a critic are refused.
+    #[test]
+    fn each_method_gets_the_networks_it_acts_and_tests_with() {
+        let obs = vec![0.1; Task::Reach.spec().obs_dim];
+        let goal = [1.3, 0.7, 0.5];
+        let (acts, online) = parse_nets(&weights("her", nets(false, 1), None), Task::Reach).unwrap();
+        assert!(acts.critic.is_none());
+        assert_eq!(
+            online.unwrap().act(&obs, &goal).unwrap(),
+            acts.act(&obs, &goal).unwrap()
+        );
+
+        let (acts, online) = parse_nets(&weights("qmp", nets(true, 2), None), Task::Reach).unwrap();
+        assert!(acts.critic.is_some() && online.is_none());
+        let (acts, online) = parse_nets(&weights("qmp", nets(true, 2), Some(nets(false, 3))), Task::Reach).unwrap();
+        assert_ne!(
+            online.unwrap().act(&obs, &goal).unwrap(),
+            acts.act(&obs, &goal).unwrap()
+        );
+
+        let err = parse_nets(&weights("qmp", nets(false, 2), None), Task::Reach)
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(err.contains("acts with the learner's critic"), "{err}");
+        let err = parse_nets(&weights("her", nets(false, 1), None), Task::Push)
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(err.contains("push has 25"), "{err}");
     }
 }

@@ -11,14 +11,16 @@ use std::collections::BTreeSet;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
+use qmp_nets::Policy;
 use qmp_proto::session::BadMessages;
-use qmp_proto::session::{Member, decode_counted};
+use qmp_proto::session::{Member, NetError, decode_counted};
 use qmp_proto::{Control, ControlMsg, LearnerStatus, Weights};
 use zenoh::Wait;
 use zenoh::pubsub::Subscriber;
 use zenoh::sample::SampleKind;
 
-use crate::Result;
+use super::acting::parse_nets;
+use crate::{ActError, Result};
 
 /// A test request: (request id, episodes, seed).
 pub type TestRequest = (u64, u32, u64);
@@ -147,6 +149,28 @@ impl Mailbox {
     /// Test requests not yet run.
     pub fn take_tests(&self) -> Vec<TestRequest> {
         std::mem::take(&mut *self.tests.lock().expect("not poisoned"))
+    }
+
+    /// The learner's current online actor and its version, asked of its
+    /// weights queryable (up to 2 s).
+    pub fn online_actor(&self, member: &Member, task: qmp_sim::Task) -> Result<(Policy, u64)> {
+        let replies = member
+            .session
+            .get(member.keys.weights())
+            .timeout(Duration::from_secs(2))
+            .wait()
+            .map_err(NetError::from)?;
+        while let Ok(r) = replies.recv() {
+            if let Ok(s) = r.result()
+                && let Some(w) = decode_counted::<Weights>(&s.payload().to_bytes(), "weights", &member.bad)
+                && let (_, Some(online)) = parse_nets(&w, task)?
+            {
+                return Ok((online, w.version));
+            }
+        }
+        Err(ActError::Usage(
+            "the learner did not send its online actor for the test episodes within 2 s".into(),
+        ))
     }
 
     /// Asks the learner for its current weights (a restarted actor does not

@@ -100,8 +100,35 @@ impl<'a> Edge<'a> {
 
     /// Runs and publishes the test episodes the tap asked for.
     fn run_tests(&self, a: &Acting) -> Result<()> {
-        for (request, episodes, seed) in self.mail.take_tests() {
-            let r = a.test(&self.args.id, self.args.envs, request, episodes.min(10_000), seed)?;
+        let tests = self.mail.take_tests();
+        if tests.is_empty() {
+            return Ok(());
+        }
+        // Pushed QMP-HER weights carry only what the actor acts with: the
+        // online actor, which tests run, comes from the learner's queryable.
+        let asked;
+        let online = match &a.online {
+            Some(p) => (p, a.version),
+            None => match self.mail.online_actor(&self.member, a.task) {
+                Ok(got) => {
+                    asked = got;
+                    (&asked.0, asked.1)
+                }
+                Err(e) => {
+                    tracing::warn!(tests = tests.len(), "test episodes not run: {e}");
+                    return Ok(());
+                }
+            },
+        };
+        for (request, episodes, seed) in tests {
+            let r = a.test(
+                online,
+                &self.args.id,
+                self.args.envs,
+                request,
+                episodes.min(10_000),
+                seed,
+            )?;
             tracing::info!(
                 request,
                 success = r.success_rate,
@@ -281,7 +308,8 @@ fn next_seeds(edge: &Edge, s: &mut State) -> (Vec<u64>, Vec<[f32; 3]>) {
 fn act(edge: &Edge, s: &mut State) -> Result<bool> {
     let (seeds, goals) = next_seeds(edge, s);
     let a = s.acting.as_ref().expect("called with weights");
-    let b = behaviour(a.method, a.switch.as_ref(), &a.config, &a.policy, &a.target, a.warmup);
+    // `acts` holds the networks the method acts with (online or target).
+    let b = behaviour(a.method, a.switch.as_ref(), &a.config, &a.acts, &a.acts, a.warmup);
     let names = b.source_names();
     let env = s.envs.as_mut().expect("built with the weights");
     let results = run_episodes_toward(env, &seeds, &goals, &b, &mut s.rng)?;

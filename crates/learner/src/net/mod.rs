@@ -23,6 +23,7 @@ use zenoh::Wait;
 use zenoh::qos::CongestionControl;
 
 use self::inbox::Inbox;
+pub use self::outbox::Schedule;
 use self::outbox::{ProgressOut, WeightsOut, put_control};
 use crate::checkpoint::TrainState;
 use crate::run::{Observer, Received, Run, Tester, TrainError};
@@ -34,8 +35,8 @@ pub struct LearnerArgs {
     pub net: NetArgs,
     /// Let actors run free instead of keeping 20 updates per episode.
     pub free_run: bool,
-    /// Publish weights after this many updates.
-    pub publish_every: u64,
+    /// When weights are published.
+    pub publish: Schedule,
     /// Instance id (metrics and liveliness).
     pub id: String,
 }
@@ -69,25 +70,25 @@ impl Window {
     }
 
     /// The window's rates once it is a second long, added to `totals`; restarts it.
-    fn close_if_due(
-        &mut self,
-        run: &Run,
-        publish_every: u64,
-        weights: &WeightsOut,
-        totals: LearnerMetrics,
-    ) -> Option<LearnerMetrics> {
+    fn close_if_due(&mut self, run: &Run, weights: &WeightsOut, totals: LearnerMetrics) -> Option<LearnerMetrics> {
         let secs = self.at.elapsed().as_secs_f64();
         if secs < 1.0 {
             return None;
         }
         let per_episode = self.lag as f64 / self.episodes.max(1) as f64;
+        let (updates, publications) = (run.updates() - self.updates, weights.published - self.publications);
+        let per_publication = updates as f64 / publications.max(1) as f64;
         let m = LearnerMetrics {
             env_steps_per_s: self.steps as f64 / secs,
-            updates_per_s: (run.updates() - self.updates) as f64 / secs,
-            policy_lag: per_episode / publish_every as f64,
+            updates_per_s: updates as f64 / secs,
+            policy_lag: if per_publication > 0.0 {
+                per_episode / per_publication
+            } else {
+                0.0
+            },
             policy_lag_updates: per_episode,
             shares: run.cycle_shares().into_iter().collect(),
-            weights_per_s: (weights.published - self.publications) as f64 / secs,
+            weights_per_s: publications as f64 / secs,
             weights_bytes: weights.bytes as u64,
             ..totals
         };
@@ -268,10 +269,10 @@ pub fn run(
         }
         // HGG: the cycle's plan goes to the actors with the weights.
         run.goal_plan()?;
-        weights.publish_if_due(&run, args.publish_every, || edge.inbox.take_new_actor())?;
+        weights.publish_if_due(&run, args.publish, || edge.inbox.take_new_actor())?;
         edge.status_if_due(&run, weights.version, &weights.from);
         let totals = edge.totals(&run, weights.version);
-        if let Some(m) = window.close_if_due(&run, args.publish_every, &weights, totals) {
+        if let Some(m) = window.close_if_due(&run, &weights, totals) {
             edge.put_metrics(&m);
         }
     }

@@ -4,8 +4,8 @@
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use qmp_nets::SavedPolicy;
-use qmp_proto::{Control, ControlMsg, Keys, ProgressReply, ProgressRow, RunInfo, Weights};
+use qmp_nets::{Precision, SavedPolicy};
+use qmp_proto::{Control, ControlMsg, Keys, ProgressReply, ProgressRow, RunInfo, Weights, acts_with_target};
 use rand::RngCore;
 use zenoh::pubsub::Publisher;
 use zenoh::qos::{CongestionControl, Priority};
@@ -14,9 +14,22 @@ use zenoh::{Session, Wait};
 
 use crate::run::{Run, TrainError, policy_meta};
 
+/// When the learner publishes its weights: after `every` updates, and no
+/// sooner than `interval` after the previous publication (whichever comes
+/// later), which bounds each actor's weights traffic at the message's size
+/// divided by `interval`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Schedule {
+    /// Updates between publications.
+    pub every: u64,
+    /// The shortest time between publications.
+    pub interval: Duration,
+}
+
 /// Publishes the learner's weights.
 ///
-/// They are several MB: block rather than drop under congestion, so an
+/// They are about 0.6 MB (push's networks in f16, QMP-HER's acting
+/// networks), several times an actor's episodes: block rather than drop under congestion, so an
 /// actor never misses a version for good, and ride above episodes and
 /// status so a burst of episodes does not hold them back. The latest are
 /// kept for actors that ask (a new actor queries once at start instead of
@@ -30,6 +43,8 @@ pub struct WeightsOut {
     info: RunInfo,
     /// Updates, warm-up flag and time of the last publication.
     last: (u64, bool, Instant),
+    /// The cycle of the HGG plan it carried.
+    plan: Option<u64>,
     /// Version of the last publication.
     pub version: u64,
     /// Publications so far.
@@ -72,6 +87,7 @@ impl WeightsOut {
             from: (id.to_string(), rand::rng().next_u64()),
             info,
             last: (0, false, Instant::now()),
+            plan: None,
             version: 0,
             published: 0,
             bytes: 0,
@@ -80,16 +96,19 @@ impl WeightsOut {
         Ok(out)
     }
 
-    /// Publishes when `every` updates passed, warm-up ended, an actor
-    /// appeared (`new_actor`) or two seconds went by.
+    /// Publishes when `schedule` says the weights are due, warm-up ended,
+    /// HGG's plan moved to another cycle, an actor appeared (`new_actor`) or
+    /// two seconds went by.
     pub fn publish_if_due(
         &mut self,
         run: &Run,
-        every: u64,
+        schedule: Schedule,
         new_actor: impl FnOnce() -> bool,
     ) -> Result<(), TrainError> {
-        let due = run.updates() >= self.last.0 + every
+        let plan = run.current_plan().map(|p| p.cycle);
+        let due = (run.updates() >= self.last.0 + schedule.every && self.last.2.elapsed() >= schedule.interval)
             || run.in_warmup() != self.last.1
+            || plan != self.plan
             || new_actor()
             || self.last.2.elapsed() > Duration::from_secs(2);
         if due {
@@ -101,33 +120,42 @@ impl WeightsOut {
     fn publish(&mut self, run: &Run) -> Result<(), TrainError> {
         let agent = &run.learner.agent;
         let (env, cfg) = (&run.state.env, &run.learner.config);
-        let online = SavedPolicy {
-            meta: policy_meta(env, cfg, true),
-            policy: agent.policy(),
+        let file = |policy: qmp_nets::Policy| {
+            SavedPolicy {
+                meta: policy_meta(env, cfg, policy.critic.is_some()),
+                policy,
+            }
+            .to_bytes_as(Precision::F16)
+            .map_err(|e| TrainError::Usage(e.to_string()))
         };
-        let mut target = agent.target_policy();
-        target.critic = None;
-        let target = SavedPolicy {
-            meta: policy_meta(env, cfg, false),
-            policy: target,
+        let mut online = agent.policy();
+        online.critic = None;
+        let (acting, online_actor) = if acts_with_target(&self.info.method) {
+            (file(agent.target_policy())?, Some(file(online)?))
+        } else {
+            (file(online)?, None)
         };
-        let w = Weights {
+        let mut w = Weights {
             learner_id: self.from.0.clone(),
             learner: self.from.1,
             version: run.updates(),
             warmup: run.in_warmup(),
             run: self.info.clone(),
-            policy: online.to_bytes().map_err(|e| TrainError::Usage(e.to_string()))?,
-            target_actor: target.to_bytes().map_err(|e| TrainError::Usage(e.to_string()))?,
+            acting,
+            online_actor,
             plan: run.current_plan().cloned(),
         };
+        // Actors that ask get everything (their tests run the online actor);
+        // the push carries only what they act with.
+        *self.latest.lock().expect("not poisoned") = qmp_proto::encode(&w);
+        w.online_actor = None;
         let bytes = qmp_proto::encode(&w);
         self.bytes = bytes.len();
-        *self.latest.lock().expect("not poisoned") = bytes.clone();
         self.publisher.put(bytes).wait()?;
         self.version = w.version;
         self.published += 1;
         self.last = (run.updates(), run.in_warmup(), Instant::now());
+        self.plan = run.current_plan().map(|p| p.cycle);
         Ok(())
     }
 }
