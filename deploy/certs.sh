@@ -14,7 +14,8 @@
 # is the role, and the router's configuration carries Zenoh access control
 # by common name, so a learner's certificate may put weights and control,
 # an actor's episodes, a primitive-server's candidates, a tap's test
-# requests, and nothing else may (deny by default). Every certificate holder
+# requests, a linked router's (another machine's router) what the roles
+# behind it may, and nothing else may (deny by default). Every certificate holder
 # may subscribe and query.
 #
 # The configurations name the files as the roles will see them: under DIR,
@@ -97,6 +98,7 @@ acl() {
       { id: "actor", cert_common_names: ["actor"] },
       { id: "primitive-server", cert_common_names: ["primitive-server"] },
       { id: "tap", cert_common_names: ["tap"] },
+      { id: "router", cert_common_names: ["router"] },
     ],
     policies: [
       { subjects: ["learner", "actor", "primitive-server", "tap"], rules: ["read", "deliver"] },
@@ -104,6 +106,11 @@ acl() {
       { subjects: ["actor"], rules: ["actor-puts", "actor-alive"] },
       { subjects: ["primitive-server"], rules: ["server-answers", "server-puts", "server-alive"] },
       { subjects: ["tap"], rules: ["tap-puts", "tap-alive"] },
+      // A linked router (a machine's own, deploy/actors.yaml) carries what
+      // the roles behind it may send, whichever they are.
+      { subjects: ["router"], rules: ["read", "deliver", "learner-puts", "learner-answers", "learner-alive",
+                                      "actor-puts", "actor-alive", "server-answers", "server-puts", "server-alive",
+                                      "tap-puts", "tap-alive"] },
     ],
   },
 ACL

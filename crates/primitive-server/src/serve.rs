@@ -55,8 +55,12 @@ pub fn serve(args: &ServerArgs, stop: Arc<AtomicBool>) -> Result<()> {
     // Answered on Zenoh's receiving thread: no hand-over to another thread
     // between the query arriving and the reply leaving (that hop alone costs
     // tens of microseconds of wake-up on a busy machine).
+    // Complete: a query goes to the nearest server only (Zenoh's
+    // BestMatching), so an actor's machine with its own server keeps its
+    // candidate queries at home, and two servers never both answer.
     let _queryable = session
         .declare_queryable(keys.candidates())
+        .complete(true)
         .callback(move |query| {
             let started = Instant::now();
             let bytes = query.payload().map(|p| p.to_bytes().into_owned()).unwrap_or_default();

@@ -1,0 +1,139 @@
+#!/usr/bin/env bash
+# Two hosts with their own addresses, as two network namespaces joined by a
+# veth pair (the link between the machines): host A runs the run's router,
+# the learner and a primitive-server; host B runs actors. The bytes on the
+# link (both directions, `ip -s link`) over a window at the paper's pace:
+#   one actor behind B's own router and primitive-server   (deploy/actors.yaml)
+#   four actors behind B's own router and primitive-server (deploy/actors.yaml)
+#   four actors that connect to A's router directly
+# Passes when four actors behind their router cost at most 1.3x one actor,
+# and at most a third of the same four connecting directly.
+#
+#   tests/two-hosts.sh [--secure] [WINDOW_SECONDS]   # root; QMP_BIN, default target/release/qmp
+#
+# --secure: the same over QUIC with mutual TLS and the routers' access
+# control (deploy/certs.sh). Prints one JSON line per layout, then
+# "N passed, M failed". Everything it makes (namespaces, processes,
+# certificates) is removed on exit; every wait is bounded.
+set -uo pipefail
+cd "$(dirname "$0")/.."
+secure=
+[ "${1:-}" = --secure ] && { secure=1; shift; }
+window=${1:-20}
+qmp=${QMP_BIN:-${CARGO_TARGET_DIR:-target}/release/qmp}
+qmp=$(cd "$(dirname "$qmp")" && pwd)/$(basename "$qmp")
+[ -x "$qmp" ] || { echo "no $qmp: cargo build --release first" >&2; exit 1; }
+[ "$(id -u)" = 0 ] || { echo "network namespaces need root" >&2; exit 1; }
+
+A=qmpa$$ B=qmpb$$ run=two$$
+tmp=$(mktemp -d)
+pids_a=() pids_b=()
+cleanup() {
+  kill "${pids_b[@]}" "${pids_a[@]}" 2>/dev/null
+  sleep 1
+  kill -9 "${pids_b[@]}" "${pids_a[@]}" 2>/dev/null
+  ip netns del "$A" 2>/dev/null
+  ip netns del "$B" 2>/dev/null
+  [ "${failed:-1}" = 0 ] || { rm -rf "${QMP_TWO_HOSTS_LOGS:-/tmp/qmp-two-hosts-logs}"; cp -r "$tmp" "${QMP_TWO_HOSTS_LOGS:-/tmp/qmp-two-hosts-logs}"; }
+  rm -rf "$tmp"
+}
+trap cleanup EXIT INT TERM
+
+ip netns add "$A" && ip netns add "$B" || exit 1
+ip link add va$$ netns "$A" type veth peer name vb$$ netns "$B" || exit 1
+ip -n "$A" addr add 10.77.0.1/24 dev va$$
+ip -n "$B" addr add 10.77.0.2/24 dev vb$$
+for ns in "$A" "$B"; do ip -n "$ns" link set lo up; done
+ip -n "$A" link set va$$ up
+ip -n "$B" link set vb$$ up
+
+proto=tcp
+cfg() { :; }
+if [ -n "$secure" ]; then
+  proto=quic
+  QMP_CERTS_SAN=10.77.0.1 deploy/certs.sh "$tmp/certs" router router-b learner primitive-server primitive-server-b actor tap >/dev/null || exit 1
+  cfg() { echo --zenoh-config "$tmp/certs/$1.json5"; }
+fi
+# (Simple commands, not functions, so that `$!` is the role's own pid.)
+in_a=(ip netns exec "$A")
+in_b=(ip netns exec "$B")
+export QMP_LOG=${QMP_LOG:-warn,zenoh=error} QMP_RUN=$run
+
+# Host A: the run's router, the learner (push with QMP-HER, as shipped),
+# its primitive-server, a tap.
+"${in_a[@]}" "$qmp" router --listen "$proto/0.0.0.0:7447" $(cfg router) 2>"$tmp/router-a.err" &
+pids_a+=($!)
+sleep 1
+a_net() { echo --mode client --connect "$proto/127.0.0.1:7447" $(cfg "$1"); }
+"${in_a[@]}" "$qmp" learner push --method qmp --cycles 1000 --out "$tmp/run" $(a_net learner) \
+  >/dev/null 2>"$tmp/learner.err" &
+pids_a+=($!)
+"${in_a[@]}" "$qmp" primitive-server $(a_net primitive-server) 2>"$tmp/server-a.err" &
+pids_a+=($!)
+"${in_a[@]}" "$qmp" tap --json --every 1 $(a_net tap) >"$tmp/tap.jsonl" 2>/dev/null &
+pids_a+=($!)
+
+link_bytes() { ip -n "$B" -s -j link show vb$$ | python3 -c '
+import json, sys
+s = json.load(sys.stdin)[0]["stats64"]
+print(s["rx"]["bytes"] + s["tx"]["bytes"])'; }
+# The learner's last line on the tap, as JSON ({} before the first).
+learner_line() { grep '"role":"learner"' "$tmp/tap.jsonl" | tail -1 || echo '{}'; }
+out_of_warmup() { learner_line | python3 -c 'import json,sys; m=json.loads(sys.stdin.read() or "{}"); sys.exit(0 if m.get("warmup") is False else 1)'; }
+actors_alive() { learner_line | python3 -c "import json,sys; m=json.loads(sys.stdin.read() or '{}'); sys.exit(0 if m.get('actors_alive', 0) >= $1 else 1)"; }
+within() { local until=$((SECONDS + $1)); shift; until "$@"; do [ $SECONDS -lt "$until" ] || return 1; sleep 1; done; }
+
+# Host B in one of three layouts: N actors behind B's router and
+# primitive-server, or N actors straight to A's router.
+b_up() { # layout actors
+  local at
+  if [ "$1" = own-router ]; then
+    "${in_b[@]}" "$qmp" router --listen "$proto/127.0.0.1:7447" --connect "$proto/10.77.0.1:7447" $(cfg router-b) \
+      2>"$tmp/router-b.err" &
+    pids_b+=($!)
+    sleep 1
+    at="$proto/127.0.0.1:7447"
+    "${in_b[@]}" "$qmp" primitive-server --mode client --connect "$at" $(cfg primitive-server-b) 2>"$tmp/server-b.err" &
+    pids_b+=($!)
+  else
+    at="$proto/10.77.0.1:7447"
+  fi
+  for i in $(seq "$2"); do
+    "${in_b[@]}" "$qmp" actor --id "b$i" --envs 2 --mode client --connect "$at" $(cfg actor) >/dev/null 2>"$tmp/actor-b$i.err" &
+    pids_b+=($!)
+  done
+}
+b_down() { kill "${pids_b[@]}" 2>/dev/null; wait "${pids_b[@]}" 2>/dev/null; pids_b=(); }
+
+passed=0 failed=0
+check() { local name=$1; shift; if "$@"; then echo "ok - $name"; passed=$((passed + 1)); else echo "not ok - $name"; failed=$((failed + 1)); fi; }
+
+declare -A bytes
+measure() { # layout actors
+  b_up "$1" "$2"
+  within 120 actors_alive "$2" && within 180 out_of_warmup || { echo "layout $1 x$2 never trained" >&2; tail -5 "$tmp"/*.err >&2; return 1; }
+  sleep 5
+  local b0 t0=$SECONDS; b0=$(link_bytes)
+  sleep "$window"
+  local b1 dt=$((SECONDS - t0)); b1=$(link_bytes)
+  local per_s=$(( (b1 - b0) / dt ))
+  bytes[$1-$2]=$per_s
+  learner_line | python3 -c "
+import json, sys
+m = json.loads(sys.stdin.read())
+print(json.dumps({'bench': 'two-hosts', 'secure': bool('$secure'), 'layout': '$1', 'actors': $2,
+                  'link_bytes_per_s': $per_s, 'env_steps_per_s': round(m.get('env_steps_per_s', 0)),
+                  'weights_per_s': round(m.get('weights_per_s', 0), 2), 'weights_bytes': m.get('weights_bytes', 0),
+                  'actors_alive': m.get('actors_alive', 0)}))"
+  b_down
+}
+
+measure own-router 1 &&
+  measure own-router 4 &&
+  measure direct 4 || { echo "0 passed, 1 failed"; exit 1; }
+one=${bytes[own-router-1]} four=${bytes[own-router-4]} direct=${bytes[direct-4]}
+check "four actors behind their router cross the link at most 1.3x one ($four vs $one B/s)" \
+  [ $((four * 10)) -le $((one * 13)) ]
+check "and at most a third of four connecting directly ($four vs $direct B/s)" [ $((four * 3)) -le "$direct" ]
+echo "$passed passed, $failed failed"
+[ "$failed" = 0 ]
