@@ -30,8 +30,9 @@ tmp=$(mktemp -d)
 pids_a=() pids_b=()
 cleanup() {
   kill "${pids_b[@]}" "${pids_a[@]}" 2>/dev/null
-  sleep 1
+  for _ in 1 2 3 4 5; do kill -0 "${pids_b[@]}" "${pids_a[@]}" 2>/dev/null || break; sleep 1; done
   kill -9 "${pids_b[@]}" "${pids_a[@]}" 2>/dev/null
+  wait 2>/dev/null
   ip netns del "$A" 2>/dev/null
   ip netns del "$B" 2>/dev/null
   [ "${failed:-1}" = 0 ] || { rm -rf "${QMP_TWO_HOSTS_LOGS:-/tmp/qmp-two-hosts-logs}"; cp -r "$tmp" "${QMP_TWO_HOSTS_LOGS:-/tmp/qmp-two-hosts-logs}"; }
