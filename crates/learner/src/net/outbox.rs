@@ -37,7 +37,9 @@ pub struct Schedule {
 pub struct WeightsOut {
     publisher: Publisher<'static>,
     _queryable: Queryable<()>,
-    latest: Arc<Mutex<Vec<u8>>>,
+    /// The last weights, whole (with the online actor), encoded only when
+    /// an actor asks.
+    latest: Arc<Mutex<Option<Weights>>>,
     /// This learner's id (its liveliness token) and process.
     pub from: (String, u64),
     info: RunInfo,
@@ -57,7 +59,7 @@ impl WeightsOut {
     /// Declares the publisher and the queryable, and publishes `run`'s
     /// weights as learner `id`.
     pub fn open(session: &Session, keys: &Keys, run: &Run, id: &str) -> Result<WeightsOut, TrainError> {
-        let latest: Arc<Mutex<Vec<u8>>> = Arc::default();
+        let latest: Arc<Mutex<Option<Weights>>> = Arc::default();
         let publisher = session
             .declare_publisher(keys.weights())
             .congestion_control(CongestionControl::Block)
@@ -67,8 +69,8 @@ impl WeightsOut {
         let queryable = session
             .declare_queryable(keys.weights())
             .callback(move |query| {
-                let bytes = l.lock().expect("not poisoned").clone();
-                if !bytes.is_empty() {
+                let bytes = l.lock().expect("not poisoned").as_ref().map(qmp_proto::encode);
+                if let Some(bytes) = bytes {
                     let _ = query.reply(wkey.clone(), bytes).wait();
                 }
             })
@@ -145,14 +147,16 @@ impl WeightsOut {
             online_actor,
             plan: run.current_plan().cloned(),
         };
-        // Actors that ask get everything (their tests run the online actor);
-        // the push carries only what they act with.
-        *self.latest.lock().expect("not poisoned") = qmp_proto::encode(&w);
-        w.online_actor = None;
+        // The push carries only what actors act with; actors that ask get
+        // everything (their tests run the online actor).
+        let online_actor = w.online_actor.take();
         let bytes = qmp_proto::encode(&w);
+        w.online_actor = online_actor;
         self.bytes = bytes.len();
+        let version = w.version;
+        *self.latest.lock().expect("not poisoned") = Some(w);
         self.publisher.put(bytes).wait()?;
-        self.version = w.version;
+        self.version = version;
         self.published += 1;
         self.last = (run.updates(), run.in_warmup(), Instant::now());
         self.plan = run.current_plan().map(|p| p.cycle);
