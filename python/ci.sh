@@ -3,8 +3,10 @@
 # with its test dependencies into a fresh virtual environment, run pytest.
 #   python/ci.sh            (from anywhere; .ci/run calls it)
 # Needs python3 (3.9 or later; $PYTHON picks another) with pip and venv, the
-# Rust toolchain, and PyPI and crates.io. A shared $CARGO_TARGET_DIR (as
-# .ci/run sets) reuses the Rust builds. The tests compare the experts'
+# Rust toolchain, and PyPI and crates.io. The extension module is a member
+# of the root workspace (one lockfile), so after `cargo test --release
+# --workspace` in the same $CARGO_TARGET_DIR (as .ci/run does) the wheel
+# build only links it. The tests compare the experts'
 # success rates with `qmp expert`'s and train the push policy that
 # tests/test_transfer.py moves to MuJoCo: the CLI is built unless $QMP_BIN
 # names one.
@@ -51,7 +53,7 @@ fi
 work="$(mktemp -d "${TMPDIR:-/tmp}/qmp-fetch-ci.XXXXXX")"
 trap 'rm -rf "$work"' EXIT
 
-echo "== python/: cargo fmt --check and clippy"
+echo "== python/: cargo fmt --check and clippy (the root's clippy covers it too)"
 cargo fmt --manifest-path "$here/Cargo.toml" -- --check
 cargo clippy --release --manifest-path "$here/Cargo.toml" -- -D warnings
 
