@@ -11,7 +11,8 @@
 # deploy/certs here holds ca.pem and {router,primitive-server,actor}-host2.{key,pem,json5}
 # (QMP_CERTS for another directory). The run's router lets a linked router
 # carry what the roles behind it may send; each role here is still
-# checked by this machine's router against its own certificate.
+# checked by this machine's router against its own certificate. The
+# machine's site (its actors ask its own server) is QMP_HOST_NAME too.
 
 x-certs: &certs
   - ${QMP_CERTS:-./certs}:/certs:ro
@@ -25,12 +26,14 @@ services:
 
   primitive-server:
     environment:
+      QMP_SITE: ${QMP_HOST_NAME:-host2}
       QMP_CONNECT: quic/router:7447
       QMP_ZENOH_CONFIG: /certs/primitive-server-${QMP_HOST_NAME:-host2}.json5
     volumes: *certs
 
   actor:
     environment:
+      QMP_SITE: ${QMP_HOST_NAME:-host2}
       QMP_CONNECT: quic/router:7447
       QMP_ZENOH_CONFIG: /certs/actor-${QMP_HOST_NAME:-host2}.json5
     volumes: *certs

@@ -8,9 +8,10 @@
 # This machine gets its own router, linked to the run's, and its own
 # primitive-server (the primitives are frozen and shipped in the image):
 # the actors talk to them, so the weights cross between the machines once,
-# not once per actor, and candidate queries stay on this machine (each
-# goes to the nearest primitive-server). tests/two-hosts.sh measures the
-# link (docs/distributed.md, "Running it").
+# not once per actor, and candidate queries stay on this machine (its
+# server and actors share a site, QMP_SITE, default host2, one name per
+# machine; a server answers its own site's queries only). tests/two-hosts.sh
+# measures the link (docs/distributed.md, "Running it").
 
 x-role: &role
   image: ${QMP_IMAGE:-qmp:latest}
@@ -27,6 +28,8 @@ x-client: &client
   QMP_MODE: client
   QMP_CONNECT: tcp/router:7447
   QMP_LOG: ${QMP_LOG:-info,zenoh=error}
+  # This machine's site (one name per machine): its actors ask its own server.
+  QMP_SITE: ${QMP_SITE:-host2}
 
 services:
   router:

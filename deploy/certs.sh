@@ -83,7 +83,7 @@ acl() {
       { id: "actor-alive", permission: "allow", flows: ["ingress"], messages: ["liveliness_token"],
         key_exprs: ["qmp/*/alive/actor/*"] },
       { id: "server-answers", permission: "allow", flows: ["ingress"], messages: ["declare_queryable", "reply"],
-        key_exprs: ["qmp/*/candidates"] },
+        key_exprs: ["qmp/*/candidates/*"] },
       { id: "server-puts", permission: "allow", flows: ["ingress"], messages: ["put"],
         key_exprs: ["qmp/*/metrics/primitive-server/*"] },
       { id: "server-alive", permission: "allow", flows: ["ingress"], messages: ["liveliness_token"],

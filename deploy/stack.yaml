@@ -1,8 +1,9 @@
 # The run as a Docker Swarm stack: the same image and roles as compose.yaml,
 # scheduled over the swarm's nodes. Actors are a replicated service spread
-# over the nodes, the primitive-server runs once on every node (its queries
-# go to the nearest one), the learner stays on the node that keeps its
-# volume, and the router publishes its port on that node.
+# over the nodes, the primitive-server runs once on every node and answers
+# that node's actors (their site is the node's host name), the learner
+# stays on the node that keeps its volume, and the router publishes its
+# port on that node.
 #
 #   docker swarm init                                  # once (or join the nodes to a swarm)
 #   docker stack deploy --resolve-image never -c deploy/stack.yaml qmp
@@ -92,6 +93,8 @@ services:
     environment:
       <<: *client
       QMP_PRIMITIVES_DIR: /opt/qmp/primitives
+      QMP_SITE: "{{.Node.Hostname}}"
+      QMP_SERVER_ID: "primitives-{{.Node.Hostname}}"
     deploy:
       mode: global
       <<: *restart
@@ -103,6 +106,8 @@ services:
     environment:
       <<: *client
       QMP_ENVS: ${QMP_ENVS:-4}
+      # Candidate queries go to this node's primitive-server.
+      QMP_SITE: "{{.Node.Hostname}}"
     deploy:
       replicas: ${QMP_ACTORS:-3}
       placement:

@@ -124,6 +124,11 @@ pub struct ActorCli {
     /// Milliseconds a candidate query may take before the step goes on without primitives.
     #[arg(long, env = "QMP_CANDIDATE_TIMEOUT_MS", default_value_t = 200)]
     candidate_timeout_ms: u64,
+    /// Site of this machine: the actor asks the primitive-servers started
+    /// with the same --site, so candidate queries stay on the machine
+    /// (deploy/actors.yaml names one per machine).
+    #[arg(long, env = "QMP_SITE", default_value = qmp_proto::DEFAULT_SITE)]
+    site: String,
 }
 
 /// Arguments of `qmp primitive-server`.
@@ -137,6 +142,10 @@ pub struct ServerCli {
     /// Instance id in metrics and liveliness.
     #[arg(long, env = "QMP_SERVER_ID", default_value = "primitives")]
     id: String,
+    /// Site of this machine: the server answers the candidate queries of
+    /// actors started with the same --site only.
+    #[arg(long, env = "QMP_SITE", default_value = qmp_proto::DEFAULT_SITE)]
+    site: String,
 }
 
 /// Arguments of `qmp tap`.
@@ -288,6 +297,7 @@ pub fn actor(args: ActorCli) -> Result<()> {
         seed,
         max_backlog: args.max_backlog,
         candidate_timeout: Duration::from_millis(args.candidate_timeout_ms),
+        site: args.site,
     };
     let m = qmp_actor::net::run(&aargs, stop_on_signal()?)?;
     println!("{}", serde_json::to_string(&m)?);
@@ -301,6 +311,7 @@ pub fn primitive_server(args: ServerCli) -> Result<()> {
         net: args.net.args(),
         primitives_dir: args.primitives_dir,
         id: args.id,
+        site: args.site,
     };
     qmp_primitive_server::serve(&sargs, stop_on_signal()?).context("primitive-server")?;
     Ok(())

@@ -405,7 +405,7 @@ fn bad_bytes_on_every_topic_are_counted_and_nothing_else_is_lost() {
     let started = Instant::now();
     for b in bads(request, qmp_proto::CandidateRequest::MAX_BYTES) {
         let replies = session
-            .get(keys.candidates())
+            .get(keys.candidates(qmp_proto::DEFAULT_SITE))
             .payload(b)
             .timeout(Duration::from_secs(5))
             .wait()

@@ -95,6 +95,12 @@ QMP_TASK=push deploy "$S" deploy/stack.yaml || { say_tasks "$S"; exit 1; }
 check "the stack's 3 actors run" within 180 running "${S}_actor" 3
 check "the learner receives episodes from 3 actors" within 240 heard_at_least 3 || say_tasks "$S"
 check "push trains past cycle 1" within 400 cycle_above 0
+node=$(docker info --format '{{.Name}}')
+served() { metrics 40 | python3 -c '
+import json, sys
+rows = [json.loads(l) for l in sys.stdin if "\"role\":\"primitive-server\"" in l]
+sys.exit(0 if any(r["id"] == sys.argv[1] and r.get("requests", 0) > 0 for r in rows) else 1)' "primitives-$node"; }
+check "the node's primitive-server (site $node) answers the actors' queries" within 60 served
 
 echo "== docker service scale to 4 actors"
 docker service scale --detach "${S}_actor=4" >/dev/null

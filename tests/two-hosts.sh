@@ -7,19 +7,25 @@
 #   four actors behind B's own router and primitive-server (deploy/actors.yaml)
 #   four actors that connect to A's router directly
 # Passes when four actors behind their router cost at most 1.3x one actor,
-# and at most a third of the same four connecting directly.
+# and at most a third of the same four connecting directly, and when A's
+# primitive-server answers no query while B has its own (the candidate
+# queries stay on B: each server's `requests` over the window, from the tap).
 #
-#   tests/two-hosts.sh [--secure] [WINDOW_SECONDS]   # root; QMP_BIN, default target/release/qmp
+#   tests/two-hosts.sh [--secure] [--free-run] [WINDOW_SECONDS]   # root; QMP_BIN, default target/release/qmp
 #
 # --secure: the same over QUIC with mutual TLS and the routers' access
-# control (deploy/certs.sh). Prints one JSON line per layout, then
+# control (deploy/certs.sh). --free-run: the learner trains as fast as it
+# can and the actors run free (`qmp learner --free-run`): the same figures,
+# printed only (free actors send episodes in proportion to their number,
+# so the bars above do not apply). Prints one JSON line per layout, then
 # "N passed, M failed". Everything it makes (namespaces, processes,
 # certificates) is removed on exit; every wait is bounded.
 set -uo pipefail
 cd "$(dirname "$0")/.."
-secure=
+secure= free=
 [ "${1:-}" = --secure ] && { secure=1; shift; }
-window=${1:-20}
+[ "${1:-}" = --free-run ] && { free=1; shift; }
+window=${1:-30}
 qmp=${QMP_BIN:-${CARGO_TARGET_DIR:-target}/release/qmp}
 qmp=$(cd "$(dirname "$qmp")" && pwd)/$(basename "$qmp")
 [ -x "$qmp" ] || { echo "no $qmp: cargo build --release first" >&2; exit 1; }
@@ -66,10 +72,10 @@ export QMP_LOG=${QMP_LOG:-warn,zenoh=error} QMP_RUN=$run
 pids_a+=($!)
 sleep 1
 a_net() { echo --mode client --connect "$proto/127.0.0.1:7447" $(cfg "$1"); }
-"${in_a[@]}" "$qmp" learner push --method qmp --cycles 1000 --out "$tmp/run" $(a_net learner) \
+"${in_a[@]}" "$qmp" learner push --method qmp --cycles 1000 --out "$tmp/run" ${free:+--free-run} $(a_net learner) \
   >/dev/null 2>"$tmp/learner.err" &
 pids_a+=($!)
-"${in_a[@]}" "$qmp" primitive-server $(a_net primitive-server) 2>"$tmp/server-a.err" &
+"${in_a[@]}" "$qmp" primitive-server --id primitives-a --site a $(a_net primitive-server) 2>"$tmp/server-a.err" &
 pids_a+=($!)
 "${in_a[@]}" "$qmp" tap --json --every 1 $(a_net tap) >"$tmp/tap.jsonl" 2>/dev/null &
 pids_a+=($!)
@@ -85,22 +91,24 @@ actors_alive() { learner_line | python3 -c "import json,sys; m=json.loads(sys.st
 within() { local until=$((SECONDS + $1)); shift; until "$@"; do [ $SECONDS -lt "$until" ] || return 1; sleep 1; done; }
 
 # Host B in one of three layouts: N actors behind B's router and
-# primitive-server, or N actors straight to A's router.
+# primitive-server (site b), or N actors straight to A's router, asking
+# A's server (site a).
 b_up() { # layout actors
-  local at
+  local at site=a
   if [ "$1" = own-router ]; then
     "${in_b[@]}" "$qmp" router --listen "$proto/127.0.0.1:7447" --connect "$proto/10.77.0.1:7447" $(cfg router-b) \
       2>"$tmp/router-b.err" &
     pids_b+=($!)
     sleep 1
-    at="$proto/127.0.0.1:7447"
-    "${in_b[@]}" "$qmp" primitive-server --mode client --connect "$at" $(cfg primitive-server-b) 2>"$tmp/server-b.err" &
+    at="$proto/127.0.0.1:7447" site=b
+    "${in_b[@]}" "$qmp" primitive-server --id primitives-b --site b --mode client --connect "$at" $(cfg primitive-server-b) \
+      2>"$tmp/server-b.err" &
     pids_b+=($!)
   else
     at="$proto/10.77.0.1:7447"
   fi
   for i in $(seq "$2"); do
-    "${in_b[@]}" "$qmp" actor --id "b$i" --envs 2 --mode client --connect "$at" $(cfg actor) >/dev/null 2>"$tmp/actor-b$i.err" &
+    "${in_b[@]}" "$qmp" actor --id "b$i" --site "$site" --envs 2 --mode client --connect "$at" $(cfg actor) >/dev/null 2>"$tmp/actor-b$i.err" &
     pids_b+=($!)
   done
 }
@@ -109,32 +117,52 @@ b_down() { kill "${pids_b[@]}" 2>/dev/null; wait "${pids_b[@]}" 2>/dev/null; pid
 passed=0 failed=0
 check() { local name=$1; shift; if "$@"; then echo "ok - $name"; passed=$((passed + 1)); else echo "not ok - $name"; failed=$((failed + 1)); fi; }
 
-declare -A bytes
+declare -A bytes queries_a
 measure() { # layout actors
   b_up "$1" "$2"
   within 120 actors_alive "$2" && within 180 out_of_warmup || { echo "layout $1 x$2 never trained" >&2; tail -5 "$tmp"/*.err >&2; return 1; }
   sleep 5
-  local b0 t0=$SECONDS; b0=$(link_bytes)
+  local b0 l0 t0=$SECONDS; b0=$(link_bytes); l0=$(wc -l <"$tmp/tap.jsonl")
   sleep "$window"
   local b1 dt=$((SECONDS - t0)); b1=$(link_bytes)
   local per_s=$(( (b1 - b0) / dt ))
   bytes[$1-$2]=$per_s
-  learner_line | python3 -c "
+  # The window's tap lines: the learner's publications (the sum of its
+  # per-second rate) and each primitive-server's queries answered.
+  local summary
+  summary=$(tail -n +"$((l0 + 1))" "$tmp/tap.jsonl" | python3 -c "
 import json, sys
-m = json.loads(sys.stdin.read())
-print(json.dumps({'bench': 'two-hosts', 'secure': bool('$secure'), 'layout': '$1', 'actors': $2,
-                  'link_bytes_per_s': $per_s, 'env_steps_per_s': round(m.get('env_steps_per_s', 0)),
-                  'weights_per_s': round(m.get('weights_per_s', 0), 2), 'weights_bytes': m.get('weights_bytes', 0),
-                  'actors_alive': m.get('actors_alive', 0)}))"
+rows = [json.loads(l) for l in sys.stdin if l.startswith('{')]
+learner = [r for r in rows if r.get('role') == 'learner']
+m = learner[-1] if learner else {}
+first, last = {}, {}
+for r in rows:
+    if r.get('role') == 'primitive-server':
+        first.setdefault(r['id'], r.get('requests', 0))
+        last[r['id']] = r.get('requests', 0)
+queries = {k: last[k] - first[k] for k in sorted(last)}
+publications = sum(r.get('weights_per_s', 0) for r in learner) * $dt / max(len(learner), 1)
+print(json.dumps({'bench': 'two-hosts', 'secure': bool('$secure'), 'free_run': bool('$free'), 'layout': '$1', 'actors': $2, 'window_s': $dt,
+                  'link_bytes_per_s': $per_s, 'publications': round(publications, 1),
+                  'link_bytes_per_publication': round($per_s * $dt / publications) if publications else None,
+                  'weights_bytes': m.get('weights_bytes', 0), 'updates_per_s': round(m.get('updates_per_s', 0)),
+                  'env_steps_per_s': round(m.get('env_steps_per_s', 0)), 'server_queries': queries,
+                  'actors_alive': m.get('actors_alive', 0)}))")
+  echo "$summary"
+  queries_a[$1-$2]=$(python3 -c 'import json, sys; print(json.loads(sys.argv[1])["server_queries"].get("primitives-a", 0))' "$summary")
   b_down
 }
 
 measure own-router 1 &&
   measure own-router 4 &&
   measure direct 4 || { echo "0 passed, 1 failed"; exit 1; }
+[ -z "$free" ] || exit 0
 one=${bytes[own-router-1]} four=${bytes[own-router-4]} direct=${bytes[direct-4]}
 check "four actors behind their router cross the link at most 1.3x one ($four vs $one B/s)" \
   [ $((four * 10)) -le $((one * 13)) ]
 check "and at most a third of four connecting directly ($four vs $direct B/s)" [ $((four * 3)) -le "$direct" ]
+check "behind B's router, A's primitive-server answered no query (${queries_a[own-router-1]}, ${queries_a[own-router-4]})" \
+  [ "${queries_a[own-router-1]}" = 0 -a "${queries_a[own-router-4]}" = 0 ]
+check "connecting directly, A's server answered B's queries (${queries_a[direct-4]})" [ "${queries_a[direct-4]}" -gt 0 ]
 echo "$passed passed, $failed failed"
 [ "$failed" = 0 ]

@@ -33,10 +33,14 @@ pub struct ServerArgs {
     pub primitives_dir: PathBuf,
     /// Instance id (metrics and liveliness).
     pub id: String,
+    /// The site whose candidate queries this server answers (its machine's
+    /// actors name the same one; [`qmp_proto::check_site`]).
+    pub site: String,
 }
 
 /// Serves until `stop` is set.
 pub fn serve(args: &ServerArgs, stop: Arc<AtomicBool>) -> Result<()> {
+    qmp_proto::check_site(&args.site).map_err(PrimitiveError::Request)?;
     let library = PrimitiveLibrary::load_all(&args.primitives_dir)?;
     if library.names().is_empty() {
         return Err(PrimitiveError::Request(format!(
@@ -51,15 +55,18 @@ pub fn serve(args: &ServerArgs, stop: Arc<AtomicBool>) -> Result<()> {
     let (keys, session, bad) = (&member.keys, &member.session, &member.bad);
     let load = Arc::new(Load::default());
     let library = Arc::new(library);
-    let (lib, b, ld, key) = (library.clone(), bad.clone(), load.clone(), keys.candidates());
+    let key = keys.candidates(&args.site);
+    let (lib, b, ld, reply_key) = (library.clone(), bad.clone(), load.clone(), key.clone());
     // Answered on Zenoh's receiving thread: no hand-over to another thread
     // between the query arriving and the reply leaving (that hop alone costs
     // tens of microseconds of wake-up on a busy machine).
-    // Complete: a query goes to the nearest server only (Zenoh's
-    // BestMatching), so an actor's machine with its own server keeps its
-    // candidate queries at home, and two servers never both answer.
+    // Only this site's queries: a machine's actors and server share a site,
+    // so candidate queries stay on the machine (Zenoh's BestMatching would
+    // send each to the nearest complete server of each routing region, i.e.
+    // to both machines' servers). Complete: two servers of one site never
+    // both answer a query.
     let _queryable = session
-        .declare_queryable(keys.candidates())
+        .declare_queryable(&key)
         .complete(true)
         .callback(move |query| {
             let started = Instant::now();
@@ -77,7 +84,11 @@ pub fn serve(args: &ServerArgs, stop: Arc<AtomicBool>) -> Result<()> {
                 },
             };
             // Express: the asking actor's step waits for this reply.
-            if let Err(e) = query.reply(key.clone(), qmp_proto::encode(&reply)).express(true).wait() {
+            if let Err(e) = query
+                .reply(reply_key.clone(), qmp_proto::encode(&reply))
+                .express(true)
+                .wait()
+            {
                 tracing::warn!("reply not sent: {e}");
             }
             ld.requests.fetch_add(1, Ordering::Relaxed);
@@ -85,7 +96,7 @@ pub fn serve(args: &ServerArgs, stop: Arc<AtomicBool>) -> Result<()> {
                 .fetch_add(started.elapsed().as_nanos() as u64, Ordering::Relaxed);
         })
         .wait()?;
-    tracing::info!(primitives = ?library.names(), "primitive-server ready");
+    tracing::info!(primitives = ?library.names(), site = args.site, "primitive-server ready");
     args.net.ready();
     let metrics_key = keys.metrics("primitive-server", &args.id);
     let mut last = (0u64, 0u64, 0u64, Instant::now());

@@ -5,7 +5,7 @@
 //! |---|---|---|
 //! | `qmp/<run>/episodes` | actors | [`crate::EpisodeMsg`] (bincode) |
 //! | `qmp/<run>/weights` | learner (put and queryable) | [`crate::Weights`] (bincode) |
-//! | `qmp/<run>/candidates` | primitive-server (queryable) | [`crate::CandidateRequest`] → [`crate::CandidateReply`] |
+//! | `qmp/<run>/candidates/<site>` | primitive-servers of the site (queryable) | [`crate::CandidateRequest`] → [`crate::CandidateReply`] |
 //! | `qmp/<run>/control` | learner | [`crate::ControlMsg`] (bincode) |
 //! | `qmp/<run>/test-requests` | a tap | [`crate::Control::Test`] (bincode), relayed by the learner |
 //! | `qmp/<run>/metrics/<role>/<id>` | every role | JSON ([`crate::messages`] metric types) |
@@ -39,6 +39,39 @@ pub fn split_role_key(key: &str) -> Option<(&str, &str, &str, &str)> {
     }
 }
 
+/// The site a primitive-server and actors share when none is named.
+pub const DEFAULT_SITE: &str = "main";
+
+/// Refuses a name that cannot be one chunk of a key expression: 1-64
+/// letters, digits, `-`, `_` and the characters of `more` (never `/`, `*`,
+/// `$`, `?` or `#`, which mean something in key expressions).
+fn check_chunk(what: &str, name: &str, more: &str) -> Result<(), String> {
+    let ok = !name.is_empty()
+        && name.len() <= 64
+        && name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_' || more.contains(c));
+    if ok {
+        Ok(())
+    } else {
+        Err(format!(
+            "{what} `{name}`: use 1-64 letters, digits, `-` or `_`{} (it becomes part of Zenoh key expressions)",
+            if more.is_empty() {
+                String::new()
+            } else {
+                format!(" or `{more}`")
+            }
+        ))
+    }
+}
+
+/// Checks a site name (`--site`): a machine's primitive-servers and actors
+/// share one, so candidate queries stay on the machine. A host name
+/// (`node-1.example.org`) is one.
+pub fn check_site(site: &str) -> Result<(), String> {
+    check_chunk("site", site, ".")
+}
+
 /// The key expressions of one run.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Keys {
@@ -49,14 +82,7 @@ impl Keys {
     /// Keys for run `run`; refused unless it is 1-64 characters of `[A-Za-z0-9_-]`
     /// (no `/`, `*`, `$`, `?` or `#`, which mean something in key expressions).
     pub fn new(run: &str) -> Result<Keys, String> {
-        let ok = !run.is_empty()
-            && run.len() <= 64
-            && run.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_');
-        if !ok {
-            return Err(format!(
-                "run id `{run}`: use 1-64 letters, digits, `-` or `_` (it becomes part of Zenoh key expressions)"
-            ));
-        }
+        check_chunk("run id", run, "")?;
         Ok(Keys { run: run.to_string() })
     }
 
@@ -79,9 +105,11 @@ impl Keys {
         self.key("weights")
     }
 
-    /// Candidate queries, answered by the primitive-server.
-    pub fn candidates(&self) -> String {
-        self.key("candidates")
+    /// Candidate queries of one site (a checked name, [`check_site`]),
+    /// answered by that site's primitive-servers: a machine's actors ask
+    /// their own machine's server, whatever else the run has.
+    pub fn candidates(&self, site: &str) -> String {
+        self.key(&format!("candidates/{site}"))
     }
 
     /// Learner status and stop requests.
@@ -163,6 +191,19 @@ mod tests {
         assert_eq!(k.all_alive("actor"), "qmp/exp-1/alive/actor/*");
         for bad in ["", "a/b", "x*", "$y", "a b", &"z".repeat(65)] {
             assert!(Keys::new(bad).is_err(), "{bad}");
+        }
+    }
+
+    #[test]
+    fn candidate_queries_are_scoped_by_site() {
+        let k = Keys::new("exp-1").unwrap();
+        assert_eq!(k.candidates(DEFAULT_SITE), "qmp/exp-1/candidates/main");
+        assert_eq!(k.candidates("host-2"), "qmp/exp-1/candidates/host-2");
+        assert!(check_site("rack_7-b").is_ok());
+        assert!(check_site("node-1.example.org").is_ok());
+        for bad in ["", "a/b", "**", "$y", "x?", &"z".repeat(65)] {
+            let e = check_site(bad).unwrap_err();
+            assert!(e.starts_with("site `"), "{e}");
         }
     }
 }

@@ -26,7 +26,7 @@ pub use env::{EnvShape, GymEnv};
 pub use episode::{Episode, SourceId};
 pub use fit::{RunShape, Unfit};
 pub use invalid::InvalidKey;
-pub use keys::Keys;
+pub use keys::{DEFAULT_SITE, Keys, check_site};
 pub use messages::*;
 pub use progress::{ProgressReply, ProgressRow};
 pub use record::{PrimitiveRecord, RunRecord};

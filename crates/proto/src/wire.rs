@@ -9,7 +9,7 @@ use serde::de::DeserializeOwned;
 use crate::{CandidateReply, CandidateRequest, Control, ControlMsg, EpisodeMsg, Weights};
 
 /// Version of this protocol; bumped on any incompatible message change.
-pub const PROTOCOL_VERSION: u16 = 4;
+pub const PROTOCOL_VERSION: u16 = 5;
 const MAGIC: [u8; 2] = *b"QM";
 const HEADER: usize = 5;
 

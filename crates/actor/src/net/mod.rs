@@ -51,6 +51,9 @@ pub struct ActorArgs {
     pub max_backlog: u64,
     /// How long a candidate query may take before the step goes on without primitives.
     pub candidate_timeout: Duration,
+    /// The site whose primitive-servers this actor asks (its machine's;
+    /// [`qmp_proto::check_site`]).
+    pub site: String,
 }
 
 /// The actor's end of the network.
@@ -83,7 +86,7 @@ impl<'a> Edge<'a> {
             .map_err(NetError::from)?;
         let runner = Arc::new(RemotePrimitives::new(
             member.session.clone(),
-            member.keys.candidates(),
+            member.keys.candidates(&args.site),
             args.candidate_timeout,
             member.bad.clone(),
         ));
@@ -169,6 +172,7 @@ pub fn run(args: &ActorArgs, stop: Arc<AtomicBool>) -> Result<ActorMetrics> {
     if args.envs == 0 {
         return Err(ActError::Usage("--envs must be at least 1".into()));
     }
+    qmp_proto::check_site(&args.site).map_err(ActError::Usage)?;
     let joined = Instant::now();
     let (edge, _declarations) = Edge::open(args)?;
     let mut s = State {
@@ -184,7 +188,7 @@ pub fn run(args: &ActorArgs, stop: Arc<AtomicBool>) -> Result<ActorMetrics> {
         asked_at: None,
         planned: (0, 0),
     };
-    tracing::info!(actor = args.id, "actor ready, waiting for weights");
+    tracing::info!(actor = args.id, site = args.site, "actor ready, waiting for weights");
     loop {
         if stop.load(Ordering::Relaxed) {
             break;

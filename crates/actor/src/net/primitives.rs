@@ -9,6 +9,7 @@ use qmp_primitive_server::PrimitiveRunner;
 use qmp_proto::session::{BadMessages, decode_counted};
 use qmp_proto::{CandidateReply, CandidateRequest};
 use zenoh::qos::{CongestionControl, Priority};
+use zenoh::query::ConsolidationMode;
 use zenoh::{Session, Wait};
 
 /// Primitive candidates from a primitive-server, with a timeout; after a
@@ -52,6 +53,9 @@ impl RemotePrimitives {
             .priority(Priority::InteractiveHigh)
             // Sent at once, not held back to batch with other traffic: a step waits for it.
             .express(true)
+            // The first reply is the one used: not held back until every
+            // server has answered.
+            .consolidation(ConsolidationMode::None)
             .wait()
             .ok()?;
         let reply = replies.recv().ok()?;
@@ -89,7 +93,7 @@ impl PrimitiveRunner for RemotePrimitives {
                 if down.is_none() {
                     let why = match failure {
                         Some(Err(e)) => e,
-                        _ => format!("no answer within {:?}", self.timeout),
+                        _ => format!("no answer on {} within {:?}", self.key, self.timeout),
                     };
                     tracing::warn!(
                         "primitive-server: {why}; acting with the actor and random candidates until it is back"
