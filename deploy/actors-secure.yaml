@@ -27,6 +27,7 @@ services:
   primitive-server:
     environment:
       QMP_SITE: ${QMP_HOST_NAME:-host2}
+      QMP_SERVER_ID: primitives-${QMP_HOST_NAME:-host2}
       QMP_CONNECT: quic/router:7447
       QMP_ZENOH_CONFIG: /certs/primitive-server-${QMP_HOST_NAME:-host2}.json5
     volumes: *certs

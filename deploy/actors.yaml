@@ -48,6 +48,8 @@ services:
     environment:
       <<: *client
       QMP_PRIMITIVES_DIR: /opt/qmp/primitives
+      # Its own name in the run's metrics (the run's server is `primitives`).
+      QMP_SERVER_ID: primitives-${QMP_SITE:-host2}
     depends_on:
       router:
         condition: service_healthy

@@ -60,7 +60,8 @@ mean = lambda xs: sum(xs) / max(len(xs), 1)
 print(json.dumps({
     "run": out, "cycles": len(rows), "first_90": first,
     "final_success": float(rows[-1]["success_rate"]) if rows else None,
-    "weights_bytes": learner[-1]["weights_bytes"] if learner else None,
+    # (The largest: the learner's last line, after its stop, may carry none.)
+    "weights_bytes": max((m["weights_bytes"] for m in learner), default=None),
     "weights_per_s": round(mean([m["weights_per_s"] for m in learner]), 2),
     "weights_mb_per_s_per_actor": round(mean([m["weights_per_s"] * m["weights_bytes"] for m in learner]) / 1e6, 3),
     "policy_lag_updates": round(mean([m["policy_lag_updates"] for m in learner]), 1),

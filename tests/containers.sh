@@ -37,33 +37,11 @@ cleanup() {
 }
 trap cleanup EXIT
 
-passed=0 failed=0
-check() { # name, then a command that must succeed
-  local name=$1; shift
-  if "$@"; then echo "ok - $name"; passed=$((passed + 1)); else echo "not ok - $name"; failed=$((failed + 1)); fi
-}
-# Runs "$2..." every 2 s until it succeeds or $1 seconds pass.
-within() {
-  local until=$((SECONDS + $1)); shift
-  until "$@"; do [ $SECONDS -lt "$until" ] || return 1; sleep 2; done
-}
-# The run's metrics for a few seconds, one JSON object a line, read through
-# the router's published port as any tool elsewhere would.
-tap_net=(--mode client --connect "tcp/127.0.0.1:$port")
-metrics() {
-  timeout 20 "$qmp" tap --json --count "${1:-30}" --run "$QMP_RUN" "${tap_net[@]}" 2>/dev/null
-}
-learner() { metrics 40 | python3 -c '
-import json, sys
-rows = [json.loads(l) for l in sys.stdin if "\"role\":\"learner\"" in l]
-print(json.dumps(rows[-1]) if rows else "{}")'; }
-field() { python3 -c "import json,sys; v=json.load(sys.stdin); print(v.get('$1', 0))"; }
-cycle() { learner | field cycle; }
+. tests/checks.sh
 actors_seen() { metrics 60 | python3 -c '
 import json, sys
 print(len({json.loads(l)["id"] for l in sys.stdin if "\"role\":\"actor\"" in l}))'; }
 container() { A ps -q "$1" | sed -n "${2:-1}p"; }
-cycle_above() { test "$(cycle)" -gt "$1"; }
 actors_at_least() { test "$(actors_seen)" -ge "$1"; }
 # (Output is captured before grep: with pipefail, `grep -q` closing the pipe
 # early would fail the producer.)
@@ -190,11 +168,6 @@ S up -d >/dev/null 2>&1 || { S logs --tail 50; exit 1; }
 tap_net=(--mode client --connect "quic/127.0.0.1:$port" --zenoh-config "$certs/tap-host.json5")
 check "the secured run trains past cycle 1, read over QUIC with a certificate" within 300 cycle_above 0
 check "the secured run has its 2 actors" within 60 actors_at_least 2
-deaf() { # a session without the run's certificate hears nothing of it
-  local heard
-  heard=$(timeout 15 "$qmp" tap --json --count 1 --run "$QMP_RUN" --mode client "$@" 2>/dev/null)
-  [ -z "$heard" ]
-}
 check "plain TCP to the secured router's port hears nothing" deaf --connect "tcp/127.0.0.1:$port"
 deploy/certs.sh "$certs/other" tap >/dev/null   # another authority
 check "a certificate of another authority hears nothing" deaf --connect "quic/127.0.0.1:$port" --zenoh-config "$certs/other/tap.json5"
@@ -203,5 +176,4 @@ check "the secured run goes on (past cycle $before)" within 120 cycle_above "$be
 secured_log_clean() { ! S logs learner 2>&1 | grep -q "refused a message"; }
 check "the secured learner refused nothing" secured_log_clean
 
-echo "$passed passed, $failed failed"
-[ "$failed" = 0 ]
+summary

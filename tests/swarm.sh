@@ -53,26 +53,7 @@ cleanup() {
 }
 trap cleanup EXIT
 
-passed=0 failed=0
-check() { # name, then a command that must succeed
-  local name=$1; shift
-  if "$@"; then echo "ok - $name"; passed=$((passed + 1)); else echo "not ok - $name"; failed=$((failed + 1)); fi
-}
-# Runs "$2..." every 2 s until it succeeds or $1 seconds pass.
-within() {
-  local until=$((SECONDS + $1)); shift
-  until "$@"; do [ $SECONDS -lt "$until" ] || return 1; sleep 2; done
-}
-# The run's metrics for a few seconds, one JSON object a line, read through
-# the router's port on the node as any tool elsewhere would.
-tap_net=(--mode client --connect "tcp/127.0.0.1:$port")
-metrics() { timeout 20 "$qmp" tap --json --count "${1:-30}" --run "$QMP_RUN" "${tap_net[@]}" 2>/dev/null; }
-learner() { metrics 40 | python3 -c '
-import json, sys
-rows = [json.loads(l) for l in sys.stdin if "\"role\":\"learner\"" in l]
-print(json.dumps(rows[-1]) if rows else "{}")'; }
-cycle() { learner | python3 -c 'import json, sys; print(json.load(sys.stdin).get("cycle", 0))'; }
-cycle_above() { test "$(cycle)" -gt "$1"; }
+. tests/checks.sh
 # Actors whose episodes the learner has received.
 actors_heard() { learner | python3 -c '
 import json, sys
@@ -118,14 +99,8 @@ QMP_TASK=reach QMP_METHOD=her deploy "${S}s" deploy/stack.yaml deploy/stack-secu
 tap_net=(--mode client --connect "quic/127.0.0.1:$port" --zenoh-config "$certs/tap-host.json5")
 check "the secured stack trains past cycle 1, read over QUIC with a certificate" within 400 cycle_above 0 || say_tasks "${S}s"
 check "the learner receives episodes from its 2 actors" within 120 heard_at_least 2
-deaf() { # a session without the run's certificate hears nothing of it
-  local heard
-  heard=$(timeout 15 "$qmp" tap --json --count 1 --run "$QMP_RUN" --mode client "$@" 2>/dev/null)
-  [ -z "$heard" ]
-}
 check "plain TCP to the secured router's port hears nothing" deaf --connect "tcp/127.0.0.1:$port"
 deploy/certs.sh "$certs/other" tap >/dev/null   # another authority
 check "a certificate of another authority hears nothing" deaf --connect "quic/127.0.0.1:$port" --zenoh-config "$certs/other/tap.json5"
 
-echo "$passed passed, $failed failed"
-[ "$failed" = 0 ]
+summary
