@@ -356,18 +356,11 @@ pub fn open_gym(env: GymEnv, args: &TrainArgs) -> Result<Opened> {
     Ok(opened)
 }
 
-/// The commit of the source tree this binary runs in, if it is a git
-/// checkout (`+dirty` with uncommitted changes); `unknown` elsewhere.
+/// The commit this binary was built from (`+dirty` when it had uncommitted
+/// changes; `unknown` when built outside a git checkout), captured at build
+/// time by `build.rs`, so it is right wherever the binary runs.
 pub fn git_commit() -> String {
-    let git = |args: &[&str]| std::process::Command::new("git").args(args).output().ok();
-    let Some(out) = git(&["rev-parse", "--short=12", "HEAD"]).filter(|o| o.status.success()) else {
-        return "unknown".into();
-    };
-    let mut commit = String::from_utf8_lossy(&out.stdout).trim().to_string();
-    if git(&["status", "--porcelain", "--untracked-files=no"]).is_some_and(|o| !o.stdout.is_empty()) {
-        commit.push_str("+dirty");
-    }
-    commit
+    env!("QMP_BUILD_COMMIT").to_string()
 }
 
 /// Appends this invocation to DIR/commands.txt (commit and command line),
