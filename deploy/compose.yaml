@@ -76,6 +76,9 @@ services:
     environment:
       <<: *client
       QMP_ENVS: ${QMP_ENVS:-4}
+      # /opt/qmp/primitives: the actors answer candidate queries themselves
+      # from the image's primitives, with no query to the primitive-server.
+      QMP_ACTOR_PRIMITIVES_DIR: ${QMP_ACTOR_PRIMITIVES_DIR:-}
     scale: ${QMP_ACTORS:-2}
     depends_on:
       router:

@@ -129,6 +129,12 @@ pub struct ActorCli {
     /// (deploy/actors.yaml names one per machine).
     #[arg(long, env = "QMP_SITE", default_value = qmp_proto::DEFAULT_SITE)]
     site: String,
+    /// Answer candidate queries in this process from the exported primitives
+    /// in DIR (DIR/<name>/policy.json, as `qmp primitive-server` loads them)
+    /// instead of asking a primitive-server: no candidate traffic and no
+    /// round trip per step. The primitives the learner names must be there.
+    #[arg(long, env = "QMP_ACTOR_PRIMITIVES_DIR", value_name = "DIR")]
+    primitives_dir: Option<PathBuf>,
 }
 
 /// Arguments of `qmp primitive-server`.
@@ -298,6 +304,7 @@ pub fn actor(args: ActorCli) -> Result<()> {
         max_backlog: args.max_backlog,
         candidate_timeout: Duration::from_millis(args.candidate_timeout_ms),
         site: args.site,
+        primitives_dir: args.primitives_dir,
     };
     let m = qmp_actor::net::run(&aargs, stop_on_signal()?)?;
     println!("{}", serde_json::to_string(&m)?);

@@ -87,6 +87,45 @@ fn learner_server_and_two_actors_train_reach() {
 }
 
 #[test]
+fn an_actor_with_its_own_primitives_needs_no_server() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = scratch("dist-local-primitives");
+    let net = Net::new("t-local");
+    let run = dir.join("run");
+    let mut learner = Role::spawn(&dir, "learner", &net.learner_args(&quick_qmp_reach(&dir, &run, 1)));
+    let mut args = net.actor_args("a0", 4);
+    args.extend(["--primitives-dir".to_string(), primitives_dir()]);
+    let mut a0 = Role::spawn(&dir, "a0", &args);
+    learner.join(Duration::from_secs(240));
+    a0.join(Duration::from_secs(10));
+    assert!(
+        a0.stderr().contains("candidates answered in this process"),
+        "{}",
+        a0.stderr()
+    );
+    let rows = progress(&run);
+    assert_eq!(rows.len(), 1, "{}", learner.stderr());
+    // The primitives' actions were executed, with no primitive-server in the run.
+    assert!(rows[0]["share_reach/goal"] > 0.0, "{rows:?}");
+    let m = a0.last_json();
+    assert_eq!(m["steps_without_primitives"], 0, "{m}");
+    assert_eq!(m["candidate_misses"], 0, "{m}");
+
+    // A directory without the primitives the learner names is refused at the start.
+    let empty = dir.join("none");
+    std::fs::create_dir_all(&empty).unwrap();
+    let mut args = net.actor_args("a1", 1);
+    args.extend(["--primitives-dir".to_string(), empty.display().to_string()]);
+    let mut bad = Role::spawn(&dir, "a1", &args);
+    assert!(wait_until(Duration::from_secs(30), || !bad.alive()), "still running");
+    assert!(
+        bad.stderr().contains("no exported primitives there"),
+        "{}",
+        bad.stderr()
+    );
+}
+
+#[test]
 fn actors_and_the_learner_survive_each_others_restarts() {
     let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let dir = scratch("dist-restart");

@@ -54,6 +54,9 @@ pub struct ActorArgs {
     /// The site whose primitive-servers this actor asks (its machine's;
     /// [`qmp_proto::check_site`]).
     pub site: String,
+    /// Exported primitives to answer candidate queries with in this
+    /// process, instead of asking a primitive-server.
+    pub primitives_dir: Option<std::path::PathBuf>,
 }
 
 /// The actor's end of the network.
@@ -84,12 +87,25 @@ impl<'a> Edge<'a> {
             .priority(Priority::Data)
             .wait()
             .map_err(NetError::from)?;
-        let runner = Arc::new(RemotePrimitives::new(
+        let mut runner = RemotePrimitives::new(
             member.session.clone(),
             member.keys.candidates(&args.site),
             args.candidate_timeout,
             member.bad.clone(),
-        ));
+        );
+        if let Some(dir) = &args.primitives_dir {
+            let library = qmp_primitive_server::PrimitiveLibrary::load_all(dir)
+                .map_err(|e| ActError::Usage(format!("--primitives-dir: {e}")))?;
+            if library.names().is_empty() {
+                return Err(ActError::Usage(format!(
+                    "--primitives-dir {}: no exported primitives there (DIR/<name>/policy.json)",
+                    dir.display()
+                )));
+            }
+            tracing::info!(primitives = ?library.names(), "candidates answered in this process");
+            runner = runner.answered_here(library);
+        }
+        let runner = Arc::new(runner);
         let edge = Edge {
             args,
             incarnation: rand::rng().next_u64(),

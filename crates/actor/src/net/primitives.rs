@@ -1,11 +1,13 @@
 //! The primitive-server's client: candidate queries over Zenoh, with a
-//! timeout and a pause after a miss.
+//! timeout and a pause after a miss; or, when the actor loads the
+//! primitives itself (`qmp actor --primitives-dir`), the same answers
+//! computed in this process, with no query at all.
 
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
-use qmp_primitive_server::PrimitiveRunner;
+use qmp_primitive_server::{PrimitiveLibrary, PrimitiveRunner};
 use qmp_proto::session::{BadMessages, decode_counted};
 use qmp_proto::{CandidateReply, CandidateRequest};
 use zenoh::qos::{CongestionControl, Priority};
@@ -20,6 +22,8 @@ pub struct RemotePrimitives {
     timeout: Duration,
     bad: BadMessages,
     down_until: Mutex<Option<Instant>>,
+    /// Primitives loaded in this process: answers without asking.
+    local: Option<PrimitiveLibrary>,
     /// Query latencies (seconds) since the last metrics.
     pub latencies: Mutex<Vec<f64>>,
     /// Steps acted without primitives.
@@ -37,13 +41,25 @@ impl RemotePrimitives {
             timeout,
             bad,
             down_until: Mutex::new(None),
+            local: None,
             latencies: Mutex::new(Vec::new()),
             misses: AtomicU64::new(0),
             failed_queries: AtomicU64::new(0),
         }
     }
 
+    /// Answers every query from `library`, in this process: candidate
+    /// queries never leave the actor (the primitives are frozen, so they
+    /// are the answers a server would give).
+    pub fn answered_here(mut self, library: PrimitiveLibrary) -> RemotePrimitives {
+        self.local = Some(library);
+        self
+    }
+
     fn ask(&self, req: &CandidateRequest) -> Option<std::result::Result<Vec<Vec<f32>>, String>> {
+        if let Some(lib) = &self.local {
+            return Some(lib.answer(req).map_err(|e| e.to_string()));
+        }
         let replies = self
             .session
             .get(&self.key)
