@@ -10,7 +10,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
-use qmp_proto::session::{LEARNER_ENDPOINT, NetArgs, SERVER_ENDPOINT, decode_counted, put_metrics};
+use qmp_proto::session::{BadMessages, LEARNER_ENDPOINT, NetArgs, SERVER_ENDPOINT, decode_counted, put_metrics};
 use qmp_proto::{CandidateReply, CandidateRequest, ServerMetrics};
 use zenoh::Wait;
 
@@ -22,6 +22,35 @@ struct Load {
     requests: AtomicU64,
     rows: AtomicU64,
     busy_ns: AtomicU64,
+}
+
+/// Answers one candidate query and counts the work in `load`.
+fn answer(query: &zenoh::query::Query, lib: &PrimitiveLibrary, bad: &BadMessages, load: &Load) {
+    let started = Instant::now();
+    let bytes = query.payload().map(|p| p.to_bytes().into_owned()).unwrap_or_default();
+    let reply = match decode_counted::<CandidateRequest>(&bytes, "candidates", bad) {
+        Some(req) => {
+            let rows: u64 = req.queries.iter().map(|q| q.goals.len() as u64 / 3).sum();
+            load.rows.fetch_add(rows, Ordering::Relaxed);
+            CandidateReply {
+                actions: lib.answer(&req).map_err(|e| e.to_string()),
+            }
+        }
+        None => CandidateReply {
+            actions: Err("the request did not decode (see the server's bad_messages)".into()),
+        },
+    };
+    // Express: the asking actor's step waits for this reply.
+    if let Err(e) = query
+        .reply(query.key_expr().clone(), qmp_proto::encode(&reply))
+        .express(true)
+        .wait()
+    {
+        tracing::warn!("reply not sent: {e}");
+    }
+    load.requests.fetch_add(1, Ordering::Relaxed);
+    load.busy_ns
+        .fetch_add(started.elapsed().as_nanos() as u64, Ordering::Relaxed);
 }
 
 /// What the server serves.
@@ -55,8 +84,7 @@ pub fn serve(args: &ServerArgs, stop: Arc<AtomicBool>) -> Result<()> {
     let (keys, session, bad) = (&member.keys, &member.session, &member.bad);
     let load = Arc::new(Load::default());
     let library = Arc::new(library);
-    let key = keys.candidates(&args.site);
-    let (lib, b, ld, reply_key) = (library.clone(), bad.clone(), load.clone(), key.clone());
+    let (lib, b, ld) = (library.clone(), bad.clone(), load.clone());
     // Answered on Zenoh's receiving thread: no hand-over to another thread
     // between the query arriving and the reply leaving (that hop alone costs
     // tens of microseconds of wake-up on a busy machine).
@@ -66,35 +94,9 @@ pub fn serve(args: &ServerArgs, stop: Arc<AtomicBool>) -> Result<()> {
     // to both machines' servers). Complete: two servers of one site never
     // both answer a query.
     let _queryable = session
-        .declare_queryable(&key)
+        .declare_queryable(keys.candidates(&args.site))
         .complete(true)
-        .callback(move |query| {
-            let started = Instant::now();
-            let bytes = query.payload().map(|p| p.to_bytes().into_owned()).unwrap_or_default();
-            let reply = match decode_counted::<CandidateRequest>(&bytes, "candidates", &b) {
-                Some(req) => {
-                    let rows: u64 = req.queries.iter().map(|q| q.goals.len() as u64 / 3).sum();
-                    ld.rows.fetch_add(rows, Ordering::Relaxed);
-                    CandidateReply {
-                        actions: lib.answer(&req).map_err(|e| e.to_string()),
-                    }
-                }
-                None => CandidateReply {
-                    actions: Err("the request did not decode (see the server's bad_messages)".into()),
-                },
-            };
-            // Express: the asking actor's step waits for this reply.
-            if let Err(e) = query
-                .reply(reply_key.clone(), qmp_proto::encode(&reply))
-                .express(true)
-                .wait()
-            {
-                tracing::warn!("reply not sent: {e}");
-            }
-            ld.requests.fetch_add(1, Ordering::Relaxed);
-            ld.busy_ns
-                .fetch_add(started.elapsed().as_nanos() as u64, Ordering::Relaxed);
-        })
+        .callback(move |query| answer(&query, &lib, &b, &ld))
         .wait()?;
     tracing::info!(primitives = ?library.names(), site = args.site, "primitive-server ready");
     args.net.ready();
