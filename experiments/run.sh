@@ -40,6 +40,21 @@ for want in "${names[@]}"; do
   line=$(lines | awk -v n="$want" '$1 == n') || true
   [ -n "$line" ] || { echo "no run named $want in $plan" >&2; exit 2; }
   read -r name task method seed cycles extra <<<"$line"
+  if [ "$method" = sb3-ddpg ]; then
+    # Stable-Baselines3's DDPG + HER, the peer of qmp's HER (its own trainer,
+    # checkpoint and record: experiments/sb3_ddpg_her.py).
+    stop=$(grep -oE -- '--stop-at [0-9.]+' <<<"$extra" || true)
+    if [ -d "runs/$name/checkpoint" ]; then
+      # shellcheck disable=SC2086 # stop is empty or `--stop-at S`
+      $python experiments/sb3_ddpg_her.py --resume "runs/$name" --cycles "$cycles" $stop
+    else
+      # shellcheck disable=SC2086
+      $python experiments/sb3_ddpg_her.py "$task" --seed "$seed" --cycles "$cycles" --out "runs/$name" $stop
+    fi
+    mkdir -p "docs/runs/$name"
+    cp "runs/$name/progress.csv" "runs/$name/commands.txt" "runs/$name/run.json" "docs/runs/$name/"
+    continue
+  fi
   if [ -f "runs/$name/checkpoint.bin" ]; then
     # The run keeps its configuration; only --stop-at is an argument of the call.
     stop=$(grep -oE -- '--stop-at [0-9.]+' <<<"$extra" || true)
