@@ -46,8 +46,8 @@ pub enum Bench {
         #[arg(long, default_value_t = 2)]
         cycle_threads: usize,
         /// Method of the timed cycle (qmp and curriculum use the task's shipped config and primitives).
-        #[arg(long, value_enum, default_value = "her")]
-        cycle_method: crate::run_dir::MethodArg,
+        #[arg(long, value_parser = crate::run_dir::method_parser(), default_value_t = qmp_proto::Method::Her)]
+        cycle_method: qmp_proto::Method,
     },
     /// Cost of QMP's candidate generation and scoring next to the environment step.
     ///
@@ -314,7 +314,7 @@ pub(crate) fn random_batch(task: Task, batch: usize, rng: &mut ChaCha8Rng) -> qm
 }
 
 /// Times one full training cycle after an untimed warm-up.
-fn cycle_seconds(task: Task, threads: usize, method: crate::run_dir::MethodArg) -> Result<()> {
+fn cycle_seconds(task: Task, threads: usize, method: qmp_proto::Method) -> Result<()> {
     let dir = std::env::temp_dir().join(format!("qmp-bench-cycle-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let args = crate::run_dir::TrainArgs {
@@ -353,7 +353,7 @@ fn cycle_seconds(task: Task, threads: usize, method: crate::run_dir::MethodArg) 
     println!(
         "{}",
         serde_json::json!({
-            "bench": "cycle", "task": task.name(), "method": qmp_actor::Method::from(method).name(), "threads": threads,
+            "bench": "cycle", "task": task.name(), "method": method.name(), "threads": threads,
             "episodes": run.learner.config.episodes_per_cycle,
             "updates": run.learner.config.episodes_per_cycle * run.learner.config.batches_per_episode,
             "batch": run.learner.config.batch_size,

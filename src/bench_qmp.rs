@@ -23,8 +23,8 @@ pub enum BenchBehaviour {
 impl BenchBehaviour {
     fn name(self) -> &'static str {
         match self {
-            BenchBehaviour::Qmp => "qmp",
-            BenchBehaviour::Her => "her",
+            BenchBehaviour::Qmp => qmp_proto::Method::Qmp.name(),
+            BenchBehaviour::Her => qmp_proto::Method::Her.name(),
         }
     }
 }

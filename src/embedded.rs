@@ -194,7 +194,6 @@ mod tests {
     use std::path::PathBuf;
 
     use super::*;
-    use crate::run_dir::MethodArg;
     use qmp_sim::Task;
 
     /// A short end-to-end run: DDPG + HER must learn Reach, embedded.
@@ -211,7 +210,7 @@ mod tests {
         ];
         let args = TrainArgs {
             task: Some(Task::Reach),
-            method: Some(MethodArg::Her),
+            method: Some(qmp_proto::Method::Her),
             config: None,
             set: set.iter().map(|s| s.to_string()).collect(),
             cycles: Some(8),

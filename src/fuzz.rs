@@ -262,7 +262,7 @@ pub fn write_corpus(dir: &Path) -> Result<()> {
         warmup: false,
         run: qmp_proto::RunInfo {
             task: "reach".into(),
-            method: "her".into(),
+            method: qmp_proto::Method::Her,
             config_toml: "random_eps = 0.3\nnoise_eps = 0.2\n".into(),
             primitives: vec![],
         },
@@ -328,7 +328,7 @@ fn json_seeds(write: &dyn Fn(&str, &[u8]) -> Result<()>) -> Result<()> {
     )?;
     let progress = qmp_proto::ProgressReply {
         task: "push".into(),
-        method: "qmp".into(),
+        method: qmp_proto::Method::Qmp,
         rows: (1..=3)
             .map(|cycle| qmp_proto::ProgressRow {
                 cycle,

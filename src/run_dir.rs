@@ -14,32 +14,11 @@ use qmp_sim::Task;
 
 use crate::config::RunConfig;
 
-/// Training methods.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum MethodArg {
-    /// DDPG + HER, the paper's baseline.
-    Her,
-    /// QMP-HER: the critic picks among primitive candidates and its own actor.
-    Qmp,
-    /// "PickPlace&HER": a fixed schedule of primitive stages, then HER.
-    Curriculum,
-    /// HGG: HER exploring toward goals matched from replay each cycle.
-    Hgg,
-    /// G-HGG: HGG with goal distances around the task's obstacles.
-    #[value(name = "g-hgg")]
-    GHgg,
-}
-
-impl From<MethodArg> for Method {
-    fn from(m: MethodArg) -> Self {
-        match m {
-            MethodArg::Her => Method::Her,
-            MethodArg::Qmp => Method::Qmp,
-            MethodArg::Curriculum => Method::Curriculum,
-            MethodArg::Hgg => Method::Hgg,
-            MethodArg::GHgg => Method::GHgg,
-        }
-    }
+/// `--method`'s values: each [`Method`]'s name, with its summary in `--help`.
+pub fn method_parser() -> impl clap::builder::TypedValueParser<Value = Method> {
+    use clap::builder::{PossibleValue, PossibleValuesParser, TypedValueParser};
+    PossibleValuesParser::new(Method::ALL.map(|m| PossibleValue::new(m.name()).help(m.summary())))
+        .map(|s| s.parse::<Method>().expect("a possible value is a method's name"))
 }
 
 /// Arguments of `qmp train` (and of `qmp learner`).
@@ -49,8 +28,8 @@ pub struct TrainArgs {
     #[arg(env = "QMP_TASK")]
     pub task: Option<Task>,
     /// Training method [default: qmp when the task's config lists primitives, else her].
-    #[arg(long, env = "QMP_METHOD", value_enum)]
-    pub method: Option<MethodArg>,
+    #[arg(long, env = "QMP_METHOD", value_parser = method_parser())]
+    pub method: Option<Method>,
     /// TOML file of hyperparameters and QMP set-up, replacing the task's
     /// shipped configs/<task>.toml (keys: crates/learner/src/config.rs and
     /// crates/actor/src/config.rs).
@@ -186,13 +165,7 @@ fn resume(args: &TrainArgs, dir: &Path, acting: Acting, gym: bool) -> Result<Ope
     }
     let task = run.state.env.task();
     let record = &run.state.record;
-    let method = Method::from_name(&record.method).with_context(|| {
-        format!(
-            "{}: unknown method `{}` in the checkpoint",
-            dir.display(),
-            record.method
-        )
-    })?;
+    let method = record.method;
     let actor: ActorConfig = toml::from_str(&run.state.actor_config)
         .with_context(|| format!("{}: the checkpoint's actor configuration", dir.display()))?;
     let switch = match acting {
@@ -238,7 +211,7 @@ fn start_in(env: RunEnv, args: &TrainArgs, acting: Acting) -> Result<Opened> {
         ),
     };
     let method = match args.method {
-        Some(m) => m.into(),
+        Some(m) => m,
         None if load(None)?.actor.qmp.primitives.is_empty() => Method::Her,
         None => Method::Qmp,
     };
@@ -258,7 +231,7 @@ fn start_in(env: RunEnv, args: &TrainArgs, acting: Acting) -> Result<Opened> {
     let dir = &args.primitives_dir;
     let record = RunRecord {
         task: env.name(),
-        method: method.name().to_string(),
+        method,
         seed: args.seed,
         switch: switch::NONE.to_string(),
         primitives_dir: dir.display().to_string(),
@@ -397,7 +370,7 @@ mod tests {
     fn a_run_takes_its_methods_keys_and_records_them() {
         use qmp_learner::Prioritization;
         let root = std::env::temp_dir().join(format!("qmp-method-keys-{}", std::process::id()));
-        let open = |name: &str, method: Option<MethodArg>, set: &[&str]| {
+        let open = |name: &str, method: Option<Method>, set: &[&str]| {
             let args = TrainArgs {
                 task: Some(Task::Push),
                 method,
@@ -422,17 +395,17 @@ mod tests {
         };
         let (m, p, r) = open("default", None, &[]);
         assert_eq!((m, p), (Method::Qmp, Prioritization::Uniform));
-        assert_eq!((r.method.as_str(), r.switch.as_str()), ("qmp", switch::ACTORS));
+        assert_eq!((r.method, r.switch.as_str()), (Method::Qmp, switch::ACTORS));
         assert_eq!(r.primitives.len(), 1);
         assert_eq!(r.primitives[0].name, "reach");
         assert!(r.primitives[0].digest.is_some(), "the shipped manifest is digested");
-        let (m, p, r) = open("her", Some(MethodArg::Her), &[]);
+        let (m, p, r) = open("her", Some(Method::Her), &[]);
         assert_eq!(
             (m, p, r.switch.as_str()),
             (Method::Her, Prioritization::Energy, switch::NONE)
         );
         assert!(r.primitives.is_empty());
-        let (m, p, _) = open("set", Some(MethodArg::Qmp), &["prioritization=energy"]);
+        let (m, p, _) = open("set", Some(Method::Qmp), &["prioritization=energy"]);
         assert_eq!((m, p), (Method::Qmp, Prioritization::Energy));
         std::fs::remove_dir_all(&root).unwrap();
     }

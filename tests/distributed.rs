@@ -285,7 +285,7 @@ fn reach_weights(id: &str, learner: u64, version: u64, policy: Vec<u8>) -> Vec<u
         warmup: false,
         run: qmp_proto::RunInfo {
             task: "reach".into(),
-            method: "her".into(),
+            method: qmp_proto::Method::Her,
             config_toml: String::new(),
             primitives: vec![],
         },

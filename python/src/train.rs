@@ -16,12 +16,13 @@ use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use qmp::embedded::Embedded;
 use qmp::observer::CliObserver;
-use qmp::run_dir::{MethodArg, TrainArgs};
+use qmp::run_dir::TrainArgs;
 use qmp_actor::agent::test_seeds;
 use qmp_actor::{ActError, Behaviour, Frame, GoalEnvs};
 use qmp_learner::Tester;
 use qmp_learner::checkpoint::RunEnv;
 use qmp_nets::Policy;
+use qmp_proto::Method;
 use qmp_proto::{EnvShape, GymEnv};
 
 use crate::floats;
@@ -107,20 +108,14 @@ impl Tester for PyTests {
     }
 }
 
-fn method_arg(name: &str) -> PyResult<Option<MethodArg>> {
-    Ok(Some(match name {
-        "" => return Ok(None),
-        "her" => MethodArg::Her,
-        "qmp" => MethodArg::Qmp,
-        "curriculum" => MethodArg::Curriculum,
-        "hgg" => MethodArg::Hgg,
-        "g-hgg" => MethodArg::GHgg,
-        other => {
-            return Err(PyValueError::new_err(format!(
-                "method: unknown method {other:?}; expected her, qmp, curriculum, hgg or g-hgg"
-            )));
-        }
-    }))
+fn method_arg(name: &str) -> PyResult<Option<Method>> {
+    match name {
+        "" => Ok(None),
+        name => name
+            .parse()
+            .map(Some)
+            .map_err(|e| PyValueError::new_err(format!("method: {e}"))),
+    }
 }
 
 /// What Python says of a Gymnasium env: `(id, like, packages, obs_dim,

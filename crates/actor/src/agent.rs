@@ -13,9 +13,9 @@ use rand_chacha::ChaCha8Rng;
 use crate::behaviour::{Behaviour, Exploration};
 use crate::collect::evaluate;
 use crate::config::ActorConfig;
-use crate::method::Method;
 use crate::qmp::{PrimitiveRunner, PrimitiveSpec, QmpError, QmpSwitch};
 use crate::{ActError, Result};
+use qmp_proto::Method;
 
 /// The behaviour of `method`; `policy` is the online actor and critic,
 /// `target` the target actor with the online critic.

@@ -19,7 +19,6 @@ pub mod behaviour;
 pub mod collect;
 pub mod config;
 pub mod envs;
-pub mod method;
 pub mod net;
 pub mod qmp;
 
@@ -27,8 +26,8 @@ pub use behaviour::{Behaviour, Exploration};
 pub use collect::{EpisodeResult, evaluate, run_episodes, run_episodes_toward};
 pub use config::ActorConfig;
 pub use envs::{Frame, GoalEnvs};
-pub use method::Method;
 pub use qmp::{QmpConfig, QmpError, QmpSwitch};
+pub use qmp_proto::Method;
 
 /// Errors while acting.
 #[derive(Debug, thiserror::Error)]

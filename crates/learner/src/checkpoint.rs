@@ -441,7 +441,7 @@ mod tests {
             actor_config: String::new(),
             record: RunRecord {
                 task: "push".into(),
-                method: "her".into(),
+                method: qmp_proto::Method::Her,
                 seed: 3,
                 switch: "none".into(),
                 primitives_dir: "primitives".into(),

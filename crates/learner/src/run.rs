@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use qmp_nets::Policy;
-use qmp_proto::{ProgressRow, RunRecord};
+use qmp_proto::{Method, ProgressRow, RunRecord};
 use qmp_sim::Task;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -434,13 +434,12 @@ impl Run {
     }
 }
 
-/// The goal generator of a run whose method generates goals (`hgg`, `g-hgg`).
 /// The run's goal generator: HGG's and G-HGG's, `None` for other methods.
 pub(crate) fn goal_generator(state: &TrainState) -> Result<Option<Goals>, TrainError> {
-    let distance = match state.record.method.as_str() {
-        "hgg" => GoalDistance::Euclidean,
-        "g-hgg" => GoalDistance::Graph,
-        _ => return Ok(None),
+    let distance = match state.record.method {
+        Method::Hgg => GoalDistance::Euclidean,
+        Method::GHgg => GoalDistance::Graph,
+        Method::Her | Method::Qmp | Method::Curriculum => return Ok(None),
     };
     let task = state
         .env

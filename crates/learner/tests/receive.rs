@@ -23,7 +23,7 @@ fn run(name: &str) -> Run {
     };
     let record = RunRecord {
         task: "reach".into(),
-        method: "her".into(),
+        method: qmp_proto::Method::Her,
         seed: 0,
         switch: "none".into(),
         primitives_dir: "primitives".into(),

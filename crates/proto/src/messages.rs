@@ -7,7 +7,7 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
-use crate::Episode;
+use crate::{Episode, Method};
 
 /// A finished episode from an actor.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -34,18 +34,12 @@ pub struct EpisodeMsg {
 pub struct RunInfo {
     /// Task name (`push`, ...).
     pub task: String,
-    /// Method name (`her`, `qmp`, `curriculum`).
-    pub method: String,
+    /// The training method.
+    pub method: Method,
     /// The learner's configuration as TOML (exploration, primitives, objectives).
     pub config_toml: String,
     /// `--primitive` choices (empty: the configuration's list).
     pub primitives: Vec<String>,
-}
-
-/// Whether `method`'s behaviour policy acts with the learner's target actor
-/// and online critic (QMP-HER's Q-switch), rather than the online actor.
-pub fn acts_with_target(method: &str) -> bool {
-    method == "qmp"
 }
 
 /// The learner's networks, published every few updates.
@@ -65,7 +59,7 @@ pub struct Weights {
     /// What the run's behaviour policy acts with, one safetensors file (as
     /// `policy.safetensors`, networks in f16): the online actor for HER,
     /// HGG, G-HGG and the curriculum; the target actor with the online
-    /// critic for QMP-HER ([`acts_with_target`]).
+    /// critic for QMP-HER ([`Method::acts_with_target`]).
     pub acting: Vec<u8>,
     /// The online actor (safetensors, f16), which test episodes run, where
     /// `acting` holds the target one; `None` in pushed weights, which carry

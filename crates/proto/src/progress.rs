@@ -2,6 +2,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::Method;
+
 /// One completed cycle.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ProgressRow {
@@ -37,8 +39,8 @@ pub struct ProgressRow {
 pub struct ProgressReply {
     /// Task name.
     pub task: String,
-    /// Method name.
-    pub method: String,
+    /// The training method.
+    pub method: Method,
     /// Completed cycles, in order.
     pub rows: Vec<ProgressRow>,
 }

@@ -4,6 +4,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::Method;
+
 /// File name of the record in a run directory.
 pub const RECORD_FILE: &str = "run.json";
 
@@ -38,8 +40,8 @@ pub struct PrimitiveRecord {
 pub struct RunRecord {
     /// Task name.
     pub task: String,
-    /// Method name (`her`, `qmp`, `curriculum`).
-    pub method: String,
+    /// The training method.
+    pub method: Method,
     /// Run seed.
     pub seed: u64,
     /// Switch kernel ([`switch`]); [`switch::MIXED`] once invocations differ.
@@ -71,7 +73,7 @@ mod tests {
     fn a_resume_on_another_kernel_is_mixed() {
         let mut r = RunRecord {
             task: "push".into(),
-            method: "qmp".into(),
+            method: Method::Qmp,
             seed: 0,
             switch: switch::F32.into(),
             primitives_dir: "primitives".into(),

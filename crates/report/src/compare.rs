@@ -100,14 +100,15 @@ fn group_series(label: &str, curves: &[Curve]) -> Series {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use qmp_proto::Method;
     use qmp_proto::record::{RECORD_FILE, RunRecord, switch};
 
-    fn run(root: &Path, name: &str, method: &str, success: &[f64]) -> PathBuf {
+    fn run(root: &Path, name: &str, method: Method, success: &[f64]) -> PathBuf {
         let dir = root.join(name);
         std::fs::create_dir_all(&dir).unwrap();
         let record = RunRecord {
             task: "push".into(),
-            method: method.into(),
+            method,
             seed: 0,
             switch: switch::NONE.into(),
             primitives_dir: "primitives".into(),
@@ -136,9 +137,9 @@ mod tests {
     fn runs_are_grouped_by_label_and_averaged() {
         let root = std::env::temp_dir().join(format!("qmp-report-compare-{}", std::process::id()));
         let runs = [
-            run(&root, "a", "qmp", &[0.2, 0.85, 0.9]),
-            run(&root, "b", "her", &[0.1, 0.2]),
-            run(&root, "c", "qmp", &[0.4, 0.95]),
+            run(&root, "a", Method::Qmp, &[0.2, 0.85, 0.9]),
+            run(&root, "b", Method::Her, &[0.1, 0.2]),
+            run(&root, "c", Method::Qmp, &[0.4, 0.95]),
         ];
         let out = root.join("plot.png");
         let table = plot_runs(&runs, &root.join("primitives"), "push", &out).unwrap();

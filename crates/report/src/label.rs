@@ -85,14 +85,7 @@ fn read_config(dir: &Path) -> Result<RunConfig> {
 pub fn label(dir: &Path, shipped_primitives: &Path) -> Result<String> {
     let record = read_record(dir)?;
     let config = read_config(dir)?;
-    let mut label = match record.method.as_str() {
-        "qmp" => "QMP-HER".to_string(),
-        "her" => "HER".to_string(),
-        "curriculum" => "PickPlace&HER".to_string(),
-        "hgg" => "HGG".to_string(),
-        "g-hgg" => "G-HGG".to_string(),
-        other => other.to_string(),
-    };
+    let mut label = record.method.paper_name().to_string();
     // A run in a Gymnasium env (the Python trainer) says which.
     if record.task.parse::<qmp_sim::Task>().is_err() {
         label += &format!(" in {}", record.task);
@@ -141,6 +134,7 @@ fn primitive_note(dir: &str, primitive: &PrimitiveRecord, shipped: &Path) -> Res
 #[cfg(test)]
 mod tests {
     use super::*;
+    use qmp_proto::Method;
     use std::path::PathBuf;
 
     struct Fixture {
@@ -169,7 +163,7 @@ mod tests {
         fn write(&self, name: &str, edit: impl FnOnce(&mut RunRecord), config: &str) -> PathBuf {
             let mut record = RunRecord {
                 task: "push".into(),
-                method: "qmp".into(),
+                method: Method::Qmp,
                 seed: 0,
                 switch: switch::F32.into(),
                 primitives_dir: "primitives".into(),
@@ -203,10 +197,10 @@ mod tests {
         assert_eq!(f.run("qmp", |_| {}, ENERGY), "QMP-HER");
         assert_eq!(f.run("defaults", |_| {}, "gamma = 0.98\n"), "QMP-HER");
         let none = |r: &mut RunRecord| (r.switch, r.primitives) = (switch::NONE.into(), vec![]);
-        assert_eq!(f.run("her", |r| (none(r), r.method = "her".into()).1, ENERGY), "HER");
-        let curriculum = |r: &mut RunRecord| r.method = "curriculum".into();
+        assert_eq!(f.run("her", |r| (none(r), r.method = Method::Her).1, ENERGY), "HER");
+        let curriculum = |r: &mut RunRecord| r.method = Method::Curriculum;
         assert_eq!(f.run("curriculum", curriculum, ENERGY), "PickPlace&HER");
-        let g_hgg = |r: &mut RunRecord| (none(r), r.method = "g-hgg".into()).1;
+        let g_hgg = |r: &mut RunRecord| (none(r), r.method = Method::GHgg).1;
         assert_eq!(f.run("g-hgg", g_hgg, ENERGY), "G-HGG");
         let grasped = ENERGY.replace("grasped_starts = 0.0", "grasped_starts = 0.5");
         assert_eq!(f.run("grasped", |_| {}, &grasped), "QMP-HER, grasped starts");

@@ -205,7 +205,7 @@ impl Board {
     pub fn progress(&mut self, run: &str, reply: &ProgressReply, now: Instant) {
         let board = self.run_mut(run, now);
         board.task.clone_from(&reply.task);
-        board.method.clone_from(&reply.method);
+        board.method = reply.method.to_string();
         for row in &reply.rows {
             board.add_point(row);
         }
@@ -315,7 +315,7 @@ mod tests {
     fn reply(rows: impl IntoIterator<Item = u64>) -> ProgressReply {
         ProgressReply {
             task: "reach".into(),
-            method: "qmp".into(),
+            method: qmp_proto::Method::Qmp,
             rows: rows.into_iter().map(|c| row(c, c as f64 / 1e4)).collect(),
         }
     }

@@ -259,7 +259,7 @@ mod tests {
             };
             let reply = qmp_proto::ProgressReply {
                 task: "reach".into(),
-                method: "her".into(),
+                method: qmp_proto::Method::Her,
                 rows: vec![row(1, 0.2), row(2, 0.6)],
             };
             b.progress("r1", &reply, now);

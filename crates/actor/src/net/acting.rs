@@ -14,9 +14,9 @@ use crate::agent::remote_switch;
 use crate::behaviour::Behaviour;
 use crate::collect::evaluate;
 use crate::config::ActorConfig;
-use crate::method::Method;
 use crate::qmp::QmpSwitch;
 use crate::{ActError, Result};
+use qmp_proto::Method;
 
 /// The policies and switch built from one set of weights.
 pub struct Acting {
@@ -81,8 +81,7 @@ impl Acting {
             });
             return Ok(());
         }
-        let method =
-            Method::from_name(&w.run.method).ok_or_else(|| usage(format!("unknown method `{}`", w.run.method)))?;
+        let method = w.run.method;
         let config: ActorConfig = toml::from_str(&w.run.config_toml).map_err(usage)?;
         config.validate().map_err(usage)?;
         qmp_nets::amx::select(config.switch_kernel)?;
@@ -152,7 +151,7 @@ pub fn parse_nets(w: &Weights, task: Task) -> Result<(Policy, Option<Policy>)> {
             )));
         }
     }
-    let with_target = qmp_proto::acts_with_target(&w.run.method);
+    let with_target = w.run.method.acts_with_target();
     if with_target && acts.policy.critic.is_none() {
         return Err(usage(format!(
             "{} acts with the learner's critic, and the weights carry none",
@@ -220,7 +219,7 @@ mod tests {
         .unwrap()
     }
 
-    fn weights(method: &str, acting: Vec<u8>, online_actor: Option<Vec<u8>>) -> Weights {
+    fn weights(method: Method, acting: Vec<u8>, online_actor: Option<Vec<u8>>) -> Weights {
         Weights {
             learner_id: "learner".into(),
             learner: 1,
@@ -228,7 +227,7 @@ mod tests {
             warmup: false,
             run: RunInfo {
                 task: "reach".into(),
-                method: method.into(),
+                method,
                 config_toml: String::new(),
                 primitives: vec![],
             },
@@ -245,27 +244,28 @@ mod tests {
     fn each_method_gets_the_networks_it_acts_and_tests_with() {
         let obs = vec![0.1; Task::Reach.spec().obs_dim];
         let goal = [1.3, 0.7, 0.5];
-        let (acts, online) = parse_nets(&weights("her", nets(false, 1), None), Task::Reach).unwrap();
+        let (acts, online) = parse_nets(&weights(Method::Her, nets(false, 1), None), Task::Reach).unwrap();
         assert!(acts.critic.is_none());
         assert_eq!(
             online.unwrap().act(&obs, &goal).unwrap(),
             acts.act(&obs, &goal).unwrap()
         );
 
-        let (acts, online) = parse_nets(&weights("qmp", nets(true, 2), None), Task::Reach).unwrap();
+        let (acts, online) = parse_nets(&weights(Method::Qmp, nets(true, 2), None), Task::Reach).unwrap();
         assert!(acts.critic.is_some() && online.is_none());
-        let (acts, online) = parse_nets(&weights("qmp", nets(true, 2), Some(nets(false, 3))), Task::Reach).unwrap();
+        let (acts, online) =
+            parse_nets(&weights(Method::Qmp, nets(true, 2), Some(nets(false, 3))), Task::Reach).unwrap();
         assert_ne!(
             online.unwrap().act(&obs, &goal).unwrap(),
             acts.act(&obs, &goal).unwrap()
         );
 
-        let err = parse_nets(&weights("qmp", nets(false, 2), None), Task::Reach)
+        let err = parse_nets(&weights(Method::Qmp, nets(false, 2), None), Task::Reach)
             .err()
             .unwrap()
             .to_string();
         assert!(err.contains("acts with the learner's critic"), "{err}");
-        let err = parse_nets(&weights("her", nets(false, 1), None), Task::Push)
+        let err = parse_nets(&weights(Method::Her, nets(false, 1), None), Task::Push)
             .err()
             .unwrap()
             .to_string();

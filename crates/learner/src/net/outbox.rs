@@ -5,7 +5,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use qmp_nets::{Precision, SavedPolicy};
-use qmp_proto::{Control, ControlMsg, Keys, ProgressReply, ProgressRow, RunInfo, Weights, acts_with_target};
+use qmp_proto::{Control, ControlMsg, Keys, ProgressReply, ProgressRow, RunInfo, Weights};
 use rand::RngCore;
 use zenoh::pubsub::Publisher;
 use zenoh::qos::{CongestionControl, Priority};
@@ -78,7 +78,7 @@ impl WeightsOut {
         let state = &run.state;
         let info = RunInfo {
             task: state.env.name(),
-            method: state.record.method.clone(),
+            method: state.record.method,
             config_toml: state.actor_config.clone(),
             primitives: state.primitive_choices.clone(),
         };
@@ -132,7 +132,7 @@ impl WeightsOut {
         };
         let mut online = agent.policy();
         online.critic = None;
-        let (acting, online_actor) = if acts_with_target(&self.info.method) {
+        let (acting, online_actor) = if self.info.method.acts_with_target() {
             (file(agent.target_policy())?, Some(file(online)?))
         } else {
             (file(online)?, None)
@@ -195,7 +195,7 @@ impl ProgressOut {
     pub fn open(session: &Session, keys: &Keys, run: &Run) -> Result<ProgressOut, TrainError> {
         let reply = Arc::new(Mutex::new(ProgressReply {
             task: run.state.env.name(),
-            method: run.state.record.method.clone(),
+            method: run.state.record.method,
             rows: run.state.progress.clone(),
         }));
         let (r, key) = (reply.clone(), keys.progress());
@@ -212,7 +212,7 @@ impl ProgressOut {
                     let rows = all.rows.iter().filter(|row| row.cycle > since).cloned().collect();
                     serde_json::to_vec(&ProgressReply {
                         task: all.task.clone(),
-                        method: all.method.clone(),
+                        method: all.method,
                         rows,
                     })
                 };
