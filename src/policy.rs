@@ -5,7 +5,6 @@ use std::path::Path;
 
 use anyhow::{Context, Result};
 use qmp_actor::{Behaviour, evaluate};
-use qmp_learner::Ddpg;
 use qmp_learner::checkpoint::{RunEnv, TrainState};
 use qmp_nets::{Policy, SavedPolicy};
 use qmp_sim::{Physics, Task, VecEnv};
@@ -38,8 +37,8 @@ pub fn load_policy(dir: &Path) -> Result<(Task, Policy, String, Physics)> {
     })?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
     let spec = state.env.shape();
-    let mut agent = Ddpg::new(spec.obs_dim, spec.goal_dim, spec.action_dim, &state.config, &mut rng)?;
-    state.agent.restore(&mut agent, dir)?;
+    let mut agent = qmp_learner::agent::build(spec.obs_dim, spec.goal_dim, spec.action_dim, &state.config, &mut rng)?;
+    state.agent.restore(agent.as_mut(), dir)?;
     Ok((
         task,
         agent.policy(),

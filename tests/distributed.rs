@@ -125,6 +125,82 @@ fn an_actor_with_its_own_primitives_needs_no_server() {
     );
 }
 
+/// QMP-TD3 trains distributed (the switch ranks with TD3's first critic),
+/// and the TD3 policy it makes exports as a primitive that a
+/// primitive-server serves to another run.
+#[test]
+fn a_td3_run_trains_distributed_and_serves_as_a_primitive() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = scratch("dist-td3");
+    let net = Net::new("t-td3");
+    let run = dir.join("run");
+    let mut args = net.learner_args(&quick_qmp_reach(&dir, &run, 1));
+    args.extend(["--set".to_string(), "agent=td3".to_string()]);
+    let mut learner = Role::spawn(&dir, "learner", &args);
+    let mut server = Role::spawn(&dir, "server", &net.server_args());
+    let mut a0 = Role::spawn(&dir, "a0", &net.actor_args("a0", 4));
+    learner.join(Duration::from_secs(240));
+    a0.join(Duration::from_secs(10));
+    server.kill();
+    let rows = progress(&run);
+    assert_eq!(rows.len(), 1, "{}", learner.stderr());
+    assert!(rows[0]["share_reach/goal"] > 0.0, "{rows:?}");
+    let config = std::fs::read_to_string(run.join("config.toml")).unwrap();
+    assert!(config.contains("agent = \"td3\""), "{config}");
+
+    let prims = dir.join("prims");
+    let exported = prims.join("td3reach");
+    let mut export = Role::spawn(
+        &dir,
+        "export",
+        &[
+            "export-primitive".to_string(),
+            run.display().to_string(),
+            "--out".to_string(),
+            exported.display().to_string(),
+        ],
+    );
+    export.join(Duration::from_secs(120));
+    assert!(exported.join("policy.json").exists(), "{}", export.stderr());
+
+    let net = Net::new("t-td3-prim");
+    let cfg = dir.join("td3-prim.toml");
+    std::fs::write(
+        &cfg,
+        "[qmp]\n[[qmp.primitives]]\nname = \"td3reach\"\nobjectives = [\"goal\"]\n[qmp.objectives.goal]\nfrom = \"goal\"\n",
+    )
+    .unwrap();
+    let run2 = dir.join("run2");
+    let (cfg_s, run2_s) = (cfg.display().to_string(), run2.display().to_string());
+    let rest = [
+        "reach",
+        "--method",
+        "qmp",
+        "--config",
+        &cfg_s,
+        "--cycles",
+        "1",
+        "--out",
+        &run2_s,
+        "--set",
+        "warmup_steps=1000",
+        "--set",
+        "test_episodes=20",
+    ];
+    let mut learner = Role::spawn(&dir, "learner2", &net.learner_args(&rest));
+    let mut server_args = net.server_args();
+    server_args[2] = prims.display().to_string();
+    let mut server = Role::spawn(&dir, "server2", &server_args);
+    let mut a1 = Role::spawn(&dir, "a1", &net.actor_args("a1", 4));
+    learner.join(Duration::from_secs(240));
+    a1.join(Duration::from_secs(10));
+    server.kill();
+    let rows = progress(&run2);
+    assert_eq!(rows.len(), 1, "{}", learner.stderr());
+    assert!(rows[0]["share_td3reach/goal"] > 0.0, "{rows:?}");
+    assert_eq!(a1.last_json()["steps_without_primitives"], 0);
+}
+
 #[test]
 fn actors_and_the_learner_survive_each_others_restarts() {
     let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());

@@ -14,28 +14,42 @@ use std::io::{BufReader, BufWriter, Read, Write};
 use std::path::{Path, PathBuf};
 
 use qmp_nets::{Adam, InputNormalizer, Mlp, MlpState};
-use qmp_proto::{EnvShape, Episode, GymEnv, ProgressRow, RunRecord};
+use qmp_proto::{AgentKind, EnvShape, Episode, GymEnv, ProgressRow, RunRecord};
 use qmp_sim::Task;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use crate::agent::Agent;
 use crate::config::LearnerConfig;
-use crate::ddpg::Ddpg;
 
-/// Version of the checkpoint layout. 6 names the run's environment (a qmp
-/// task or a Gymnasium env, [`RunEnv`]) and reads 5 (a qmp task) as well;
-/// 5 holds HGG's goal-generation state, 4 the run's record (what made it)
-/// and the actor's configuration apart from the learner's; earlier
-/// checkpoints are refused with a message that says so.
-pub const CHECKPOINT_VERSION: u32 = 6;
+/// Version of the checkpoint layout. 7 holds any agent's networks and
+/// optimisers by name ([`AgentState`]) and reads 6 and 5 (DDPG's four
+/// networks in a fixed order) as well; 6 names the run's environment (a qmp
+/// task or a Gymnasium env, [`RunEnv`]); 5 holds HGG's goal-generation
+/// state, 4 the run's record (what made it) and the actor's configuration
+/// apart from the learner's; earlier checkpoints are refused with a message
+/// that says so.
+pub const CHECKPOINT_VERSION: u32 = 7;
 /// Checkpoint file name.
 pub const STATE_FILE: &str = "checkpoint.bin";
 /// Episode log file name.
 pub const EPISODES_FILE: &str = "episodes.bin";
 
-/// The networks and optimisers of a [`Ddpg`] as plain numbers.
+/// An agent's networks and optimisers as plain numbers, by the names the
+/// agent gives them ([`Agent::nets`], [`Agent::optimisers`]).
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct AgentState {
+    /// The agent that wrote them.
+    pub kind: AgentKind,
+    nets: Vec<(String, MlpState)>,
+    optimisers: Vec<(String, Adam)>,
+    norm: InputNormalizer,
+}
+
+/// Checkpoint formats 5 and 6: DDPG's networks in a fixed order.
+#[derive(Deserialize)]
+#[cfg_attr(test, derive(Serialize))]
+struct DdpgStateV6 {
     actor: MlpState,
     critic: MlpState,
     actor_target: MlpState,
@@ -43,6 +57,23 @@ pub struct AgentState {
     actor_opt: Adam,
     critic_opt: Adam,
     norm: InputNormalizer,
+}
+
+impl From<DdpgStateV6> for AgentState {
+    fn from(v: DdpgStateV6) -> AgentState {
+        // The names `Ddpg` gives its networks and optimisers.
+        AgentState {
+            kind: AgentKind::Ddpg,
+            nets: vec![
+                ("actor".into(), v.actor),
+                ("critic".into(), v.critic),
+                ("target actor".into(), v.actor_target),
+                ("target critic".into(), v.critic_target),
+            ],
+            optimisers: vec![("actor".into(), v.actor_opt), ("critic".into(), v.critic_opt)],
+            norm: v.norm,
+        }
+    }
 }
 
 /// The environment a run trains in.
@@ -104,9 +135,10 @@ pub fn fetch_shape(task: Task) -> EnvShape {
     task.spec().shape()
 }
 
-/// Everything but the replay buffer.
+/// Everything but the replay buffer (`A`: how the agent is held; formats
+/// before 7 are read with their own).
 #[derive(Clone, Debug, Serialize, Deserialize)]
-pub struct TrainState {
+pub struct TrainState<A = AgentState> {
     /// [`CHECKPOINT_VERSION`] of the writer.
     pub version: u32,
     /// The environment: a qmp task, or a Gymnasium env stepped from Python.
@@ -135,7 +167,7 @@ pub struct TrainState {
     /// Learner randomness (replay sampling).
     pub learner_rng: ChaCha8Rng,
     /// Networks.
-    pub agent: AgentState,
+    pub agent: A,
     /// One row per completed cycle.
     pub progress: Vec<ProgressRow>,
     /// HGG and G-HGG: goal generation has stopped for good (the stop rule,
@@ -185,44 +217,98 @@ const BINCODE: bincode::config::Configuration = bincode::config::standard();
 
 impl AgentState {
     /// Captures an agent.
-    pub fn capture(agent: &Ddpg) -> Result<Self, CheckpointError> {
+    pub fn capture(agent: &dyn Agent) -> Result<Self, CheckpointError> {
         Ok(AgentState {
-            actor: agent.actor.to_state()?,
-            critic: agent.critic.to_state()?,
-            actor_target: agent.actor_target.to_state()?,
-            critic_target: agent.critic_target.to_state()?,
-            actor_opt: agent.actor_opt.clone(),
-            critic_opt: agent.critic_opt.clone(),
-            norm: agent.norm.clone(),
+            kind: agent.kind(),
+            nets: agent
+                .nets()
+                .into_iter()
+                .map(|(name, net)| Ok((name.to_string(), net.to_state()?)))
+                .collect::<Result<_, CheckpointError>>()?,
+            optimisers: agent
+                .optimisers()
+                .into_iter()
+                .map(|(name, o)| (name.to_string(), o.clone()))
+                .collect(),
+            norm: agent.norm().clone(),
         })
     }
 
-    /// Writes the captured state into `agent` (whose shapes must match).
-    pub fn restore(&self, agent: &mut Ddpg, path: &Path) -> Result<(), CheckpointError> {
-        let net = |s: &MlpState, what: &str| -> Result<Mlp, CheckpointError> {
-            Mlp::from_state(s)?.ok_or_else(|| bad(path, format!("{what} has inconsistent shapes: the file is damaged")))
-        };
-        let (actor, critic) = (net(&self.actor, "actor")?, net(&self.critic, "critic")?);
-        if actor.sizes() != agent.actor.sizes() || critic.sizes() != agent.critic.sizes() {
+    /// Writes the captured state into `agent`, which must be of the same
+    /// kind with networks of the same shapes.
+    pub fn restore(&self, agent: &mut dyn Agent, path: &Path) -> Result<(), CheckpointError> {
+        if self.kind != agent.kind() {
             return Err(bad(
                 path,
                 format!(
-                    "networks {:?} / {:?} do not match the configuration's {:?} / {:?}",
-                    actor.sizes(),
-                    critic.sizes(),
-                    agent.actor.sizes(),
-                    agent.critic.sizes()
+                    "the checkpoint holds a {} agent, the run's configuration a {}: the file is damaged",
+                    self.kind,
+                    agent.kind()
                 ),
             ));
         }
-        agent.actor = actor;
-        agent.critic = critic;
-        agent.actor_target = net(&self.actor_target, "target actor")?;
-        agent.critic_target = net(&self.critic_target, "target critic")?;
-        agent.actor_opt = self.actor_opt.clone();
-        agent.critic_opt = self.critic_opt.clone();
-        agent.norm = self.norm.clone();
+        // Every network is checked before any is replaced.
+        let mut nets = Vec::new();
+        for (name, net) in agent.nets() {
+            let state = lookup(&self.nets, name, path)?;
+            let restored = Mlp::from_state(state)?
+                .ok_or_else(|| bad(path, format!("{name} has inconsistent shapes: the file is damaged")))?;
+            if restored.sizes() != net.sizes() {
+                return Err(bad(
+                    path,
+                    format!(
+                        "the {name} is {:?}, the configuration's {:?}",
+                        restored.sizes(),
+                        net.sizes()
+                    ),
+                ));
+            }
+            nets.push(restored);
+        }
+        let optimisers = agent
+            .optimisers()
+            .into_iter()
+            .map(|(name, _)| lookup(&self.optimisers, name, path).cloned())
+            .collect::<Result<Vec<_>, _>>()?;
+        for ((_, net), restored) in agent.nets_mut().into_iter().zip(nets) {
+            *net = restored;
+        }
+        for ((_, opt), restored) in agent.optimisers_mut().into_iter().zip(optimisers) {
+            *opt = restored;
+        }
+        *agent.norm_mut() = self.norm.clone();
         Ok(())
+    }
+}
+
+fn lookup<'a, T>(items: &'a [(String, T)], name: &str, path: &Path) -> Result<&'a T, CheckpointError> {
+    items
+        .iter()
+        .find(|(n, _)| n == name)
+        .map(|(_, t)| t)
+        .ok_or_else(|| bad(path, format!("no {name} in the checkpoint: the file is damaged")))
+}
+
+impl<A> TrainState<A> {
+    /// The same state with its agent converted.
+    fn map_agent<B>(self, f: impl FnOnce(A) -> B) -> TrainState<B> {
+        TrainState {
+            version: self.version,
+            env: self.env,
+            record: self.record,
+            primitive_choices: self.primitive_choices,
+            config: self.config,
+            actor_config: self.actor_config,
+            cycle: self.cycle,
+            episodes: self.episodes,
+            env_steps: self.env_steps,
+            episodes_logged: self.episodes_logged,
+            actor_rng: self.actor_rng,
+            learner_rng: self.learner_rng,
+            agent: f(self.agent),
+            progress: self.progress,
+            hgg_stopped: self.hgg_stopped,
+        }
     }
 }
 
@@ -263,6 +349,13 @@ impl TrainState {
         // change is reported as such rather than as garbage.
         let (version, _): (u32, usize) = bincode::serde::decode_from_slice(&bytes, BINCODE)
             .map_err(|e| bad(&path, format!("not a qmp checkpoint ({e})")))?;
+        if version == 6 {
+            let (state, _): (TrainState<DdpgStateV6>, usize) = bincode::serde::decode_from_slice(&bytes, BINCODE)
+                .map_err(|e| bad(&path, format!("damaged checkpoint ({e})")))?;
+            let mut state = state.map_agent(AgentState::from);
+            state.version = CHECKPOINT_VERSION;
+            return check_task(state, expect_task, &path);
+        }
         if version != CHECKPOINT_VERSION {
             let why = if version < CHECKPOINT_VERSION {
                 "it was written before runs kept HGG's goal-generation state (format 5) and what made them (4)"
@@ -421,7 +514,7 @@ mod tests {
         let e = TrainState::load(&dir, None).unwrap_err().to_string();
         std::fs::remove_dir_all(&dir).unwrap();
         assert!(
-            e.contains("version 3") && e.contains("reads 6") && e.contains("start a new run"),
+            e.contains("version 3") && e.contains("reads 7") && e.contains("start a new run"),
             "{e}"
         );
     }
@@ -452,8 +545,26 @@ mod tests {
             out,
         };
         let run = crate::run::Run::start(&start(RunEnv::Fetch(Task::Push), dir.join("fetch"))).unwrap();
-        run.state.save(&dir.join("fetch")).unwrap();
-        let mut bytes = std::fs::read(dir.join("fetch").join(STATE_FILE)).unwrap();
+        // The same state as format 6 wrote it: DDPG's networks in their order.
+        let a = &run.state.agent;
+        let here = Path::new("test");
+        let net = |n: &str| lookup(&a.nets, n, here).unwrap().clone();
+        let opt = |n: &str| lookup(&a.optimisers, n, here).unwrap().clone();
+        let mut v6 = run.state.clone().map_agent(|_| DdpgStateV6 {
+            actor: net("actor"),
+            critic: net("critic"),
+            actor_target: net("target actor"),
+            critic_target: net("target critic"),
+            actor_opt: opt("actor"),
+            critic_opt: opt("critic"),
+            norm: a.norm.clone(),
+        });
+        v6.version = 6;
+        let mut bytes = bincode::serde::encode_to_vec(&v6, BINCODE).unwrap();
+        std::fs::create_dir_all(dir.join("fetch")).unwrap();
+        std::fs::write(dir.join("fetch").join(STATE_FILE), &bytes).unwrap();
+        let from_6 = TrainState::load(&dir.join("fetch"), Some(Task::Push)).unwrap();
+        assert_eq!(format!("{:?}", from_6.agent), format!("{:?}", run.state.agent));
         assert_eq!(&bytes[..2], &[6, 0], "version 6, then RunEnv::Fetch");
         bytes.remove(1);
         bytes[0] = 5;
@@ -461,8 +572,9 @@ mod tests {
         let old = TrainState::load(&dir.join("fetch"), Some(Task::Push)).unwrap();
         assert_eq!(
             (old.env, old.version, old.record.seed),
-            (RunEnv::Fetch(Task::Push), 6, 3)
+            (RunEnv::Fetch(Task::Push), CHECKPOINT_VERSION, 3)
         );
+        assert_eq!(format!("{:?}", old.agent), format!("{:?}", run.state.agent));
         let gym = RunEnv::Gym(GymEnv {
             id: "FetchPush-v4".into(),
             shape: fetch_shape(Task::Push),

@@ -3,8 +3,8 @@
 //! TOML file, next to the actor's (the `qmp` CLI reads the file and gives
 //! each role its part).
 
-use qmp_proto::InvalidKey;
 use qmp_proto::invalid::check;
+use qmp_proto::{AgentKind, InvalidKey};
 use serde::{Deserialize, Serialize};
 
 /// How episodes are drawn from replay.
@@ -17,10 +17,12 @@ pub enum Prioritization {
     Energy,
 }
 
-/// DDPG + HER hyperparameters and the training protocol.
+/// The agent's hyperparameters (DDPG + HER by default) and the training protocol.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct LearnerConfig {
+    /// The learning agent (`ddpg`, `td3`).
+    pub agent: AgentKind,
     /// Hidden layer widths of actor and critic.
     pub hidden: Vec<usize>,
     /// Actor learning rate (Adam).
@@ -69,6 +71,13 @@ pub struct LearnerConfig {
     pub hgg_stop: f32,
     /// G-HGG: nodes of the distance grid along x, y and z (`--n_x --n_y --n_z`).
     pub hgg_grid: [usize; 3],
+    /// TD3: critic updates per actor update (the actor's delay).
+    pub td3_policy_delay: u64,
+    /// TD3: std of the Gaussian noise on the target actor's actions (target
+    /// policy smoothing), in action units.
+    pub td3_target_noise: f32,
+    /// TD3: that noise is clipped to `[-td3_noise_clip, td3_noise_clip]`.
+    pub td3_noise_clip: f32,
     /// Threads for an update: 2 computes critic and actor gradients in parallel
     /// (right when nothing else runs during updates, as in the embedded trainer);
     /// 1 keeps the learner on one core next to actors.
@@ -78,6 +87,7 @@ pub struct LearnerConfig {
 impl Default for LearnerConfig {
     fn default() -> Self {
         LearnerConfig {
+            agent: AgentKind::Ddpg,
             hidden: vec![256, 256, 256],
             actor_lr: 1e-3,
             critic_lr: 1e-3,
@@ -101,6 +111,9 @@ impl Default for LearnerConfig {
             hgg_goal_noise: 0.05,
             hgg_stop: 2.0,
             hgg_grid: [31, 31, 11],
+            td3_policy_delay: 2,
+            td3_target_noise: 0.2,
+            td3_noise_clip: 0.5,
         }
     }
 }
@@ -108,6 +121,13 @@ impl Default for LearnerConfig {
 impl LearnerConfig {
     /// Checks every value against its range.
     pub fn validate(&self) -> Result<(), InvalidKey> {
+        self.validate_agent()?;
+        self.validate_protocol()?;
+        self.validate_hgg()
+    }
+
+    /// The networks and their updates.
+    fn validate_agent(&self) -> Result<(), InvalidKey> {
         check(
             !self.hidden.is_empty() && self.hidden.iter().all(|&h| h > 0),
             "hidden",
@@ -144,6 +164,28 @@ impl LearnerConfig {
             self.action_l2,
             "must be >= 0",
         )?;
+        check(
+            self.td3_policy_delay > 0,
+            "td3_policy_delay",
+            self.td3_policy_delay,
+            "must be > 0",
+        )?;
+        check(
+            self.td3_target_noise >= 0.0 && self.td3_target_noise.is_finite(),
+            "td3_target_noise",
+            self.td3_target_noise,
+            "must be >= 0",
+        )?;
+        check(
+            self.td3_noise_clip >= 0.0 && self.td3_noise_clip.is_finite(),
+            "td3_noise_clip",
+            self.td3_noise_clip,
+            "must be >= 0",
+        )
+    }
+
+    /// Replay, cycles and threads.
+    fn validate_protocol(&self) -> Result<(), InvalidKey> {
         check(self.batch_size > 0, "batch_size", self.batch_size, "must be > 0")?;
         check(
             self.buffer_episodes > 0,
@@ -170,7 +212,11 @@ impl LearnerConfig {
             self.test_episodes,
             "must be > 0",
         )?;
-        check(self.threads > 0, "threads", self.threads, "must be > 0")?;
+        check(self.threads > 0, "threads", self.threads, "must be > 0")
+    }
+
+    /// HGG's and G-HGG's goal generation.
+    fn validate_hgg(&self) -> Result<(), InvalidKey> {
         check(
             self.hgg_c >= 0.0 && self.hgg_c.is_finite(),
             "hgg_c",
@@ -201,8 +247,7 @@ impl LearnerConfig {
             "hgg_grid",
             format!("{:?}", self.hgg_grid),
             "2 to 101 nodes per axis",
-        )?;
-        Ok(())
+        )
     }
 }
 

@@ -1,11 +1,13 @@
 //! The DDPG agent: actor, critic, their targets and optimisers, the input
-//! normaliser, and the update of the paper (SPEC section 3).
+//! normaliser, and the update of the paper (SPEC section 3); the gradient
+//! pieces TD3 shares with it.
 
 use candle_core::{Device, Tensor};
 use qmp_nets::{Activation, Adam, Grads, InputNormalizer, Mlp, Policy};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
+use crate::agent::Agent;
 use crate::config::LearnerConfig;
 use crate::replay::Batch;
 
@@ -21,6 +23,10 @@ pub struct UpdateStats {
     pub pi_loss: f32,
     /// Mean Q of the actor's actions.
     pub mean_q: f32,
+    /// Actor updates among the steps (1 a step for DDPG; TD3 updates its
+    /// actor every `td3_policy_delay` steps). `pi_loss` and `mean_q` are
+    /// those of these updates.
+    pub actor_updates: u32,
 }
 
 /// The learning agent.
@@ -54,11 +60,11 @@ pub struct Ddpg {
     pub parallel: bool,
 }
 
-fn tensor(data: Vec<f32>, rows: usize, cols: usize) -> Result<Tensor> {
+pub(crate) fn tensor(data: Vec<f32>, rows: usize, cols: usize) -> Result<Tensor> {
     Ok(Tensor::from_vec(data, (rows, cols), &Device::Cpu)?)
 }
 
-fn to_vec(t: &Tensor) -> Result<Vec<f32>> {
+pub(crate) fn to_vec(t: &Tensor) -> Result<Vec<f32>> {
     Ok(t.flatten_all()?.to_vec1()?)
 }
 
@@ -114,8 +120,7 @@ impl Ddpg {
 
     /// Normalised network inputs for `n` rows of observations and goals.
     fn inputs(&self, obs: &[f32], goals: &[f32]) -> Result<Tensor> {
-        let n = obs.len() / self.obs_dim;
-        tensor(self.norm.normalize_batch(obs, goals), n, self.obs_dim + self.goal_dim)
+        inputs(&self.norm, obs, goals)
     }
 
     /// The online actor and critic with the current statistics (what test
@@ -195,6 +200,7 @@ impl Ddpg {
             q_loss,
             pi_loss,
             mean_q,
+            actor_updates: 1,
         })
     }
 
@@ -217,15 +223,25 @@ impl Ddpg {
     }
 }
 
+/// Normalised network inputs for rows of observations and goals.
+pub(crate) fn inputs(norm: &InputNormalizer, obs: &[f32], goals: &[f32]) -> Result<Tensor> {
+    let (obs_dim, goal_dim) = (norm.obs.dim(), norm.goal.dim());
+    tensor(
+        norm.normalize_batch(obs, goals),
+        obs.len() / obs_dim,
+        obs_dim + goal_dim,
+    )
+}
+
 /// The scalars both halves of an update need.
-#[derive(Clone, Copy)]
-struct Hyper {
-    gamma: f32,
-    action_l2: f32,
-    clip_target: bool,
-    in_dim: usize,
-    action_dim: usize,
-    parallel: bool,
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Hyper {
+    pub(crate) gamma: f32,
+    pub(crate) action_l2: f32,
+    pub(crate) clip_target: bool,
+    pub(crate) in_dim: usize,
+    pub(crate) action_dim: usize,
+    pub(crate) parallel: bool,
 }
 
 /// Gradient of the mean squared TD error, and that loss.
@@ -240,15 +256,20 @@ fn critic_gradients(
     a: &Tensor,
     rewards: &[f32],
 ) -> Result<(Grads, f32)> {
-    let n = rewards.len();
-    let nf = n as f32;
     // TD targets from the target networks.
     let pi_next = actor_target.forward(x_next)?;
     let q_next = to_vec(&critic_target.forward(&Tensor::cat(&[x_next, &pi_next], 1)?)?)?;
     let y = td_targets(rewards, &q_next, hp.gamma, hp.clip_target);
+    regression_gradients(critic, x, a, &y)
+}
+
+/// Gradient of the critic's mean squared error to the targets `y`, and that loss.
+pub(crate) fn regression_gradients(critic: &Mlp, x: &Tensor, a: &Tensor, y: &[f32]) -> Result<(Grads, f32)> {
+    let n = y.len();
+    let nf = n as f32;
     let trace = critic.forward_trace(&Tensor::cat(&[x, a], 1)?)?;
     let q = to_vec(&trace.output)?;
-    let err: Vec<f32> = q.iter().zip(&y).map(|(q, y)| q - y).collect();
+    let err: Vec<f32> = q.iter().zip(y).map(|(q, y)| q - y).collect();
     let loss = err.iter().map(|e| e * e).sum::<f32>() / nf;
     let d_q = tensor(err.iter().map(|e| 2.0 * e / nf).collect(), n, 1)?;
     let (grads, _) = critic.backward(&trace, &d_q, true, false)?;
@@ -257,7 +278,7 @@ fn critic_gradients(
 
 /// Gradient of `-mean Q(s, pi(s)) + action_l2 * mean(pi^2)` for the actor,
 /// that loss and the mean Q.
-fn actor_gradients(actor: &Mlp, critic: &Mlp, hp: Hyper, x: &Tensor) -> Result<(Grads, f32, f32)> {
+pub(crate) fn actor_gradients(actor: &Mlp, critic: &Mlp, hp: Hyper, x: &Tensor) -> Result<(Grads, f32, f32)> {
     let n = x.dims()[0];
     let nf = n as f32;
     let trace = actor.forward_trace(x)?;
@@ -273,6 +294,66 @@ fn actor_gradients(actor: &Mlp, critic: &Mlp, hp: Hyper, x: &Tensor) -> Result<(
     let pi_l2 = pi.sqr()?.mean_all()?.to_scalar::<f32>()?;
     let (grads, _) = actor.backward(&trace, &d_pi, true, false)?;
     Ok((grads.expect("asked for"), -mean_q + hp.action_l2 * pi_l2, mean_q))
+}
+
+impl Agent for Ddpg {
+    fn kind(&self) -> qmp_proto::AgentKind {
+        qmp_proto::AgentKind::Ddpg
+    }
+
+    fn norm(&self) -> &InputNormalizer {
+        &self.norm
+    }
+
+    fn norm_mut(&mut self) -> &mut InputNormalizer {
+        &mut self.norm
+    }
+
+    fn update(&mut self, batch: &Batch, _rng: &mut dyn rand::RngCore) -> Result<UpdateStats> {
+        Ddpg::update(self, batch)
+    }
+
+    fn update_targets(&mut self) -> Result<()> {
+        Ddpg::update_targets(self)
+    }
+
+    fn policy(&self) -> Policy {
+        Ddpg::policy(self)
+    }
+
+    fn target_policy(&self) -> Policy {
+        Ddpg::target_policy(self)
+    }
+
+    fn updates(&self) -> u64 {
+        self.critic_opt.t
+    }
+
+    fn nets(&self) -> Vec<(&'static str, &Mlp)> {
+        vec![
+            ("actor", &self.actor),
+            ("critic", &self.critic),
+            ("target actor", &self.actor_target),
+            ("target critic", &self.critic_target),
+        ]
+    }
+
+    fn nets_mut(&mut self) -> Vec<(&'static str, &mut Mlp)> {
+        vec![
+            ("actor", &mut self.actor),
+            ("critic", &mut self.critic),
+            ("target actor", &mut self.actor_target),
+            ("target critic", &mut self.critic_target),
+        ]
+    }
+
+    fn optimisers(&self) -> Vec<(&'static str, &Adam)> {
+        vec![("actor", &self.actor_opt), ("critic", &self.critic_opt)]
+    }
+
+    fn optimisers_mut(&mut self) -> Vec<(&'static str, &mut Adam)> {
+        vec![("actor", &mut self.actor_opt), ("critic", &mut self.critic_opt)]
+    }
 }
 
 #[cfg(test)]

@@ -5,8 +5,9 @@ use qmp_proto::Episode;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
+use crate::agent::{self, Agent};
 use crate::config::LearnerConfig;
-use crate::ddpg::{Ddpg, UpdateStats};
+use crate::ddpg::UpdateStats;
 use crate::replay::{ReplayBuffer, ReplayError};
 
 /// Errors of the learner.
@@ -25,8 +26,8 @@ pub enum LearnError {
 
 /// Replay, agent and the sampling RNG.
 pub struct Learner {
-    /// The agent being trained.
-    pub agent: Ddpg,
+    /// The agent being trained (the configuration's `agent`).
+    pub agent: Box<dyn Agent>,
     /// Experience.
     pub replay: ReplayBuffer,
     /// Hyperparameters.
@@ -41,7 +42,7 @@ impl Learner {
     /// A fresh learner for environments of shape `spec`.
     pub fn new(spec: EnvShape, config: LearnerConfig, seed: u64) -> Result<Self, LearnError> {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let agent = Ddpg::new(spec.obs_dim, spec.goal_dim, spec.action_dim, &config, &mut rng)?;
+        let agent = agent::build(spec.obs_dim, spec.goal_dim, spec.action_dim, &config, &mut rng)?;
         let replay = ReplayBuffer::new(
             spec.obs_dim,
             spec.goal_dim,
@@ -79,12 +80,14 @@ impl Learner {
             Self::reward(self.spec.threshold),
             &mut self.rng,
         );
-        self.agent.norm.obs.update(&sample.obs);
-        self.agent.norm.goal.update(&sample.goals);
+        let norm = self.agent.norm_mut();
+        norm.obs.update(&sample.obs);
+        norm.goal.update(&sample.goals);
         Ok(())
     }
 
-    /// `batches_per_episode` updates, then one target update; mean statistics.
+    /// `batches_per_episode` updates, then one target update; mean
+    /// statistics (the actor's over the steps that updated it).
     pub fn train(&mut self) -> Result<UpdateStats, LearnError> {
         let n = self.config.batches_per_episode;
         let mut sum = UpdateStats::default();
@@ -96,17 +99,22 @@ impl Learner {
                 Self::reward(self.spec.threshold),
                 &mut self.rng,
             );
-            let s = self.agent.update(&batch)?;
+            let s = self.agent.update(&batch, &mut self.rng)?;
             sum.q_loss += s.q_loss;
-            sum.pi_loss += s.pi_loss;
-            sum.mean_q += s.mean_q;
+            if s.actor_updates > 0 {
+                sum.pi_loss += s.pi_loss;
+                sum.mean_q += s.mean_q;
+                sum.actor_updates += s.actor_updates;
+            }
         }
         self.agent.update_targets()?;
         let k = n.max(1) as f32;
+        let ka = sum.actor_updates.max(1) as f32;
         Ok(UpdateStats {
             q_loss: sum.q_loss / k,
-            pi_loss: sum.pi_loss / k,
-            mean_q: sum.mean_q / k,
+            pi_loss: sum.pi_loss / ka,
+            mean_q: sum.mean_q / ka,
+            actor_updates: sum.actor_updates,
         })
     }
 }

@@ -196,7 +196,7 @@ impl Run {
             episodes_logged: 0,
             actor_rng: ChaCha8Rng::seed_from_u64(seed),
             learner_rng: learner.rng.clone(),
-            agent: AgentState::capture(&learner.agent)?,
+            agent: AgentState::capture(learner.agent.as_ref())?,
             progress: Vec::new(),
             hgg_stopped: false,
         };
@@ -218,7 +218,7 @@ impl Run {
         let mut learner = Learner::new(state.env.shape(), state.config.clone(), 0)?;
         state
             .agent
-            .restore(&mut learner.agent, &dir.join(crate::checkpoint::STATE_FILE))?;
+            .restore(learner.agent.as_mut(), &dir.join(crate::checkpoint::STATE_FILE))?;
         learner.rng = state.learner_rng.clone();
         for ep in read_episodes(dir, state.episodes_logged, state.config.buffer_episodes)? {
             learner
@@ -410,7 +410,7 @@ impl Run {
 
     /// Gradient updates so far (continues across resumes).
     pub fn updates(&self) -> u64 {
-        self.learner.agent.critic_opt.t
+        self.learner.agent.updates()
     }
 
     /// Shares of executed actions per source in the cycle so far.
@@ -428,7 +428,7 @@ impl Run {
         self.log.flush()?;
         self.state.episodes_logged = self.state.episodes;
         self.state.learner_rng = self.learner.rng.clone();
-        self.state.agent = AgentState::capture(&self.learner.agent)?;
+        self.state.agent = AgentState::capture(self.learner.agent.as_ref())?;
         self.state.save(&self.dir)?;
         Ok(())
     }

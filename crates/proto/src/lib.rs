@@ -1,8 +1,8 @@
 //! The data that crosses role boundaries: finished episodes, candidate
 //! queries and replies, weights with a version, control and metrics; the
 //! key expressions they travel on ([`keys`]); the envelope that frames
-//! every binary message ([`wire`]); the training methods, named once
-//! ([`method`]); whether a message fits its run ([`fit`]); the environment
+//! every binary message ([`wire`]); the training methods and agents, named
+//! once ([`method`]); whether a message fits its run ([`fit`]); the environment
 //! of a run stepped from Python ([`env`]); a run's provenance ([`record`])
 //! and progress rows ([`progress`]); and, with the `zenoh` feature, the
 //! Zenoh session every role opens and the edge where bytes become messages
@@ -31,7 +31,7 @@ pub use fit::{RunShape, Unfit};
 pub use invalid::InvalidKey;
 pub use keys::{DEFAULT_SITE, Keys, check_site};
 pub use messages::*;
-pub use method::{Method, UnknownMethod};
+pub use method::{AgentKind, Method, UnknownAgent, UnknownMethod};
 pub use progress::{ProgressReply, ProgressRow};
 pub use record::{PrimitiveRecord, RunRecord};
 pub use wire::{DecodeError, Message, PROTOCOL_VERSION, decode, encode};

@@ -1,6 +1,7 @@
-//! The training methods of the paper, named once: every crate matches on
-//! [`Method`], and its name is spelled only here (command line, configs,
-//! run records and the wire carry [`Method::name`]).
+//! The training methods of the paper and the learning agents under them,
+//! named once: every crate matches on [`Method`] and [`AgentKind`], and
+//! their names are spelled only here (command line, configs, run records
+//! and the wire carry [`Method::name`] and [`AgentKind::name`]).
 
 use std::fmt;
 use std::str::FromStr;
@@ -114,6 +115,88 @@ impl TryFrom<String> for Method {
     }
 }
 
+/// The learning agent a method trains: how it updates from a batch, what
+/// its networks are. Chosen with the configuration key `agent`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(into = "String", try_from = "String")]
+pub enum AgentKind {
+    /// DDPG as in the HER paper: one critic, a deterministic actor.
+    #[default]
+    Ddpg,
+    /// TD3 (Fujimoto et al. 2018): twin critics with the smaller in the
+    /// target, delayed actor updates, target policy smoothing.
+    Td3,
+}
+
+/// A name that is no [`AgentKind`].
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("unknown agent `{0}`; expected one of ddpg, td3")]
+pub struct UnknownAgent(pub String);
+
+impl AgentKind {
+    /// Every agent.
+    pub const ALL: [AgentKind; 2] = [AgentKind::Ddpg, AgentKind::Td3];
+
+    /// The name used in configs (`agent = "td3"`).
+    pub fn name(self) -> &'static str {
+        match self {
+            AgentKind::Ddpg => "ddpg",
+            AgentKind::Td3 => "td3",
+        }
+    }
+
+    /// Its name in the papers.
+    pub fn paper_name(self) -> &'static str {
+        match self {
+            AgentKind::Ddpg => "DDPG",
+            AgentKind::Td3 => "TD3",
+        }
+    }
+
+    /// The label of `method` trained by this agent: the method's paper name
+    /// for DDPG (the papers' agent), `TD3+HER`, `QMP-TD3` and `HGG, TD3`
+    /// style names for the others.
+    pub fn label(self, method: Method) -> String {
+        match (self, method) {
+            (AgentKind::Ddpg, m) => m.paper_name().to_string(),
+            (a, Method::Her) => format!("{}+HER", a.paper_name()),
+            (a, Method::Qmp) => format!("QMP-{}", a.paper_name()),
+            (a, m) => format!("{}, {}", m.paper_name(), a.paper_name()),
+        }
+    }
+}
+
+impl fmt::Display for AgentKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for AgentKind {
+    type Err = UnknownAgent;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        AgentKind::ALL
+            .into_iter()
+            .find(|a| a.name() == s)
+            .ok_or_else(|| UnknownAgent(s.to_string()))
+    }
+}
+
+impl From<AgentKind> for String {
+    fn from(a: AgentKind) -> String {
+        a.name().to_string()
+    }
+}
+
+impl TryFrom<String> for AgentKind {
+    type Error = UnknownAgent;
+
+    fn try_from(s: String) -> Result<Self, Self::Error> {
+        s.parse()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -141,5 +224,23 @@ mod tests {
         assert_eq!(back, Method::GHgg);
         let bad = bincode::serde::encode_to_vec("sac", cfg).unwrap();
         assert!(bincode::serde::decode_from_slice::<Method, _>(&bad, cfg).is_err());
+    }
+
+    #[test]
+    fn agents_parse_back_and_label_their_methods() {
+        for a in AgentKind::ALL {
+            assert_eq!(a.name().parse::<AgentKind>(), Ok(a));
+        }
+        assert!(
+            "sac"
+                .parse::<AgentKind>()
+                .unwrap_err()
+                .to_string()
+                .contains("unknown agent `sac`")
+        );
+        assert_eq!(AgentKind::Ddpg.label(Method::Qmp), "QMP-HER");
+        assert_eq!(AgentKind::Td3.label(Method::Her), "TD3+HER");
+        assert_eq!(AgentKind::Td3.label(Method::Qmp), "QMP-TD3");
+        assert_eq!(AgentKind::Td3.label(Method::GHgg), "G-HGG, TD3");
     }
 }

@@ -29,6 +29,9 @@ struct RunConfig {
     /// Absent in runs made before the key existed: the default physics.
     #[serde(default)]
     physics: Option<qmp_sim::Physics>,
+    /// Absent in runs made before the key existed: DDPG.
+    #[serde(default)]
+    agent: qmp_proto::AgentKind,
 }
 
 /// How replay episodes are sampled.
@@ -74,7 +77,8 @@ fn read_config(dir: &Path) -> Result<RunConfig> {
 }
 
 /// The label of the run in `dir`: the method's name in the paper
-/// (`QMP-HER`, `HER`, `PickPlace&HER`, `HGG`, `G-HGG`), " in ENV" for a run
+/// (`QMP-HER`, `HER`, `PickPlace&HER`, `HGG`, `G-HGG`; with another agent
+/// than DDPG its name too: `QMP-TD3`, `TD3+HER`, `HGG, TD3`), " in ENV" for a run
 /// in a Gymnasium env (`in FetchPush-v4`), then each of ", grasped starts",
 /// ", uniform replay", ", calibrated physics" or ", custom physics", the switch kernel (", AMX int8 switch", ", AMX bf16
 /// switch", ", mixed switch kernels") and, per primitive, ", earlier NAME"
@@ -85,7 +89,7 @@ fn read_config(dir: &Path) -> Result<RunConfig> {
 pub fn label(dir: &Path, shipped_primitives: &Path) -> Result<String> {
     let record = read_record(dir)?;
     let config = read_config(dir)?;
-    let mut label = record.method.paper_name().to_string();
+    let mut label = config.agent.label(record.method);
     // A run in a Gymnasium env (the Python trainer) says which.
     if record.task.parse::<qmp_sim::Task>().is_err() {
         label += &format!(" in {}", record.task);
@@ -202,6 +206,8 @@ mod tests {
         assert_eq!(f.run("curriculum", curriculum, ENERGY), "PickPlace&HER");
         let g_hgg = |r: &mut RunRecord| (none(r), r.method = Method::GHgg).1;
         assert_eq!(f.run("g-hgg", g_hgg, ENERGY), "G-HGG");
+        let td3 = format!("agent = \"td3\"\n{ENERGY}");
+        assert_eq!(f.run("td3", |_| {}, &td3), "QMP-TD3");
         let grasped = ENERGY.replace("grasped_starts = 0.0", "grasped_starts = 0.5");
         assert_eq!(f.run("grasped", |_| {}, &grasped), "QMP-HER, grasped starts");
         let uniform = ENERGY.replace("energy", "uniform");
