@@ -3,6 +3,9 @@
 # the per-run tables that docs/results.md quotes:
 #   docs/img/results-<task>.png   all methods of a task, mean over seeds with min-max band
 #   docs/img/results-push-shipped.png   push's shipped configuration only
+#   docs/img/results-mujoco-{push,pick-and-place}.png   (task `mujoco`) qmp's
+#     learner in MuJoCo's Fetch (the mj-* runs) beside the same settings in
+#     qmp's simulator
 # Usage: experiments/report.sh [task...]   (default: the four tasks of issue 6)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -11,6 +14,17 @@ qmp=${QMP:-target/release/qmp}
 tasks=("$@")
 [ ${#tasks[@]} -gt 0 ] || tasks=(push pick-and-place pick-obstacle pick-and-throw)
 for task in "${tasks[@]}"; do
+  if [ "$task" = mujoco ]; then
+    echo "## MuJoCo's Fetch beside qmp's"
+    "$qmp" plot docs/runs/mj-push-qmp-s* docs/runs/push-qmp-t1-s* docs/runs/mj-push-her-s0 \
+      --out docs/img/results-mujoco-push.png --title "push: MuJoCo's FetchPush-v4 and qmp's (mean, band = min-max)"
+    "$qmp" plot docs/runs/mj-pick-and-place-*-s[01] docs/runs/pick-and-place-her-s[01] \
+      docs/runs/pick-and-place-qmp-amx-s[01] docs/runs/pick-and-place-*-cal-s[01] \
+      --out docs/img/results-mujoco-pick-and-place.png \
+      --title "pick-and-place: MuJoCo's FetchPickAndPlace-v4 and qmp's (mean, band = min-max)"
+    echo
+    continue
+  fi
   runs=()
   for d in docs/runs/"$task"-*; do
     [ -f "$d/progress.csv" ] && runs+=("$d")
