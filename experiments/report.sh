@@ -6,6 +6,7 @@
 #   docs/img/results-mujoco-{push,pick-and-place}.png   (task `mujoco`) qmp's
 #     learner in MuJoCo's Fetch (the mj-* runs) beside the same settings in
 #     qmp's simulator
+#   docs/img/results-td3-push.png   (task `td3`) TD3 beside DDPG on push
 # Usage: experiments/report.sh [task...]   (default: the four tasks of issue 6)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -22,6 +23,13 @@ for task in "${tasks[@]}"; do
       docs/runs/pick-and-place-qmp-amx-s[01] docs/runs/pick-and-place-*-cal-s[01] \
       --out docs/img/results-mujoco-pick-and-place.png \
       --title "pick-and-place: MuJoCo's FetchPickAndPlace-v4 and qmp's (mean, band = min-max)"
+    echo
+    continue
+  fi
+  if [ "$task" = td3 ]; then
+    echo "## TD3 beside DDPG on push"
+    "$qmp" plot docs/runs/push-ddpg-*-s[012] docs/runs/push-td3-*-s[012] --out docs/img/results-td3-push.png \
+      --title "push: TD3 and DDPG, 3 seeds each (mean, band = min-max)"
     echo
     continue
   fi
