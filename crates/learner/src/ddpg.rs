@@ -81,6 +81,29 @@ pub fn td_targets(rewards: &[f32], q_next: &[f32], gamma: f32, clip: bool) -> Ve
         .collect()
 }
 
+/// The widths of a network from `input` through the configured hidden layers to `output`.
+fn widths(input: usize, config: &LearnerConfig, output: usize) -> Vec<usize> {
+    let mut s = vec![input];
+    s.extend(&config.hidden);
+    s.push(output);
+    s
+}
+
+/// A fresh (Xavier) actor from `input` features to `action_dim` tanh actions.
+pub(crate) fn fresh_actor<R: Rng>(input: usize, action_dim: usize, config: &LearnerConfig, rng: &mut R) -> Result<Mlp> {
+    Mlp::new(&widths(input, config, action_dim), Activation::Tanh, rng)
+}
+
+/// A fresh (Xavier) critic of `input` features and an action, to one value.
+pub(crate) fn fresh_critic<R: Rng>(
+    input: usize,
+    action_dim: usize,
+    config: &LearnerConfig,
+    rng: &mut R,
+) -> Result<Mlp> {
+    Mlp::new(&widths(input + action_dim, config, 1), Activation::Linear, rng)
+}
+
 impl Ddpg {
     /// Fresh networks (Xavier) for the given widths; targets start as copies.
     pub fn new<R: Rng>(
@@ -90,15 +113,8 @@ impl Ddpg {
         config: &LearnerConfig,
         rng: &mut R,
     ) -> Result<Self> {
-        let input = obs_dim + goal_dim;
-        let sizes = |inp: usize, out: usize| {
-            let mut s = vec![inp];
-            s.extend(&config.hidden);
-            s.push(out);
-            s
-        };
-        let actor = Mlp::new(&sizes(input, action_dim), Activation::Tanh, rng)?;
-        let critic = Mlp::new(&sizes(input + action_dim, 1), Activation::Linear, rng)?;
+        let actor = fresh_actor(obs_dim + goal_dim, action_dim, config, rng)?;
+        let critic = fresh_critic(obs_dim + goal_dim, action_dim, config, rng)?;
         Ok(Ddpg {
             actor_opt: Adam::new(&actor, config.actor_lr),
             critic_opt: Adam::new(&critic, config.critic_lr),
@@ -357,7 +373,7 @@ impl Agent for Ddpg {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use rand::SeedableRng;
 
@@ -372,7 +388,8 @@ mod tests {
         assert_eq!(y, vec![-1.0 + 0.98 * -60.0]);
     }
 
-    fn toy_batch(n: usize, rng: &mut impl Rng) -> Batch {
+    /// One-step transitions rewarded 0 for positive actions, -1 otherwise.
+    pub(crate) fn toy_batch(n: usize, rng: &mut impl Rng) -> Batch {
         let mut b = Batch::default();
         for _ in 0..n {
             let o: [f32; 3] = std::array::from_fn(|_| rng.random_range(-1.0..1.0));

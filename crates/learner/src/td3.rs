@@ -15,7 +15,7 @@
 //! Q1 is what the actor itself is trained to maximise.
 
 use candle_core::Tensor;
-use qmp_nets::{Activation, Adam, InputNormalizer, Mlp, Policy};
+use qmp_nets::{Adam, InputNormalizer, Mlp, Policy};
 use qmp_proto::AgentKind;
 use rand::Rng;
 use rand_distr::{Distribution, Normal};
@@ -23,7 +23,8 @@ use rand_distr::{Distribution, Normal};
 use crate::agent::Agent;
 use crate::config::LearnerConfig;
 use crate::ddpg::{
-    Hyper, Result, UpdateStats, actor_gradients, inputs, regression_gradients, td_targets, tensor, to_vec,
+    Hyper, Result, UpdateStats, actor_gradients, fresh_actor, fresh_critic, inputs, regression_gradients, td_targets,
+    tensor, to_vec,
 };
 use crate::replay::Batch;
 
@@ -70,15 +71,9 @@ impl Td3 {
         rng: &mut R,
     ) -> Result<Self> {
         let input = obs_dim + goal_dim;
-        let sizes = |inp: usize, out: usize| {
-            let mut s = vec![inp];
-            s.extend(&config.hidden);
-            s.push(out);
-            s
-        };
-        let actor = Mlp::new(&sizes(input, action_dim), Activation::Tanh, rng)?;
-        let critic1 = Mlp::new(&sizes(input + action_dim, 1), Activation::Linear, rng)?;
-        let critic2 = Mlp::new(&sizes(input + action_dim, 1), Activation::Linear, rng)?;
+        let actor = fresh_actor(input, action_dim, config, rng)?;
+        let critic1 = fresh_critic(input, action_dim, config, rng)?;
+        let critic2 = fresh_critic(input, action_dim, config, rng)?;
         Ok(Td3 {
             actor_opt: Adam::new(&actor, config.actor_lr),
             critic1_opt: Adam::new(&critic1, config.critic_lr),
@@ -276,22 +271,8 @@ impl Agent for Td3 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::ddpg::tests::toy_batch;
     use rand::SeedableRng;
-
-    /// Reward 0 for positive actions, -1 otherwise (one step, gamma 0).
-    fn toy_batch(n: usize, rng: &mut impl Rng) -> Batch {
-        let mut b = Batch::default();
-        for _ in 0..n {
-            let o: [f32; 3] = std::array::from_fn(|_| rng.random_range(-1.0..1.0));
-            b.obs.extend(o);
-            b.next_obs.extend(o);
-            b.goals.extend([0.0]);
-            let a: f32 = rng.random_range(-1.0..1.0);
-            b.actions.push(a);
-            b.rewards.push(if a > 0.0 { 0.0 } else { -1.0 });
-        }
-        b
-    }
 
     fn config() -> LearnerConfig {
         LearnerConfig {
