@@ -4,6 +4,7 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use clap::Subcommand;
+use qmp_learner::Agent;
 use qmp_sim::{FetchEnv, Task};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -286,11 +287,11 @@ fn update_ms(batch: usize, threads: usize, updates: usize) -> Result<f64> {
     let mut agent = qmp_learner::Ddpg::new(spec.obs_dim, spec.goal_dim, spec.action_dim, &config, &mut rng)?;
     let b = random_batch(Task::Push, batch, &mut rng);
     for _ in 0..20 {
-        agent.update(&b)?;
+        agent.update(&b, &mut rng)?;
     }
     let start = Instant::now();
     for i in 0..updates {
-        agent.update(&b)?;
+        agent.update(&b, &mut rng)?;
         if i % 20 == 19 {
             agent.update_targets()?;
         }

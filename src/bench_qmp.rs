@@ -5,6 +5,7 @@
 use std::time::Instant;
 
 use anyhow::Result;
+use qmp_learner::Agent;
 use qmp_sim::Task;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -156,7 +157,7 @@ impl SwitchBench {
 
     /// An untimed DDPG update, as the learner makes between episodes.
     fn new_weights(&mut self) -> Result<()> {
-        self.agent.update(&self.updates)?;
+        self.agent.update(&self.updates, &mut self.rng)?;
         self.agent.update_targets()?;
         Ok(())
     }

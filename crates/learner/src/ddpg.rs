@@ -134,92 +134,6 @@ impl Ddpg {
         })
     }
 
-    /// Normalised network inputs for `n` rows of observations and goals.
-    fn inputs(&self, obs: &[f32], goals: &[f32]) -> Result<Tensor> {
-        inputs(&self.norm, obs, goals)
-    }
-
-    /// The online actor and critic with the current statistics (what test
-    /// episodes and exported policies use). Cheap: tensors are shared.
-    pub fn policy(&self) -> Policy {
-        Policy {
-            actor: self.actor.clone(),
-            critic: Some(self.critic.clone()),
-            norm: self.norm.clone(),
-        }
-    }
-
-    /// The target actor with the online critic (QMP's behaviour: the target
-    /// actor proposes, the critic scores).
-    pub fn target_policy(&self) -> Policy {
-        Policy {
-            actor: self.actor_target.clone(),
-            critic: Some(self.critic.clone()),
-            norm: self.norm.clone(),
-        }
-    }
-
-    /// One gradient step of critic and actor on `batch` (both gradients are
-    /// taken with the critic as it was before the step, as the reference does).
-    /// With `parallel`, the critic half (targets, TD error, critic backward,
-    /// critic Adam) and the actor half (actor forward, critic input gradient,
-    /// actor backward, actor Adam) run on two threads: they cost the same and
-    /// share nothing but their inputs and the old critic.
-    pub fn update(&mut self, batch: &Batch) -> Result<UpdateStats> {
-        let n = batch.len();
-        let x = self.inputs(&batch.obs, &batch.goals)?;
-        let x_next = self.inputs(&batch.next_obs, &batch.goals)?;
-        let a = tensor(batch.actions.clone(), n, self.action_dim)?;
-        let hp = self.hyper();
-        let Ddpg {
-            actor,
-            critic,
-            actor_target,
-            critic_target,
-            actor_opt,
-            critic_opt,
-            ..
-        } = self;
-        let (old_actor, old_critic) = (&*actor, &*critic);
-        let x_actor = x.clone(); // shares the data: tensors are reference-counted
-        let mut critic_half = move || -> Result<(Mlp, f32)> {
-            let (grads, loss) = critic_gradients(
-                old_critic,
-                actor_target,
-                critic_target,
-                hp,
-                &x,
-                &x_next,
-                &a,
-                &batch.rewards,
-            )?;
-            Ok((critic_opt.step(old_critic, &grads)?, loss))
-        };
-        let mut actor_half = move || -> Result<(Mlp, f32, f32)> {
-            let (grads, pi_loss, mean_q) = actor_gradients(old_actor, old_critic, hp, &x_actor)?;
-            Ok((actor_opt.step(old_actor, &grads)?, pi_loss, mean_q))
-        };
-        let (critic_part, actor_part) = if hp.parallel {
-            std::thread::scope(|s| {
-                let c = s.spawn(critic_half);
-                let a = actor_half();
-                (c.join().expect("critic update thread panicked"), a)
-            })
-        } else {
-            (critic_half(), actor_half())
-        };
-        let (new_critic, q_loss) = critic_part?;
-        let (new_actor, pi_loss, mean_q) = actor_part?;
-        self.critic = new_critic;
-        self.actor = new_actor;
-        Ok(UpdateStats {
-            q_loss,
-            pi_loss,
-            mean_q,
-            actor_updates: 1,
-        })
-    }
-
     fn hyper(&self) -> Hyper {
         Hyper {
             gamma: self.gamma,
@@ -230,12 +144,15 @@ impl Ddpg {
             parallel: self.parallel,
         }
     }
+}
 
-    /// Polyak-averages the targets toward the online networks.
-    pub fn update_targets(&mut self) -> Result<()> {
-        let tau = 1.0 - self.polyak;
-        self.actor_target.polyak_from(&self.actor, tau)?;
-        self.critic_target.polyak_from(&self.critic, tau)
+/// `actor` proposing, `critic` scoring, both reading inputs through `norm`
+/// (tensors are shared, so this is cheap).
+pub(crate) fn acting_policy(actor: &Mlp, critic: &Mlp, norm: &InputNormalizer) -> Policy {
+    Policy {
+        actor: actor.clone(),
+        critic: Some(critic.clone()),
+        norm: norm.clone(),
     }
 }
 
@@ -325,20 +242,84 @@ impl Agent for Ddpg {
         &mut self.norm
     }
 
+    /// One gradient step of critic and actor on `batch` (both gradients are
+    /// taken with the critic as it was before the step, as the reference does).
+    /// With `parallel`, the critic half (targets, TD error, critic backward,
+    /// critic Adam) and the actor half (actor forward, critic input gradient,
+    /// actor backward, actor Adam) run on two threads: they cost the same and
+    /// share nothing but their inputs and the old critic.
     fn update(&mut self, batch: &Batch, _rng: &mut dyn rand::RngCore) -> Result<UpdateStats> {
-        Ddpg::update(self, batch)
+        let n = batch.len();
+        let x = inputs(&self.norm, &batch.obs, &batch.goals)?;
+        let x_next = inputs(&self.norm, &batch.next_obs, &batch.goals)?;
+        let a = tensor(batch.actions.clone(), n, self.action_dim)?;
+        let hp = self.hyper();
+        let Ddpg {
+            actor,
+            critic,
+            actor_target,
+            critic_target,
+            actor_opt,
+            critic_opt,
+            ..
+        } = self;
+        let (old_actor, old_critic) = (&*actor, &*critic);
+        let x_actor = x.clone(); // shares the data: tensors are reference-counted
+        let mut critic_half = move || -> Result<(Mlp, f32)> {
+            let (grads, loss) = critic_gradients(
+                old_critic,
+                actor_target,
+                critic_target,
+                hp,
+                &x,
+                &x_next,
+                &a,
+                &batch.rewards,
+            )?;
+            Ok((critic_opt.step(old_critic, &grads)?, loss))
+        };
+        let mut actor_half = move || -> Result<(Mlp, f32, f32)> {
+            let (grads, pi_loss, mean_q) = actor_gradients(old_actor, old_critic, hp, &x_actor)?;
+            Ok((actor_opt.step(old_actor, &grads)?, pi_loss, mean_q))
+        };
+        let (critic_part, actor_part) = if hp.parallel {
+            std::thread::scope(|s| {
+                let c = s.spawn(critic_half);
+                let a = actor_half();
+                (c.join().expect("critic update thread panicked"), a)
+            })
+        } else {
+            (critic_half(), actor_half())
+        };
+        let (new_critic, q_loss) = critic_part?;
+        let (new_actor, pi_loss, mean_q) = actor_part?;
+        self.critic = new_critic;
+        self.actor = new_actor;
+        Ok(UpdateStats {
+            q_loss,
+            pi_loss,
+            mean_q,
+            actor_updates: 1,
+        })
     }
 
+    /// Polyak-averages the targets toward the online networks.
     fn update_targets(&mut self) -> Result<()> {
-        Ddpg::update_targets(self)
+        let tau = 1.0 - self.polyak;
+        self.actor_target.polyak_from(&self.actor, tau)?;
+        self.critic_target.polyak_from(&self.critic, tau)
     }
 
+    /// The online actor and critic with the current statistics (what test
+    /// episodes and exported policies use). Cheap: tensors are shared.
     fn policy(&self) -> Policy {
-        Ddpg::policy(self)
+        acting_policy(&self.actor, &self.critic, &self.norm)
     }
 
+    /// The target actor with the online critic (QMP's behaviour: the target
+    /// actor proposes, the critic scores).
     fn target_policy(&self) -> Policy {
-        Ddpg::target_policy(self)
+        acting_policy(&self.actor_target, &self.critic, &self.norm)
     }
 
     fn updates(&self) -> u64 {
@@ -414,10 +395,12 @@ pub(crate) mod tests {
             ..LearnerConfig::default()
         };
         let mut agent = Ddpg::new(3, 1, 1, &config, &mut rng).unwrap();
-        let first = agent.update(&toy_batch(128, &mut rng)).unwrap();
+        let b = toy_batch(128, &mut rng);
+        let first = agent.update(&b, &mut rng).unwrap();
         let mut last = first;
         for _ in 0..300 {
-            last = agent.update(&toy_batch(128, &mut rng)).unwrap();
+            let b = toy_batch(128, &mut rng);
+            last = agent.update(&b, &mut rng).unwrap();
             agent.update_targets().unwrap();
         }
         assert!(last.q_loss < 0.5 * first.q_loss, "{first:?} -> {last:?}");

@@ -23,8 +23,8 @@ use rand_distr::{Distribution, Normal};
 use crate::agent::Agent;
 use crate::config::LearnerConfig;
 use crate::ddpg::{
-    Hyper, Result, UpdateStats, actor_gradients, fresh_actor, fresh_critic, inputs, regression_gradients, td_targets,
-    tensor, to_vec,
+    Hyper, Result, UpdateStats, acting_policy, actor_gradients, fresh_actor, fresh_critic, inputs,
+    regression_gradients, td_targets, tensor, to_vec,
 };
 use crate::replay::Batch;
 
@@ -210,19 +210,11 @@ impl Agent for Td3 {
     }
 
     fn policy(&self) -> Policy {
-        Policy {
-            actor: self.actor.clone(),
-            critic: Some(self.critic1.clone()),
-            norm: self.norm.clone(),
-        }
+        acting_policy(&self.actor, &self.critic1, &self.norm)
     }
 
     fn target_policy(&self) -> Policy {
-        Policy {
-            actor: self.actor_target.clone(),
-            critic: Some(self.critic1.clone()),
-            norm: self.norm.clone(),
-        }
+        acting_policy(&self.actor_target, &self.critic1, &self.norm)
     }
 
     fn updates(&self) -> u64 {

@@ -26,9 +26,17 @@ pub enum Method {
 }
 
 /// A name that is no [`Method`].
-#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
-#[error("unknown method `{0}`; expected one of her, qmp, curriculum, hgg, g-hgg")]
+#[derive(Clone, Debug, PartialEq, Eq)]
 pub struct UnknownMethod(pub String);
+
+impl fmt::Display for UnknownMethod {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let names: Vec<&str> = Method::ALL.iter().map(|x| x.name()).collect();
+        write!(f, "unknown method `{}`; expected one of {}", self.0, names.join(", "))
+    }
+}
+
+impl std::error::Error for UnknownMethod {}
 
 impl Method {
     /// Every method.
@@ -129,9 +137,17 @@ pub enum AgentKind {
 }
 
 /// A name that is no [`AgentKind`].
-#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
-#[error("unknown agent `{0}`; expected one of ddpg, td3")]
+#[derive(Clone, Debug, PartialEq, Eq)]
 pub struct UnknownAgent(pub String);
+
+impl fmt::Display for UnknownAgent {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let names: Vec<&str> = AgentKind::ALL.iter().map(|x| x.name()).collect();
+        write!(f, "unknown agent `{}`; expected one of {}", self.0, names.join(", "))
+    }
+}
+
+impl std::error::Error for UnknownAgent {}
 
 impl AgentKind {
     /// Every agent.
