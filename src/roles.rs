@@ -3,7 +3,6 @@
 //! the learner's tester is the actor crate's test episodes, as in the
 //! embedded run.
 
-use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -12,9 +11,9 @@ use std::time::Duration;
 use anyhow::{Context, Result};
 use qmp_proto::session::NetArgs;
 
-use crate::embedded::{ActorTests, summary};
 use crate::observer::CliObserver;
 use crate::run_dir::{self, Acting, TrainArgs};
+use crate::wiring::{ActorTests, init_logging, summary};
 
 /// Where a role finds the others. Every flag can be given as the
 /// environment variable named after it (`QMP_RUN`, `QMP_CONNECT`, ...; lists
@@ -176,17 +175,6 @@ pub struct TapCli {
     /// (e.g. 127.0.0.1:8080; 0.0.0.0:8080 for other machines); off by default.
     #[arg(long, env = "QMP_TAP_HTTP", value_name = "HOST:PORT")]
     http: Option<String>,
-}
-
-/// Logs to stderr, filtered by `QMP_LOG` (default `info,zenoh=error`).
-pub(crate) fn init_logging() {
-    let filter = tracing_subscriber::EnvFilter::try_from_env("QMP_LOG")
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=error"));
-    let _ = tracing_subscriber::fmt()
-        .with_env_filter(filter)
-        .with_ansi(std::io::stderr().is_terminal())
-        .with_writer(std::io::stderr)
-        .try_init();
 }
 
 /// A flag that SIGTERM or SIGINT sets: the role finishes what it holds

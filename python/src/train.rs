@@ -201,7 +201,7 @@ pub fn train(
         let mut obs = CliObserver::new(&dir);
         embedded.train(target, stop_at, &mut obs)?;
         obs.finish();
-        Ok(qmp::embedded::summary(&embedded.run.state, &dir).to_string())
+        Ok(qmp::wiring::summary(&embedded.run.state, &dir).to_string())
     });
     if let Some(e) = raised.lock().expect("not poisoned").take() {
         return Err(e);

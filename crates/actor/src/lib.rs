@@ -8,11 +8,14 @@
 //! environments ([`collect`]) that returns [`qmp_proto::Episode`]s, run
 //! against the environment seam ([`envs`]: qmp's simulator or any batch
 //! of goal environments);
+//! the walk through an HGG goal plan that both wirings share ([`plan`]);
 //! deterministic evaluation ([`collect::evaluate`], [`agent::test_success`]);
 //! and the distributed actor role, the edge where its messages cross the
 //! network ([`net`]).
 //! What it is not: learning (crate `qmp-learner`, which this crate never
 //! imports) or the primitives themselves (crate `qmp-primitive-server`).
+
+#![forbid(unsafe_code)]
 
 pub mod agent;
 pub mod behaviour;
@@ -20,12 +23,14 @@ pub mod collect;
 pub mod config;
 pub mod envs;
 pub mod net;
+pub mod plan;
 pub mod qmp;
 
 pub use behaviour::{Behaviour, Exploration};
 pub use collect::{EpisodeResult, evaluate, run_episodes, run_episodes_toward};
 pub use config::ActorConfig;
 pub use envs::{Frame, GoalEnvs};
+pub use plan::PlanCursor;
 pub use qmp::{QmpConfig, QmpError, QmpSwitch};
 pub use qmp_proto::Method;
 

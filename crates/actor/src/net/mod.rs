@@ -34,6 +34,7 @@ use self::pace::{Pace, Window};
 use self::primitives::RemotePrimitives;
 use crate::agent::behaviour;
 use crate::collect::run_episodes_toward;
+use crate::plan::PlanCursor;
 use crate::{ActError, Result};
 
 /// How the actor runs.
@@ -179,8 +180,8 @@ struct State {
     pace: Pace,
     window: Window,
     asked_at: Option<Instant>,
-    /// HGG: the plan's cycle and the next entry this actor takes.
-    planned: (u64, usize),
+    /// HGG: where this actor is in the learner's plan.
+    planned: PlanCursor,
 }
 
 /// Acts until the learner says stop (or `stop` is set); returns the final metrics.
@@ -202,7 +203,7 @@ pub fn run(args: &ActorArgs, stop: Arc<AtomicBool>) -> Result<ActorMetrics> {
         pace: Pace::default(),
         window: Window::new(),
         asked_at: None,
-        planned: (0, 0),
+        planned: PlanCursor::default(),
     };
     tracing::info!(actor = args.id, site = args.site, "actor ready, waiting for weights");
     loop {
@@ -300,26 +301,16 @@ fn receive_weights(edge: &Edge, s: &mut State, w: qmp_proto::Weights, joined: In
 /// actors spread over the plan.
 fn next_seeds(edge: &Edge, s: &mut State) -> (Vec<u64>, Vec<[f32; 3]>) {
     let n = edge.args.envs;
-    let plan = s
-        .acting
-        .as_ref()
-        .and_then(|a| a.plan.as_ref())
-        .filter(|p| !p.seeds.is_empty());
-    let Some(plan) = plan else {
-        return ((0..n).map(|_| s.rng.next_u64()).collect(), Vec::new());
-    };
-    if s.planned.0 != plan.cycle {
-        let offset = edge
-            .args
+    let plan = s.acting.as_ref().and_then(|a| a.plan.as_ref());
+    let offset = || {
+        edge.args
             .id
             .bytes()
-            .fold(0usize, |h, b| h.wrapping_mul(31).wrapping_add(b as usize));
-        s.planned = (plan.cycle, offset);
-    }
-    let at = |k: usize| (s.planned.1 + k) % plan.seeds.len();
-    let seeds = (0..n).map(|k| plan.seeds[at(k)]).collect();
-    let goals = (0..n).map(|k| plan.goals[at(k)]).collect();
-    s.planned.1 += n;
+            .fold(0usize, |h, b| h.wrapping_mul(31).wrapping_add(b as usize))
+    };
+    let Some((seeds, goals)) = plan.and_then(|p| s.planned.take(p, n, offset())) else {
+        return ((0..n).map(|_| s.rng.next_u64()).collect(), Vec::new());
+    };
     s.metrics.planned_episodes += n as u64;
     (seeds, goals)
 }
