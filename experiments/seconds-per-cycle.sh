@@ -11,7 +11,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 task=${1:?task}; method=${2:?method}
 qmp=${QMP:-target/release/qmp}
-[ -x "$qmp" ] || cargo build --release
+[ -x "$qmp" ] || cargo build --release -p qmp -p qmp-bench
 "$qmp" bench learner --batch 256 --threads 2 --updates 1 --cycle-task "$task" --cycle-method "$method" | tail -1
 dir=$(mktemp -d)
 run="spc-$$"

@@ -6,20 +6,35 @@
 //! process ([`embedded`]) or over the network ([`roles`]), what a run shows
 //! and writes as it goes ([`observer`]), loading and evaluating policies
 //! ([`policy`]), drawing episodes ([`render`]), reading a run's episodes
-//! ([`episodes`]), and the benchmark and fuzz harnesses behind `qmp bench`
-//! and `qmp fuzz`. The simulation, acting, learning and the primitives live
-//! in the crates it calls.
-//! What it is not: a second implementation of any of them.
+//! ([`episodes`]), and what both wirings share ([`wiring`]). The
+//! simulation, acting, learning and the primitives live in the crates it
+//! calls.
+//!
+//! The entry points a Rust program calls: [`train`] (a run, embedded, as
+//! `qmp train` does it), [`load_policy`] (a run's or an exported policy)
+//! and [`evaluate`] (its success, as `qmp eval` measures it).
+//! `examples/train_push.rs` uses all three:
+//! `cargo run --release --example train_push`.
+//!
+//! What it is not: a second implementation of any of the crates it calls,
+//! nor the benchmarks and the fuzzer (crates/bench, the `qmp-bench`
+//! binary behind `qmp bench`).
 
-pub mod bench;
-pub mod bench_distributed;
-pub mod bench_qmp;
+#![forbid(unsafe_code)]
+
 pub mod config;
 pub mod embedded;
 pub mod episodes;
-pub mod fuzz;
 pub mod observer;
 pub mod policy;
 pub mod render;
 pub mod roles;
 pub mod run_dir;
+pub mod wiring;
+
+pub use embedded::train;
+pub use policy::{Evaluation, LoadedPolicy, evaluate, load_policy};
+pub use qmp_learner::{Observer, Quiet};
+pub use qmp_proto::Method;
+pub use qmp_sim::{Physics, Task};
+pub use run_dir::TrainArgs;

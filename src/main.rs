@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 use qmp::observer::progress;
-use qmp::{bench, embedded, episodes, policy, render, roles, run_dir};
+use qmp::{embedded, episodes, policy, render, roles, run_dir};
 use qmp_sim::{FetchEnv, Outcome, Task, expert::Expert, run_episode};
 
 /// QMP-HER: DDPG + HER with Q-switched primitive reuse on rapier3d Fetch tasks.
@@ -134,13 +134,20 @@ enum Command {
         #[arg(long, default_value = "primitives")]
         primitives_dir: PathBuf,
     },
-    /// Speed measurements.
+    /// Speed and memory measurements, and the fuzzer: runs `qmp-bench`
+    /// (crates/bench, built beside this binary) with the arguments given.
+    ///
+    /// `qmp bench --help` lists what it measures: sim, learner, qmp,
+    /// distributed, memory, fuzz.
+    #[command(disable_help_flag = true)]
     Bench {
-        #[command(subcommand)]
-        what: bench::Bench,
+        /// What to measure, and its options (see `qmp-bench --help`).
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<std::ffi::OsString>,
     },
 }
 
+#[allow(unsafe_code)]
 fn main() -> Result<()> {
     // The learner splits its own work over threads; candle's matrix products
     // must not spread over the same cores again (oversubscription).
@@ -195,7 +202,7 @@ fn main() -> Result<()> {
         } => policy::eval(&dir, episodes, seed, physics.as_deref()),
         Command::Episodes { dir } => episodes::run(&dir),
         Command::ExportPrimitive { dir, out } => policy::export_primitive(&dir, &out),
-        Command::Bench { what } => bench::run(what),
+        Command::Bench { args } => bench(&args),
         Command::Plot {
             runs,
             out,
@@ -253,7 +260,12 @@ fn draw(task: Task, frames: &[qmp_sim::Snapshot], out: &std::path::Path, what: &
 }
 
 fn render_policy(task: Option<Task>, dir: &std::path::Path, seed: u64, out: &std::path::Path) -> Result<()> {
-    let (policy_task, policy, what, physics) = policy::load_policy(dir)?;
+    let policy::LoadedPolicy {
+        task: policy_task,
+        policy,
+        what,
+        physics,
+    } = policy::load_policy(dir)?;
     if let Some(t) = task {
         anyhow::ensure!(t == policy_task, "{what} was trained on {policy_task}, not {t}");
     }
@@ -276,4 +288,21 @@ fn render_policy(task: Option<Task>, dir: &std::path::Path, seed: u64, out: &std
         return Err(e.into());
     }
     draw(policy_task, &frames, out, &what, &outcome)
+}
+
+/// `qmp bench ARGS`: `qmp-bench ARGS` (`QMP_BENCH_BIN`, else the binary
+/// beside this one), its exit status passed on.
+fn bench(args: &[std::ffi::OsString]) -> Result<()> {
+    let bin = match std::env::var_os("QMP_BENCH_BIN") {
+        Some(bin) => PathBuf::from(bin),
+        None => std::env::current_exe()?.with_file_name("qmp-bench"),
+    };
+    let status = std::process::Command::new(&bin).args(args).status().with_context(|| {
+        format!(
+            "cannot run {}: `qmp bench` needs the qmp-bench binary beside qmp \
+             (cargo build --release -p qmp-bench), or QMP_BENCH_BIN",
+            bin.display()
+        )
+    })?;
+    std::process::exit(status.code().unwrap_or(1));
 }

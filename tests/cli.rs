@@ -29,55 +29,31 @@ fn expert_prints_success_json() {
 }
 
 #[test]
-fn bench_sim_prints_steps_per_sec() {
-    let out = qmp(&["bench", "sim", "--task", "push", "--steps", "2000"]);
-    assert!(out.status.success());
-    let v = last_json(&out);
-    assert_eq!(v["task"], "push");
-    assert!(v["steps_per_sec"].as_f64().unwrap() > 0.0);
-}
-
-#[test]
-fn bench_qmp_times_the_same_steps_alone() {
-    // 120 steps of 2 environments: two whole episodes and a part of one,
-    // each replayed without the switch (the bench fails if a replay does
-    // not end where its episode did).
-    for behaviour in ["qmp", "her"] {
-        let args = [
-            "bench",
-            "qmp",
-            "--envs",
-            "2",
-            "--steps",
-            "120",
-            "--behaviour",
-            behaviour,
-        ];
-        let out = qmp(&args);
-        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-        let v = last_json(&out);
-        assert_eq!(v["behaviour"], behaviour);
-        assert_eq!(v["envs"], 2);
-        let f = |k: &str| v[k].as_f64().unwrap_or_else(|| panic!("{k} missing: {v}"));
-        let (sim, alone, switch) = (
-            f("sim_us_per_env_step"),
-            f("sim_alone_us_per_env_step"),
-            f("switch_us_per_env_step"),
-        );
-        assert!(sim > 0.0 && alone > 0.0 && switch > 0.0, "{v}");
-        // Both ratios from the printed (rounded) times, within their rounding.
-        assert!(
-            (f("added_over_sim_alone") - ((sim + switch) / alone - 1.0)).abs() < 0.01,
-            "{v}"
-        );
-        assert!((f("switch_over_sim") - switch / sim).abs() < 0.01, "{v}");
-        if behaviour == "her" {
-            assert_eq!(v["candidates_per_env"], 1);
-            assert_eq!(v["kernel"], "f32");
-        } else {
-            assert_eq!(v["candidates_per_env"], 8);
-        }
-    }
+fn bench_runs_qmp_bench_with_its_arguments_and_status() {
+    // A stand-in for qmp-bench that echoes its arguments and exits 3.
+    let dir = std::env::temp_dir().join(format!("qmp-cli-bench-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let fake = dir.join("qmp-bench");
+    std::fs::write(&fake, "#!/bin/sh\necho \"$@\"\nexit 3\n").unwrap();
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::set_permissions(&fake, std::fs::Permissions::from_mode(0o755)).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_qmp"))
+        .args(["bench", "sim", "--steps", "10", "--help"])
+        .env("QMP_BENCH_BIN", &fake)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(3));
+    assert_eq!(String::from_utf8_lossy(&out.stdout).trim(), "sim --steps 10 --help");
+    // Without it: a clear error, not a panic.
+    let out = Command::new(env!("CARGO_BIN_EXE_qmp"))
+        .args(["bench", "sim"])
+        .env("QMP_BENCH_BIN", dir.join("missing"))
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("qmp-bench") && !err.contains("panicked"), "{err}");
+    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]

@@ -1,4 +1,4 @@
-//! `qmp bench distributed`: the distributed roles as separate processes on
+//! `qmp-bench distributed`: the distributed roles as separate processes on
 //! loopback, measured through their own metrics topics.
 
 use std::path::{Path, PathBuf};
@@ -10,7 +10,7 @@ use anyhow::{Context, Result};
 use serde_json::Value;
 use zenoh::Wait;
 
-use crate::bench::round_to;
+use crate::round_to;
 
 /// Children killed on drop, so a failed bench leaves no process behind.
 struct Children(Vec<Child>);
@@ -28,9 +28,25 @@ fn free_port() -> Result<u16> {
     Ok(std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port())
 }
 
+/// The `qmp` binary whose roles are measured: `QMP_BIN`, else the one
+/// beside this binary (both are in `target/release`).
+fn qmp_binary() -> Result<PathBuf> {
+    if let Some(bin) = std::env::var_os("QMP_BIN") {
+        return Ok(bin.into());
+    }
+    let exe = std::env::current_exe()?;
+    let bin = exe.with_file_name("qmp");
+    anyhow::ensure!(
+        bin.exists(),
+        "no qmp binary beside {} (build it: cargo build --release), or set QMP_BIN",
+        exe.display()
+    );
+    Ok(bin)
+}
+
 fn spawn(dir: &Path, name: &str, args: &[String]) -> Result<Child> {
     let err = std::fs::File::create(dir.join(format!("{name}.err")))?;
-    Command::new(std::env::current_exe()?)
+    Command::new(qmp_binary()?)
         .args(args)
         .stdout(Stdio::null())
         .stderr(Stdio::from(err))
@@ -59,7 +75,7 @@ pub struct Setup<'a> {
     pub primitives_dir: &'a Path,
 }
 
-/// `qmp bench distributed`: one JSON line per actor count.
+/// `qmp-bench distributed`: one JSON line per actor count.
 pub fn run(s: &Setup, actors: &[usize]) -> Result<()> {
     anyhow::ensure!(s.seconds > 0.0 && s.envs > 0, "--seconds and --envs must be positive");
     for &n in actors {

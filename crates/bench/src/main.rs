@@ -1,17 +1,45 @@
-//! `qmp bench ...`: speed measurements that print one JSON line per result.
+//! `qmp-bench`: qmp's speed and memory measurements, each printing one JSON
+//! line per result, and the mutation fuzzer over what a network message
+//! meets ([`fuzz`]). `qmp bench ...` runs this binary (it sits beside `qmp`
+//! in `target/release`). The commands and their latest figures are in the
+//! docs (docs/sim.md, docs/learner.md, docs/qmp.md, docs/distributed.md).
+//! What it is not: part of a run. Nothing in the product imports it.
+
+mod behaviour;
+mod distributed;
+mod fuzz;
 
 use std::time::Instant;
 
 use anyhow::{Context, Result};
-use clap::Subcommand;
+use clap::{Parser, Subcommand};
 use qmp_learner::Agent;
 use qmp_sim::{FetchEnv, Task};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+/// qmp's benchmarks and fuzzer; each prints one JSON line per result.
+#[derive(Parser)]
+#[command(name = "qmp-bench", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    what: Bench,
+}
+
+#[allow(unsafe_code)]
+fn main() -> Result<()> {
+    // As in `qmp`: candle's matrix products on one thread each, so that the
+    // timings are those of a run (the learner splits its work itself).
+    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        // SAFETY: no other thread exists yet.
+        unsafe { std::env::set_var("RAYON_NUM_THREADS", "1") };
+    }
+    run(Cli::parse().what)
+}
+
 /// What to measure.
 #[derive(Subcommand)]
-pub enum Bench {
+enum Bench {
     /// Environment steps per second: one environment, one thread, random actions.
     ///
     /// Prints {"task":..,"steps_per_sec":..} per task.
@@ -47,7 +75,7 @@ pub enum Bench {
         #[arg(long, default_value_t = 2)]
         cycle_threads: usize,
         /// Method of the timed cycle (qmp and curriculum use the task's shipped config and primitives).
-        #[arg(long, value_parser = crate::run_dir::method_parser(), default_value_t = qmp_proto::Method::Her)]
+        #[arg(long, value_parser = qmp::run_dir::method_parser(), default_value_t = qmp_proto::Method::Her)]
         cycle_method: qmp_proto::Method,
     },
     /// Cost of QMP's candidate generation and scoring next to the environment step.
@@ -98,7 +126,7 @@ pub enum Bench {
         /// its time, `candidates_per_env` is 1 and `kernel` is `f32`
         /// (--switch-kernel does not apply).
         #[arg(long, value_enum, default_value = "qmp")]
-        behaviour: crate::bench_qmp::BenchBehaviour,
+        behaviour: crate::behaviour::BenchBehaviour,
         /// What the switch runs on: f32 (every CPU), or amx-int8 / amx-bf16
         /// on CPUs with AMX.
         #[arg(long, default_value = "f32")]
@@ -144,7 +172,7 @@ pub enum Bench {
         episodes: usize,
     },
     /// A mutation fuzzer over every decoder and validator a network message
-    /// meets (src/fuzz.rs), from the committed corpus.
+    /// meets (crates/bench/src/fuzz.rs), from the committed corpus.
     ///
     /// Prints {"bench":"fuzz","inputs":..,"crashes":..,..}; fails if any input crashed.
     Fuzz {
@@ -167,7 +195,7 @@ pub enum Bench {
 }
 
 /// Runs a benchmark.
-pub fn run(what: Bench) -> Result<()> {
+fn run(what: Bench) -> Result<()> {
     match what {
         Bench::Sim { task, steps, physics } => sim(task, steps, &physics),
         Bench::Memory { task, episodes } => memory(task, episodes),
@@ -189,14 +217,14 @@ pub fn run(what: Bench) -> Result<()> {
             no_train,
             primitives_dir,
         } => {
-            let setup = crate::bench_distributed::Setup {
+            let setup = crate::distributed::Setup {
                 task,
                 envs,
                 seconds,
                 train: !no_train,
                 primitives_dir: &primitives_dir,
             };
-            crate::bench_distributed::run(&setup, &actors)
+            crate::distributed::run(&setup, &actors)
         }
         Bench::Qmp {
             task,
@@ -209,7 +237,7 @@ pub fn run(what: Bench) -> Result<()> {
         } => {
             qmp_nets::amx::select(switch_kernel)?;
             for n in envs {
-                crate::bench_qmp::qmp_cost(task, n, steps, &primitives_dir, random_eps, behaviour)?;
+                crate::behaviour::qmp_cost(task, n, steps, &primitives_dir, random_eps, behaviour)?;
             }
             Ok(())
         }
@@ -232,12 +260,12 @@ pub fn run(what: Bench) -> Result<()> {
 }
 
 /// `x` rounded to `decimals` decimal places, as the JSON lines print it.
-pub(crate) fn round_to(x: f64, decimals: i32) -> f64 {
+fn round_to(x: f64, decimals: i32) -> f64 {
     let scale = 10f64.powi(decimals);
     (x * scale).round() / scale
 }
 
-/// `qmp bench sim`: one line per task.
+/// `qmp-bench sim`: one line per task.
 fn sim(task: Option<Task>, steps: u64, physics: &str) -> Result<()> {
     anyhow::ensure!(steps > 0, "--steps must be at least 1");
     let p = qmp_sim::Physics::preset(physics).with_context(|| {
@@ -257,7 +285,7 @@ fn sim(task: Option<Task>, steps: u64, physics: &str) -> Result<()> {
     Ok(())
 }
 
-/// `qmp bench learner`'s update lines: one per batch size and thread count.
+/// `qmp-bench learner`'s update lines: one per batch size and thread count.
 fn update_speeds(batch: &[usize], threads: &[usize], updates: usize) -> Result<()> {
     for &b in batch {
         for &t in threads {
@@ -300,7 +328,7 @@ fn update_ms(batch: usize, threads: usize, updates: usize) -> Result<f64> {
 }
 
 /// `batch` transitions of uniform random numbers, shaped for `task`.
-pub(crate) fn random_batch(task: Task, batch: usize, rng: &mut ChaCha8Rng) -> qmp_learner::Batch {
+fn random_batch(task: Task, batch: usize, rng: &mut ChaCha8Rng) -> qmp_learner::Batch {
     let spec = task.spec();
     let mut b = qmp_learner::Batch::default();
     for _ in 0..batch {
@@ -318,7 +346,7 @@ pub(crate) fn random_batch(task: Task, batch: usize, rng: &mut ChaCha8Rng) -> qm
 fn cycle_seconds(task: Task, threads: usize, method: qmp_proto::Method) -> Result<()> {
     let dir = std::env::temp_dir().join(format!("qmp-bench-cycle-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let args = crate::run_dir::TrainArgs {
+    let args = qmp::run_dir::TrainArgs {
         task: Some(task),
         method: Some(method),
         config: None,
@@ -332,7 +360,7 @@ fn cycle_seconds(task: Task, threads: usize, method: qmp_proto::Method) -> Resul
         primitives: Vec::new(),
         primitives_dir: "primitives".into(),
     };
-    let mut embedded = crate::embedded::Embedded::new(crate::run_dir::open(&args, crate::run_dir::Acting::Here)?)?;
+    let mut embedded = qmp::embedded::Embedded::new(qmp::run_dir::open(&args, qmp::run_dir::Acting::Here)?)?;
     let mut quiet = qmp_learner::Quiet;
     embedded.warmup(&mut quiet)?;
     let start = Instant::now();
@@ -370,7 +398,7 @@ fn cycle_seconds(task: Task, threads: usize, method: qmp_proto::Method) -> Resul
 fn sim_steps_per_sec(mut env: FetchEnv, steps: u64) -> Result<f64> {
     let task = env.task();
     let mut rng = ChaCha8Rng::seed_from_u64(0);
-    let bar = crate::observer::progress(steps, &format!("bench sim {task}"));
+    let bar = qmp::observer::progress(steps, &format!("bench sim {task}"));
     let mut episode = 0;
     env.reset(episode);
     let start = Instant::now();
@@ -418,7 +446,7 @@ fn memory(task: Task, episodes: usize) -> Result<()> {
         &qmp_actor::Behaviour::Random,
         &mut rng,
     )?;
-    let bar = crate::observer::progress(episodes as u64, "fill replay");
+    let bar = qmp::observer::progress(episodes as u64, "fill replay");
     for i in 0..episodes {
         learner.store(&real[i % real.len()].episode)?;
         if i % 500 == 0 {

@@ -1,4 +1,4 @@
-//! `qmp bench qmp`: what the behaviour policy (QMP's switch, or HER's noisy
+//! `qmp-bench qmp`: what the behaviour policy (QMP's switch, or HER's noisy
 //! actor) costs between simulator steps, against the same steps replayed
 //! without it.
 
@@ -10,9 +10,9 @@ use qmp_sim::Task;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use crate::bench::{random_batch, round_to};
+use crate::{random_batch, round_to};
 
-/// What `qmp bench qmp` times next to the simulator.
+/// What `qmp-bench qmp` times next to the simulator.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum BenchBehaviour {
     /// QMP's Q-switch.
@@ -30,7 +30,7 @@ impl BenchBehaviour {
     }
 }
 
-/// `qmp bench qmp` with `n` environments: `steps` lock-step steps, each
+/// `qmp-bench qmp` with `n` environments: `steps` lock-step steps, each
 /// episode run with the switch and then replayed without it; one JSON line.
 pub fn qmp_cost(
     task: Task,
@@ -44,7 +44,7 @@ pub fn qmp_cost(
     let mut bench = SwitchBench::new(task, n, dir, random_eps, behaviour)?;
     let len = task.spec().episode_len;
     let mut timings = SwitchTimings::new(len);
-    let bar = crate::observer::progress(steps as u64, &format!("switch, {n} env"));
+    let bar = qmp::observer::progress(steps as u64, &format!("switch, {n} env"));
     let (mut t, mut episode) = (0, 0u64);
     while t < steps {
         let seeds: Vec<u64> = (0..n as u64).map(|i| episode * n as u64 + i).collect();
@@ -60,7 +60,7 @@ pub fn qmp_cost(
     Ok(())
 }
 
-/// The environments of `qmp bench qmp`, the learner whose weights change
+/// The environments of `qmp-bench qmp`, the learner whose weights change
 /// before every episode, and the behaviour timed between simulator steps.
 struct SwitchBench {
     task: Task,
@@ -87,7 +87,7 @@ impl SwitchBench {
         random_eps: Option<f32>,
         behaviour: BenchBehaviour,
     ) -> Result<Self> {
-        let config = crate::config::RunConfig::for_task(task, None, Some(qmp_actor::Method::Qmp), &[])?;
+        let config = qmp::config::RunConfig::for_task(task, None, Some(qmp_actor::Method::Qmp), &[])?;
         let eps = random_eps.unwrap_or(config.actor.random_eps);
         anyhow::ensure!((0.0..=1.0).contains(&eps), "--random-eps must be in [0, 1], got {eps}");
         let switch = qmp_actor::QmpSwitch::load(&config.actor.qmp, task, dir, &[], eps)?;
@@ -187,7 +187,7 @@ fn step_timed(envs: &mut qmp_sim::VecEnv, batch: &[[f32; 4]], clock: &mut f64) -
     Ok(out.into_iter().map(|s| s.obs).collect())
 }
 
-/// Seconds `qmp bench qmp` measured, summed over its steps.
+/// Seconds `qmp-bench qmp` measured, summed over its steps.
 struct SwitchTimings {
     /// The simulator, with the switch between its steps.
     sim: f64,

@@ -1,6 +1,6 @@
-//! `qmp bench fuzz`: a mutation fuzzer over every decoder and validator a
+//! `qmp-bench fuzz`: a mutation fuzzer over every decoder and validator a
 //! message from the network meets, seeded by a committed corpus
-//! (`tests/fuzz-corpus/`, rewritten by `--write-corpus`).
+//! (`crates/bench/fuzz-corpus/`, rewritten by `--write-corpus`).
 //!
 //! Each input is a corpus file mutated a few times (bit flips, interesting
 //! bytes and integers, cuts, insertions, repeats, splices with another
@@ -31,7 +31,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 /// Where the committed corpus lives.
-pub const CORPUS: &str = "tests/fuzz-corpus";
+pub const CORPUS: &str = "crates/bench/fuzz-corpus";
 
 /// Runs `inputs` mutated inputs from the corpus in `dir`; prints one JSON
 /// line with what was tried and every crash, and fails if there was one.
@@ -114,7 +114,7 @@ fn read_corpus(dir: &Path) -> Result<Vec<(String, Vec<u8>)>> {
     files.sort();
     anyhow::ensure!(
         !files.is_empty(),
-        "no *.bin files in {}: `qmp bench fuzz --write-corpus`",
+        "no *.bin files in {}: `qmp-bench fuzz --write-corpus`",
         dir.display()
     );
     Ok(files)
@@ -401,7 +401,7 @@ mod tests {
     use super::*;
 
     fn root() -> std::path::PathBuf {
-        Path::new(env!("CARGO_MANIFEST_DIR")).to_path_buf()
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
     }
 
     /// CI's short pass over the committed corpus.
@@ -425,7 +425,7 @@ mod tests {
             committed.iter().map(|f| &f.0).collect::<Vec<_>>()
         );
         for ((name, a), (_, b)) in fresh.iter().zip(&committed) {
-            assert!(a == b, "{name}.bin differs: `qmp bench fuzz --write-corpus {CORPUS}`");
+            assert!(a == b, "{name}.bin differs: `qmp-bench fuzz --write-corpus {CORPUS}`");
         }
         std::fs::remove_dir_all(&dir).unwrap();
         let m = qmp_proto::decode::<EpisodeMsg>(&committed.iter().find(|f| f.0 == "episode-push").unwrap().1).unwrap();
