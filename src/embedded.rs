@@ -7,19 +7,17 @@
 //! two sides over the network instead (`qmp_learner::net`, `qmp_actor::net`).
 
 use anyhow::Result;
-use qmp_actor::agent::{behaviour, test_success};
-use qmp_actor::{ActorConfig, GoalEnvs, Method, QmpSwitch, run_episodes_toward};
-use std::path::Path;
+use qmp_actor::agent::behaviour;
+use qmp_actor::{ActorConfig, GoalEnvs, Method, PlanCursor, QmpSwitch, run_episodes_toward};
 
-use qmp_learner::checkpoint::{RunEnv, TrainState};
 use qmp_learner::{Observer, Received, Run, Tester};
-use qmp_nets::Policy;
 use qmp_proto::ProgressRow;
-use qmp_sim::{Physics, VecEnv};
+use qmp_sim::VecEnv;
 use rand::RngCore;
 
 use crate::observer::CliObserver;
 use crate::run_dir::{self, Acting, Opened, TrainArgs};
+use crate::wiring::{ActorTests, summary};
 
 /// A run whose acting happens here.
 pub struct Embedded {
@@ -28,8 +26,8 @@ pub struct Embedded {
     method: Method,
     actor: ActorConfig,
     switch: Option<QmpSwitch>,
-    /// HGG: the cycle whose plan the episodes follow, and the next entry.
-    planned: (u64, usize),
+    /// HGG: where the episodes are in the learner's plan.
+    planned: PlanCursor,
     /// Where training episodes run, one at a time.
     envs: Box<dyn GoalEnvs>,
     tests: Box<dyn Tester>,
@@ -66,7 +64,7 @@ impl Embedded {
             method: opened.method,
             actor: opened.actor,
             switch: opened.switch,
-            planned: (0, 0),
+            planned: PlanCursor::default(),
             envs,
             tests,
         }
@@ -107,16 +105,11 @@ impl Embedded {
     /// The next episode's seed, and its exploration goal where HGG plans
     /// one: the cycle's episodes follow the learner's plan in order.
     fn next_episode(&mut self) -> Result<(u64, Option<[f32; 3]>)> {
-        let Some(plan) = self.run.goal_plan()? else {
-            return Ok((self.run.state.actor_rng.next_u64(), None));
-        };
-        if self.planned.0 != plan.cycle {
-            self.planned = (plan.cycle, 0);
-        }
-        let i = self.planned.1 % plan.seeds.len().max(1);
-        let next = (plan.seeds[i], Some(plan.goals[i]));
-        self.planned.1 += 1;
-        Ok(next)
+        let planned = self.run.goal_plan()?.and_then(|p| self.planned.take(p, 1, 0));
+        Ok(match planned {
+            Some((seeds, goals)) => (seeds[0], Some(goals[0])),
+            None => (self.run.state.actor_rng.next_u64(), None),
+        })
     }
 
     /// One episode with the current networks, handed to the learner.
@@ -136,9 +129,47 @@ impl Embedded {
     }
 }
 
-/// Runs `qmp train`: opens the run, trains it here, ends with one JSON line.
+/// Trains the run `args` describe, every role in this process: a new run in
+/// `args.out` (default `runs/<task>-<method>-s<seed>`), or the one
+/// `args.resume` names, continued. Writes what `qmp train` writes (the
+/// run's configuration and record, a checkpoint per cycle) and tells `obs`
+/// of every episode and cycle; returns the run after its last cycle, whose
+/// `state` holds the progress rows and whose agent acts
+/// (`run.learner.agent.policy()`).
+///
+/// ```
+/// use qmp::{Method, Task, TrainArgs};
+///
+/// let dir = std::env::temp_dir().join(format!("qmp-doc-train-{}", std::process::id()));
+/// let args = TrainArgs {
+///     method: Some(Method::Her),
+///     cycles: Some(1),
+///     out: Some(dir.clone()),
+///     // A short cycle: fewer episodes, updates and test episodes than the paper's.
+///     set: ["warmup_steps=100", "episodes_per_cycle=2", "batch_size=32", "test_episodes=5"]
+///         .map(String::from)
+///         .to_vec(),
+///     ..TrainArgs::new(Task::Reach)
+/// };
+/// let run = qmp::train(&args, &mut qmp::Quiet)?;
+/// assert_eq!(run.state.cycle, 1);
+/// assert_eq!(run.state.progress.len(), 1);
+/// assert!(dir.join(qmp_learner::checkpoint::STATE_FILE).exists());
+/// # std::fs::remove_dir_all(&dir)?;
+/// # Ok::<(), anyhow::Error>(())
+/// ```
+pub fn train(args: &TrainArgs, obs: &mut dyn Observer) -> Result<Run> {
+    let opened = run_dir::open(args, Acting::Here)?;
+    let target = opened.target;
+    let mut embedded = Embedded::new(opened)?;
+    embedded.train(target, args.stop_at, obs)?;
+    Ok(embedded.run)
+}
+
+/// Runs `qmp train`: [`train`] with the progress bar and the per-cycle
+/// outputs of [`CliObserver`]; ends with one JSON line.
 pub fn command(args: &TrainArgs) -> Result<()> {
-    crate::roles::init_logging();
+    crate::wiring::init_logging();
     let opened = run_dir::open(args, Acting::Here)?;
     let target = opened.target;
     let mut embedded = Embedded::new(opened)?;
@@ -161,32 +192,6 @@ pub fn command(args: &TrainArgs) -> Result<()> {
     obs.finish();
     println!("{}", summary(&embedded.run.state, &dir));
     Ok(())
-}
-
-/// The test episodes of a cycle, as the actor runs them, in the run's physics.
-pub struct ActorTests(pub Physics);
-
-impl Tester for ActorTests {
-    fn success(
-        &mut self,
-        env: &RunEnv,
-        seed: u64,
-        cycle: u64,
-        episodes: usize,
-        policy: &Policy,
-    ) -> Result<f64, String> {
-        let task = env.fetch_task("test episodes in qmp's simulator")?;
-        test_success(task, self.0, seed, cycle, episodes, policy).map_err(|e| e.to_string())
-    }
-}
-
-/// The JSON line a finished `qmp train` or `qmp learner` ends with.
-pub fn summary(state: &TrainState, dir: &Path) -> serde_json::Value {
-    let last = state.progress.last().map_or(0.0, |r| r.success_rate);
-    serde_json::json!({
-        "task": state.env.name(), "method": state.record.method, "cycles": state.cycle,
-        "success_rate": last, "run": dir.display().to_string(),
-    })
 }
 
 #[cfg(test)]

@@ -4,25 +4,43 @@
 use std::path::Path;
 
 use anyhow::{Context, Result};
-use qmp_actor::{Behaviour, evaluate};
+use qmp_actor::Behaviour;
 use qmp_learner::checkpoint::{RunEnv, TrainState};
 use qmp_nets::{Policy, SavedPolicy};
 use qmp_sim::{Physics, Task, VecEnv};
 use rand::SeedableRng;
 
+/// A trained policy, loaded to act.
+pub struct LoadedPolicy {
+    /// The task it acts in.
+    pub task: Task,
+    /// The deterministic actor with its input normaliser.
+    pub policy: Policy,
+    /// What was loaded, for messages ("run DIR after cycle N", "policy DIR").
+    pub what: String,
+    /// The physics it was trained in: a run's config's `physics`, the
+    /// default one for a policy directory.
+    pub physics: Physics,
+}
+
 /// A policy from a run directory (its checkpoint) or a policy directory
-/// (`policy.json`), with the physics it was trained in (a run's config's
-/// `physics`; the default one for a policy directory).
-pub fn load_policy(dir: &Path) -> Result<(Task, Policy, String, Physics)> {
+/// (`policy.json`, as `qmp export-primitive` writes and `primitives/`
+/// ships).
+///
+/// ```
+/// let reach = qmp::load_policy("primitives/reach".as_ref())?;
+/// assert_eq!(reach.task, qmp::Task::Reach);
+/// # Ok::<(), anyhow::Error>(())
+/// ```
+pub fn load_policy(dir: &Path) -> Result<LoadedPolicy> {
     if dir.join(qmp_nets::policy::META_FILE).exists() {
         let saved = SavedPolicy::load(dir)?;
-        let task: Task = saved.meta.task.parse()?;
-        return Ok((
-            task,
-            saved.policy,
-            format!("policy {}", dir.display()),
-            Physics::default(),
-        ));
+        return Ok(LoadedPolicy {
+            task: saved.meta.task.parse()?,
+            policy: saved.policy,
+            what: format!("policy {}", dir.display()),
+            physics: Physics::default(),
+        });
     }
     let state = TrainState::load(dir, None)
         .with_context(|| format!("{} is neither a run nor a policy directory", dir.display()))?;
@@ -39,18 +57,76 @@ pub fn load_policy(dir: &Path) -> Result<(Task, Policy, String, Physics)> {
     let spec = state.env.shape();
     let mut agent = qmp_learner::agent::build(spec.obs_dim, spec.goal_dim, spec.action_dim, &state.config, &mut rng)?;
     state.agent.restore(agent.as_mut(), dir)?;
-    Ok((
+    Ok(LoadedPolicy {
         task,
-        agent.policy(),
-        format!("run {} after cycle {}", dir.display(), state.cycle),
-        actor.physics,
-    ))
+        policy: agent.policy(),
+        what: format!("run {} after cycle {}", dir.display(), state.cycle),
+        physics: actor.physics,
+    })
 }
 
-/// Runs `qmp eval`: in the physics `preset`, else the run's own.
+/// What [`evaluate`] measured: the deterministic policy's success, split
+/// by goal height (a goal more than the success threshold above the
+/// resting block cannot be reached by pushing; pick-and-place lifts half
+/// its goals), which tells pushing from lifting.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct Evaluation {
+    /// The task.
+    pub task: String,
+    /// Episodes run.
+    pub episodes: u64,
+    /// Share of them that succeeded.
+    pub success_rate: f64,
+    /// Episodes whose goal was raised.
+    pub raised_goals: u64,
+    /// Success on those; `None` without any.
+    pub success_raised_goals: Option<f64>,
+    /// Success on the others; `None` without any.
+    pub success_other_goals: Option<f64>,
+}
+
+/// `policy`'s success over `episodes` episodes of its task, episode `i`
+/// reset with seed `seed + i`, in `physics` (the policy's own with `None`).
+///
+/// ```
+/// let reach = qmp::load_policy("primitives/reach".as_ref())?;
+/// let e = qmp::evaluate(&reach, 20, 0, None)?;
+/// assert_eq!(e.episodes, 20);
+/// assert!(e.success_rate >= 0.9, "the shipped reach primitive: {e:?}");
+/// # Ok::<(), anyhow::Error>(())
+/// ```
+pub fn evaluate(policy: &LoadedPolicy, episodes: u64, seed: u64, physics: Option<Physics>) -> Result<Evaluation> {
+    anyhow::ensure!(episodes > 0, "at least one episode to evaluate");
+    let (task, physics) = (policy.task, physics.unwrap_or(policy.physics));
+    let seeds: Vec<u64> = (0..episodes).map(|i| seed + i).collect();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let (mut ok, mut raised, mut raised_ok) = (0u64, 0u64, 0u64);
+    for chunk in seeds.chunks(100) {
+        let mut envs = VecEnv::new(task, chunk.len()).with_physics(physics)?;
+        let acting = Behaviour::Deterministic(&policy.policy);
+        for r in qmp_actor::run_episodes(&mut envs, chunk, &acting, &mut rng)? {
+            let high = r.episode.goal[2] > qmp_sim::task::BLOCK_REST_Z + task.spec().threshold;
+            ok += r.success as u64;
+            raised += high as u64;
+            raised_ok += (high && r.success) as u64;
+        }
+    }
+    let ratio = |a: u64, b: u64| (b > 0).then(|| a as f64 / b as f64);
+    Ok(Evaluation {
+        task: task.name().to_string(),
+        episodes,
+        success_rate: ok as f64 / episodes as f64,
+        raised_goals: raised,
+        success_raised_goals: ratio(raised_ok, raised),
+        success_other_goals: ratio(ok - raised_ok, episodes - raised),
+    })
+}
+
+/// Runs `qmp eval`: in the physics `preset`, else the run's own; ends with
+/// the [`Evaluation`] as one JSON line.
 pub fn eval(dir: &Path, episodes: u64, seed: u64, preset: Option<&str>) -> Result<()> {
     anyhow::ensure!(episodes > 0, "--episodes must be at least 1");
-    let (task, policy, what, own) = load_policy(dir)?;
+    let loaded = load_policy(dir)?;
     let physics = match preset {
         Some(name) => Physics::preset(name).with_context(|| {
             format!(
@@ -58,53 +134,29 @@ pub fn eval(dir: &Path, episodes: u64, seed: u64, preset: Option<&str>) -> Resul
                 Physics::PRESETS.join(", ")
             )
         })?,
-        None => own,
+        None => loaded.physics,
     };
     let named = Physics::PRESETS
         .into_iter()
         .find(|n| Physics::preset(n) == Some(physics));
     eprintln!(
-        "evaluating {what} on {task}, {episodes} episodes, physics {}",
+        "evaluating {} on {}, {episodes} episodes, physics {}",
+        loaded.what,
+        loaded.task,
         named.unwrap_or("custom")
     );
-    let seeds: Vec<u64> = (0..episodes).map(|i| seed + i).collect();
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    // Split by goal height: a goal more than the success threshold above the
-    // resting block cannot be reached by pushing (pick-and-place lifts half
-    // its goals), so this tells pushing from lifting.
-    let (mut ok, mut raised, mut raised_ok) = (0u64, 0u64, 0u64);
-    for chunk in seeds.chunks(100) {
-        let mut envs = VecEnv::new(task, chunk.len()).with_physics(physics)?;
-        for r in qmp_actor::run_episodes(&mut envs, chunk, &Behaviour::Deterministic(&policy), &mut rng)? {
-            let high = r.episode.goal[2] > qmp_sim::task::BLOCK_REST_Z + task.spec().threshold;
-            ok += r.success as u64;
-            raised += high as u64;
-            raised_ok += (high && r.success) as u64;
-        }
-    }
-    let rate = ok as f64 / episodes as f64;
-    let ratio = |a: u64, b: u64| {
-        if b == 0 {
-            serde_json::Value::Null
-        } else {
-            (a as f64 / b as f64).into()
-        }
-    };
-    println!(
-        "{}",
-        serde_json::json!({
-            "task": task.name(), "episodes": episodes, "success_rate": rate,
-            "raised_goals": raised, "success_raised_goals": ratio(raised_ok, raised),
-            "success_other_goals": ratio(ok - raised_ok, episodes - raised),
-        })
-    );
+    let e = evaluate(&loaded, episodes, seed, Some(physics))?;
+    // Through a JSON value: its keys in the order `qmp eval` always printed.
+    println!("{}", serde_json::to_value(&e)?);
     Ok(())
 }
 
 /// Runs `qmp export-primitive`.
 pub fn export_primitive(dir: &Path, out: &Path) -> Result<()> {
     let state = TrainState::load(dir, None).with_context(|| format!("{} is not a run directory", dir.display()))?;
-    let (task, policy, _, physics) = load_policy(dir)?;
+    let LoadedPolicy {
+        task, policy, physics, ..
+    } = load_policy(dir)?;
     let meta = qmp_learner::run::policy_meta(&RunEnv::Fetch(task), &state.config, true);
     let saved = SavedPolicy { meta, policy };
     saved.save(out)?;
@@ -113,7 +165,7 @@ pub fn export_primitive(dir: &Path, out: &Path) -> Result<()> {
     let seeds: Vec<u64> = (0..episodes).map(|i| 1_000_000 + i).collect();
     let mut envs = VecEnv::new(task, 100).with_physics(physics)?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1_000_000);
-    let success = evaluate(&mut envs, &seeds, &Behaviour::Deterministic(&saved.policy), &mut rng)?;
+    let success = qmp_actor::evaluate(&mut envs, &seeds, &Behaviour::Deterministic(&saved.policy), &mut rng)?;
     let commands = std::fs::read_to_string(dir.join("commands.txt")).unwrap_or_default();
     let manifest = serde_json::json!({
         "name": out.file_name().map(|n| n.to_string_lossy().to_string()),

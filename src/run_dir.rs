@@ -72,6 +72,29 @@ pub struct TrainArgs {
     pub primitives_dir: PathBuf,
 }
 
+impl TrainArgs {
+    /// `qmp train TASK`'s arguments, every option at its default: the
+    /// task's shipped configuration and method, 50 cycles, seed 0, the run
+    /// in `runs/<task>-<method>-s0`, primitives from `primitives/`. Change
+    /// fields with struct update syntax (see [`crate::train`]).
+    pub fn new(task: Task) -> TrainArgs {
+        TrainArgs {
+            task: Some(task),
+            method: None,
+            config: None,
+            set: Vec::new(),
+            cycles: None,
+            stop_at: None,
+            seed: 0,
+            out: None,
+            resume: None,
+            continue_run: false,
+            primitives: Vec::new(),
+            primitives_dir: PathBuf::from("primitives"),
+        }
+    }
+}
+
 /// Who acts for a run: this process (with this switch kernel), or actors.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Acting {
