@@ -191,6 +191,11 @@ fn a_td3_run_trains_distributed_and_serves_as_a_primitive() {
     let mut server_args = net.server_args();
     server_args[2] = prims.display().to_string();
     let mut server = Role::spawn(&dir, "server2", &server_args);
+    // The actor starts once the server serves the TD3 primitive, so that
+    // every one of its steps can have the primitive's candidate.
+    assert!(wait_until(Duration::from_secs(20), || server
+        .stderr()
+        .contains("primitive-server ready")));
     let mut a1 = Role::spawn(&dir, "a1", &net.actor_args("a1", 4));
     learner.join(Duration::from_secs(240));
     a1.join(Duration::from_secs(10));
