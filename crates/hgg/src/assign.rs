@@ -75,23 +75,7 @@ impl std::error::Error for AssignError {}
 /// total cost. `costs` holds the matrix row after row (`costs[r * cols + c]`).
 /// Ties are broken deterministically (same input, same answer).
 pub fn assign(costs: &[f64], rows: usize, cols: usize) -> Result<Assignment, AssignError> {
-    if rows > cols {
-        return Err(AssignError::TooManyRows { rows, cols });
-    }
-    if rows.checked_mul(cols) != Some(costs.len()) {
-        return Err(AssignError::Shape {
-            len: costs.len(),
-            rows,
-            cols,
-        });
-    }
-    if let Some(k) = costs.iter().position(|c| !c.is_finite()) {
-        return Err(AssignError::NonFinite {
-            row: k / cols,
-            col: k % cols,
-            value: costs[k],
-        });
-    }
+    check(costs, rows, cols)?;
     let cost = |r: usize, c: usize| costs[(r - 1) * cols + (c - 1)];
 
     // Index 0 is a virtual column (and row) that starts each augmenting
@@ -159,6 +143,29 @@ pub fn assign(costs: &[f64], rows: usize, cols: usize) -> Result<Assignment, Ass
     }
     let total = col_of_row.iter().enumerate().map(|(r, &c)| costs[r * cols + c]).sum();
     Ok(Assignment { col_of_row, total })
+}
+
+/// Refuses a matrix [`assign`] cannot solve: more rows than columns, a
+/// length that is not `rows * cols`, a cost that is not finite.
+fn check(costs: &[f64], rows: usize, cols: usize) -> Result<(), AssignError> {
+    if rows > cols {
+        return Err(AssignError::TooManyRows { rows, cols });
+    }
+    if rows.checked_mul(cols) != Some(costs.len()) {
+        return Err(AssignError::Shape {
+            len: costs.len(),
+            rows,
+            cols,
+        });
+    }
+    match costs.iter().position(|c| !c.is_finite()) {
+        Some(k) => Err(AssignError::NonFinite {
+            row: k / cols,
+            col: k % cols,
+            value: costs[k],
+        }),
+        None => Ok(()),
+    }
 }
 
 #[cfg(test)]
