@@ -26,6 +26,7 @@
 //! It takes plain numbers and returns goals; the caller adds the goal noise,
 //! runs the episodes and keeps the stop rule's state. No dependencies.
 
+#![forbid(unsafe_code)]
 #![warn(missing_docs)]
 
 mod assign;

@@ -346,18 +346,24 @@ mod tests {
         assert_eq!(one, three);
     }
 
+    /// The planning benchmarks time the matrix products on one thread each,
+    /// as `qmp` runs them: candle reads `RAYON_NUM_THREADS`, which the
+    /// command sets (a test cannot set it safely beside other threads).
+    fn one_thread_matmuls() {
+        let set = std::env::var("RAYON_NUM_THREADS");
+        assert_eq!(set.as_deref(), Ok("1"), "run the benchmark with RAYON_NUM_THREADS=1");
+    }
+
     /// What planning costs with a full pool: 1,000 PickObstacle-length
     /// trajectories (121 achieved goals each) valued by the paper's networks,
     /// matched to 50 targets, with both metrics, the matrix products on one
     /// thread each as in `qmp`. A benchmark, not a check (run it alone):
-    /// `cargo test --release -p qmp-learner plan_cost -- --ignored --nocapture`.
+    /// `RAYON_NUM_THREADS=1 cargo test --release -p qmp-learner plan_cost -- --ignored --nocapture`.
     #[test]
     #[ignore]
     fn plan_cost_with_a_full_pool() {
         use rand::SeedableRng;
-        // SAFETY: the benchmark runs on its own (see above); no other thread
-        // reads the environment while it is set.
-        unsafe { std::env::set_var("RAYON_NUM_THREADS", "1") };
+        one_thread_matmuls();
         let task = Task::PickObstacle;
         let config = LearnerConfig::default();
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
@@ -389,7 +395,7 @@ mod tests {
     /// copy of an HGG or G-HGG run's directory (resuming rewrites the episode
     /// log's tail, so never a live run's), planned as its next cycle would be
     /// on 1 and 2 threads. A benchmark, not a check (run it alone):
-    /// `QMP_PLAN_RUN=DIR cargo test --release --workspace plan_cost_on -- --ignored --nocapture`.
+    /// `QMP_PLAN_RUN=DIR RAYON_NUM_THREADS=1 cargo test --release --workspace plan_cost_on -- --ignored --nocapture`.
     #[test]
     #[ignore]
     fn plan_cost_on_a_runs_pool() {
@@ -398,9 +404,7 @@ mod tests {
             eprintln!("QMP_PLAN_RUN names no run: nothing measured");
             return;
         };
-        // SAFETY: the benchmark runs on its own; no other thread reads the
-        // environment while it is set.
-        unsafe { std::env::set_var("RAYON_NUM_THREADS", "1") };
+        one_thread_matmuls();
         let mut run = crate::run::Run::resume(std::path::Path::new(&dir), None).unwrap();
         let goals = crate::run::goal_generator(&run.state)
             .unwrap()

@@ -11,6 +11,8 @@
 //! collected them (the embedded loop or remote actors); this crate never
 //! imports the actor's.
 
+#![forbid(unsafe_code)]
+
 pub mod agent;
 pub mod checkpoint;
 pub mod config;

@@ -17,6 +17,10 @@
 //! in with [`select`] (which refuses a kernel this machine cannot run), and
 //! until then [`forward`] answers `None` and the caller keeps its f32 path.
 
+// The AMX tile instructions and the system call that grants them are
+// unsafe by nature; each use says why it is sound.
+#![allow(unsafe_code)]
+
 use std::arch::asm;
 use std::arch::x86_64::*;
 use std::sync::{Arc, Mutex, OnceLock};

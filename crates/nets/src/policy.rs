@@ -50,9 +50,21 @@ pub struct PolicyMeta {
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub enum FieldMismatch {
     /// The layout has no field of this name.
-    Missing { field: String, width: usize },
+    Missing {
+        /// The field the policy reads.
+        field: String,
+        /// Its width in the policy's layout.
+        width: usize,
+    },
     /// The layout has the field, at another width.
-    Width { field: String, reads: usize, has: usize },
+    Width {
+        /// The field the policy reads.
+        field: String,
+        /// Its width in the policy's layout.
+        reads: usize,
+        /// Its width in the other layout.
+        has: usize,
+    },
 }
 
 /// Where the fields a policy reads sit in another observation layout: the

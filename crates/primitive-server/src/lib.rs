@@ -10,6 +10,8 @@
 //! What it is not: the Q-switch (crate `qmp-actor` scores and picks) or
 //! anything that learns.
 
+#![forbid(unsafe_code)]
+
 pub mod library;
 pub mod serve;
 

@@ -12,6 +12,8 @@
 //! so every process (and any outside client) can share them.
 //! What it is not: a role. The roles' loops live in their own crates.
 
+#![forbid(unsafe_code)]
+
 pub mod env;
 pub mod episode;
 pub mod fit;

@@ -9,6 +9,7 @@
 //! draws with `plotters` and a font embedded in the binary, so a chart looks
 //! the same on every machine.
 
+#![forbid(unsafe_code)]
 #![warn(missing_docs)]
 
 mod axis;

@@ -6,6 +6,8 @@
 //! frame of the scene as pixels ([`render`]).
 //! What it is not: a learner, nor an image encoder (GIF and PNG are the CLI's).
 
+#![forbid(unsafe_code)]
+
 pub mod env;
 pub mod expert;
 pub mod lift;

@@ -12,6 +12,8 @@
 //! training role reads, except a test request when asked to. For the page
 //! it queries the learner's progress table once per cycle.
 
+#![forbid(unsafe_code)]
+
 pub mod board;
 pub mod http;
 
