@@ -214,6 +214,13 @@ fn a_resumed_run_matches_an_uninterrupted_one() {
     resumed_matches_uninterrupted("push", &[]);
 }
 
+/// TD3's twin critics, delayed actor and target noise resume as if never
+/// stopped.
+#[test]
+fn a_resumed_td3_run_matches_an_uninterrupted_one() {
+    resumed_matches_uninterrupted("push", &["--set", "agent=td3"]);
+}
+
 /// G-HGG's goal generation (the plan, its noise, the stop rule's state)
 /// resumes as if never stopped; its goal distances are in the table.
 #[test]
