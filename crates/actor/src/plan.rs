@@ -11,7 +11,8 @@ use qmp_proto::GoalPlan;
 /// than the last one seen starts again at the offset given.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct PlanCursor {
-    cycle: u64,
+    /// The cycle of the plan followed; `None` before the first.
+    cycle: Option<u64>,
     next: usize,
 }
 
@@ -24,9 +25,9 @@ impl PlanCursor {
         if len == 0 {
             return None;
         }
-        if self.cycle != plan.cycle {
+        if self.cycle != Some(plan.cycle) {
             *self = PlanCursor {
-                cycle: plan.cycle,
+                cycle: Some(plan.cycle),
                 next: offset % len,
             };
         }
@@ -61,6 +62,12 @@ mod tests {
         // Cycle 2: from the offset again, which wraps round the plan.
         assert_eq!(c.take(&plan(2, 5), 2, 7).unwrap().0, [2, 3]);
         assert_eq!(c.take(&plan(3, 2), 3, 0).unwrap().0, [0, 1, 0]);
+    }
+
+    #[test]
+    fn the_first_plan_is_entered_at_the_offset_whatever_its_cycle() {
+        let mut c = PlanCursor::default();
+        assert_eq!(c.take(&plan(0, 5), 1, 2).unwrap().0, [2]);
     }
 
     #[test]
