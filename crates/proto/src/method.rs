@@ -8,6 +8,58 @@ use std::str::FromStr;
 
 use serde::{Deserialize, Serialize};
 
+/// The name plumbing of an enum with `ALL` and `name()`: `Display` and
+/// `String` give the name, `FromStr` and `TryFrom<String>` parse it back
+/// (the error lists every name), so serde and clap carry the same names.
+macro_rules! named {
+    ($ty:ident, $unknown:ident, $what:literal) => {
+        impl fmt::Display for $unknown {
+            fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+                let names: Vec<&str> = $ty::ALL.iter().map(|x| x.name()).collect();
+                write!(
+                    f,
+                    concat!("unknown ", $what, " `{}`; expected one of {}"),
+                    self.0,
+                    names.join(", ")
+                )
+            }
+        }
+
+        impl std::error::Error for $unknown {}
+
+        impl fmt::Display for $ty {
+            fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+                f.write_str(self.name())
+            }
+        }
+
+        impl FromStr for $ty {
+            type Err = $unknown;
+
+            fn from_str(s: &str) -> Result<Self, Self::Err> {
+                $ty::ALL
+                    .into_iter()
+                    .find(|x| x.name() == s)
+                    .ok_or_else(|| $unknown(s.to_string()))
+            }
+        }
+
+        impl From<$ty> for String {
+            fn from(x: $ty) -> String {
+                x.name().to_string()
+            }
+        }
+
+        impl TryFrom<String> for $ty {
+            type Error = $unknown;
+
+            fn try_from(s: String) -> Result<Self, Self::Error> {
+                s.parse()
+            }
+        }
+    };
+}
+
 /// Training methods.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(into = "String", try_from = "String")]
@@ -28,15 +80,6 @@ pub enum Method {
 /// A name that is no [`Method`].
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct UnknownMethod(pub String);
-
-impl fmt::Display for UnknownMethod {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        let names: Vec<&str> = Method::ALL.iter().map(|x| x.name()).collect();
-        write!(f, "unknown method `{}`; expected one of {}", self.0, names.join(", "))
-    }
-}
-
-impl std::error::Error for UnknownMethod {}
 
 impl Method {
     /// Every method.
@@ -92,36 +135,7 @@ impl Method {
     }
 }
 
-impl fmt::Display for Method {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-impl FromStr for Method {
-    type Err = UnknownMethod;
-
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        Method::ALL
-            .into_iter()
-            .find(|m| m.name() == s)
-            .ok_or_else(|| UnknownMethod(s.to_string()))
-    }
-}
-
-impl From<Method> for String {
-    fn from(m: Method) -> String {
-        m.name().to_string()
-    }
-}
-
-impl TryFrom<String> for Method {
-    type Error = UnknownMethod;
-
-    fn try_from(s: String) -> Result<Self, Self::Error> {
-        s.parse()
-    }
-}
+named!(Method, UnknownMethod, "method");
 
 /// The learning agent a method trains: how it updates from a batch, what
 /// its networks are. Chosen with the configuration key `agent`.
@@ -139,15 +153,6 @@ pub enum AgentKind {
 /// A name that is no [`AgentKind`].
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct UnknownAgent(pub String);
-
-impl fmt::Display for UnknownAgent {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        let names: Vec<&str> = AgentKind::ALL.iter().map(|x| x.name()).collect();
-        write!(f, "unknown agent `{}`; expected one of {}", self.0, names.join(", "))
-    }
-}
-
-impl std::error::Error for UnknownAgent {}
 
 impl AgentKind {
     /// Every agent.
@@ -182,36 +187,7 @@ impl AgentKind {
     }
 }
 
-impl fmt::Display for AgentKind {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-impl FromStr for AgentKind {
-    type Err = UnknownAgent;
-
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        AgentKind::ALL
-            .into_iter()
-            .find(|a| a.name() == s)
-            .ok_or_else(|| UnknownAgent(s.to_string()))
-    }
-}
-
-impl From<AgentKind> for String {
-    fn from(a: AgentKind) -> String {
-        a.name().to_string()
-    }
-}
-
-impl TryFrom<String> for AgentKind {
-    type Error = UnknownAgent;
-
-    fn try_from(s: String) -> Result<Self, Self::Error> {
-        s.parse()
-    }
-}
+named!(AgentKind, UnknownAgent, "agent");
 
 #[cfg(test)]
 mod tests {
