@@ -154,18 +154,17 @@ pub fn eval(dir: &Path, episodes: u64, seed: u64, preset: Option<&str>) -> Resul
 /// Runs `qmp export-primitive`.
 pub fn export_primitive(dir: &Path, out: &Path) -> Result<()> {
     let state = TrainState::load(dir, None).with_context(|| format!("{} is not a run directory", dir.display()))?;
-    let LoadedPolicy {
-        task, policy, physics, ..
-    } = load_policy(dir)?;
+    let loaded = load_policy(dir)?;
+    // Measure what is exported, on the seeds `qmp eval` uses by default.
+    let (episodes, first_seed) = (100u64, 1_000_000u64);
+    let success = evaluate(&loaded, episodes, first_seed, None)?.success_rate;
+    let task = loaded.task;
     let meta = qmp_learner::run::policy_meta(&RunEnv::Fetch(task), &state.config, true);
-    let saved = SavedPolicy { meta, policy };
+    let saved = SavedPolicy {
+        meta,
+        policy: loaded.policy,
+    };
     saved.save(out)?;
-    // Measure what was exported, on the seeds `qmp eval` uses by default.
-    let episodes = 100u64;
-    let seeds: Vec<u64> = (0..episodes).map(|i| 1_000_000 + i).collect();
-    let mut envs = VecEnv::new(task, 100).with_physics(physics)?;
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1_000_000);
-    let success = qmp_actor::evaluate(&mut envs, &seeds, &Behaviour::Deterministic(&saved.policy), &mut rng)?;
     let commands = std::fs::read_to_string(dir.join("commands.txt")).unwrap_or_default();
     let manifest = serde_json::json!({
         "name": out.file_name().map(|n| n.to_string_lossy().to_string()),
@@ -176,7 +175,7 @@ pub fn export_primitive(dir: &Path, out: &Path) -> Result<()> {
         "primitives": state.record.primitives.iter().map(|p| p.name.clone()).collect::<Vec<_>>(),
         "training_commands": commands.lines().collect::<Vec<_>>(),
         "export_commit": crate::run_dir::git_commit(),
-        "eval": {"episodes": episodes, "first_seed": 1_000_000, "success_rate": success},
+        "eval": {"episodes": episodes, "first_seed": first_seed, "success_rate": success},
         "check": format!("qmp eval {} --episodes 100", out.display()),
     });
     let path = out.join("manifest.json");
