@@ -1,9 +1,11 @@
 # The secured variant of stack.yaml: every link is mutual TLS (Zenoh's
-# QUIC link, UDP port 7447) and the router enforces access control by
-# certificate, as deploy/secure.yaml does for compose. The certificates are
-# Swarm secrets, so no node needs them on its disk: each task finds its
-# role's key, certificate and Zenoh configuration, and the authority's
-# certificate, under /run/secrets.
+# QUIC link, UDP port 7447), every session gives its role's password, and
+# the router enforces access control by certificate, as deploy/secure.yaml
+# does for compose. Unlike there, no role uses the router's Unix socket: a
+# task may run on any node. The certificates are Swarm secrets, so no node
+# needs them on its disk: each task finds its role's key, certificate and
+# Zenoh configuration (with its password), and the authority's
+# certificate, under /run/secrets; the router also finds the passwords.
 #
 #   QMP_CERTS_AT=/run/secrets deploy/certs.sh deploy/certs
 #   docker stack deploy --resolve-image never -c deploy/stack.yaml -c deploy/stack-secure.yaml qmp
@@ -34,6 +36,7 @@ services:
       - { source: router.key, target: router.key }
       - { source: router.pem, target: router.pem }
       - { source: router.json5, target: router.json5 }
+      - { source: passwords, target: passwords }
 
   learner:
     environment:
@@ -84,6 +87,8 @@ secrets:
     file: ${QMP_CERTS:-./certs}/router.pem
   router.json5:
     file: ${QMP_CERTS:-./certs}/router.json5
+  passwords:
+    file: ${QMP_CERTS:-./certs}/passwords
   learner.key:
     file: ${QMP_CERTS:-./certs}/learner.key
   learner.pem:

@@ -1,8 +1,10 @@
-//! A secured run: a router with mutual TLS over Zenoh's QUIC link and access
-//! control (certificates and configurations from `deploy/certs.sh`), a
-//! learner and an actor as its clients; rogue sessions without the run's credentials, which can neither
-//! join nor read nor publish; and certificate holders of one role, which
-//! cannot put what only another role may.
+//! A secured run: a router with mutual TLS over Zenoh's QUIC link, a Unix
+//! socket for the roles on its machine, a password per role and access
+//! control (certificates, passwords and configurations from
+//! `deploy/certs.sh`), a learner and an actor as its clients; rogue sessions
+//! without the run's credentials, which can neither join nor read nor
+//! publish; and holders of one role's credentials, which cannot put what
+//! only another role may, on either link.
 
 mod common;
 
@@ -43,13 +45,57 @@ fn secured_router(dir: &Path, endpoint: &str, config: String) -> Role {
     router
 }
 
-/// A client session to `endpoint` with `tls` settings (JSON5 or empty);
-/// `Err` when it cannot join the router.
-fn rogue(endpoint: &str, tls: &str) -> zenoh::Result<zenoh::Session> {
+/// What a helper session shows the router: TLS settings and user-password
+/// settings, each a JSON5 object or empty for none.
+#[derive(Clone, Default)]
+struct Creds {
+    tls: String,
+    auth: String,
+}
+
+impl Creds {
+    fn tls(tls: String) -> Creds {
+        Creds { tls, ..Creds::default() }
+    }
+    /// The same, with the password of `role` from `dir`.
+    fn with_password(self, dir: &Path, role: &str) -> Creds {
+        Creds {
+            auth: format!(r#"{{ user: "{role}", password: "{}" }}"#, password(dir, role)),
+            ..self
+        }
+    }
+}
+
+/// The password `deploy/certs.sh` gave `role` in `dir`.
+fn password(dir: &Path, role: &str) -> String {
+    let all = std::fs::read_to_string(dir.join("passwords")).expect("the run's passwords");
+    all.lines()
+        .find_map(|l| l.strip_prefix(&format!("{role}:")))
+        .unwrap_or_else(|| panic!("no password for {role}"))
+        .to_string()
+}
+
+/// The role a certificate name stands for (`actor-2` is an actor).
+fn role_of(name: &str) -> &'static str {
+    ["primitive-server", "learner", "actor", "tap", "router"]
+        .into_iter()
+        .find(|r| name.starts_with(r))
+        .unwrap_or_else(|| panic!("no role in {name}"))
+}
+
+/// A client session to `endpoint` showing `creds`; `Err` when it cannot join the router.
+fn rogue(endpoint: &str, creds: &Creds) -> zenoh::Result<zenoh::Session> {
+    static FILES: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
     // Through a file, as the roles read theirs (`--zenoh-config`).
-    let file = std::env::temp_dir().join(format!("qmp-secure-{}-{}.json5", std::process::id(), tls.len()));
-    let tls = if tls.is_empty() { "{}" } else { tls };
-    std::fs::write(&file, format!("{{ transport: {{ link: {{ tls: {tls} }} }} }}")).unwrap();
+    let n = FILES.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let file = std::env::temp_dir().join(format!("qmp-secure-{}-{n}.json5", std::process::id()));
+    let or_none = |v: &str| if v.is_empty() { "{}".to_string() } else { v.to_string() };
+    let (tls, auth) = (or_none(&creds.tls), or_none(&creds.auth));
+    std::fs::write(
+        &file,
+        format!("{{ transport: {{ auth: {{ usrpwd: {auth} }}, link: {{ tls: {tls} }} }} }}"),
+    )
+    .unwrap();
     let mut c = zenoh::Config::from_file(&file).unwrap();
     c.insert_json5("mode", r#""client""#).unwrap();
     c.insert_json5("scouting/multicast/enabled", "false").unwrap();
@@ -77,7 +123,7 @@ fn listen(session: &zenoh::Session, run: &str) -> (Heard, zenoh::pubsub::Subscri
 }
 
 #[test]
-fn without_the_runs_certificates_nobody_joins_reads_or_publishes() {
+fn without_the_runs_credentials_nobody_joins_reads_or_publishes() {
     let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let dir = scratch("secure");
     let (ours, theirs) = (dir.join("certs"), dir.join("other-authority"));
@@ -85,18 +131,20 @@ fn without_the_runs_certificates_nobody_joins_reads_or_publishes() {
     certs(&theirs, &["actor"]);
     let run_id = "t-secure";
     let endpoint = format!("quic/127.0.0.1:{}", free_port());
+    let socket = format!("unixsock-stream/{}", dir.join("router.sock").display());
     let cfg = |name: &str| ours.join(format!("{name}.json5")).display().to_string();
     let with_run = |mut v: Vec<String>| {
         v.extend(["--run".into(), run_id.into()]);
         v
     };
-    let _router = secured_router(&dir, &endpoint, cfg("router"));
-    let client = |name: &str| {
+    let _router = secured_router(&dir, &format!("{endpoint},{socket}"), cfg("router"));
+    // The learner over QUIC, the actor over the router's Unix socket.
+    let client = |name: &str, endpoint: &str| {
         vec![
             "--mode".to_string(),
             "client".into(),
             "--connect".into(),
-            endpoint.clone(),
+            endpoint.to_string(),
             "--zenoh-config".into(),
             cfg(name),
         ]
@@ -120,10 +168,10 @@ fn without_the_runs_certificates_nobody_joins_reads_or_publishes() {
     ]
     .map(String::from)
     .to_vec();
-    learner_args.extend(client("learner"));
+    learner_args.extend(client("learner", &endpoint));
     let mut learner = Role::spawn(&dir, "learner", &with_run(learner_args));
     let mut actor_args = vec!["actor".to_string(), "--envs".into(), "2".into()];
-    actor_args.extend(client("actor"));
+    actor_args.extend(client("actor", &socket));
     let mut actor = Role::spawn(&dir, "actor", &with_run(actor_args));
     assert!(
         wait_until(Duration::from_secs(60), || actor
@@ -134,49 +182,67 @@ fn without_the_runs_certificates_nobody_joins_reads_or_publishes() {
     );
 
     let ca = ours.join("ca.pem").display().to_string();
-    // The same helper with the run's credentials joins and hears the run:
-    // the refusals above are the credentials', not the helper's.
-    let ours_tls = format!(
-        r#"{{ root_ca_certificate: "{ca}", connect_private_key: "{}", connect_certificate: "{}", enable_mtls: true }}"#,
-        ours.join("actor.key").display(),
-        ours.join("actor.pem").display()
-    );
-    let member = rogue(&endpoint, &ours_tls).expect("the run's credentials join");
-    let (heard, _sub) = listen(&member, run_id);
-    assert!(
-        wait_until(Duration::from_secs(10), || heard
-            .load(std::sync::atomic::Ordering::Relaxed)
-            > 0),
-        "with the run's certificate the helper hears nothing"
-    );
-    drop(member);
+    // The same helper with the run's credentials joins and hears the run, on
+    // both links: the refusals below are the credentials', not the helper's.
+    for (link, endpoint, creds) in [
+        ("QUIC", &endpoint, credentials(&ours, "actor")),
+        ("the Unix socket", &socket, Creds::default().with_password(&ours, "actor")),
+    ] {
+        let member = rogue(endpoint, &creds).unwrap_or_else(|e| panic!("the run's credentials join over {link}: {e}"));
+        let (heard, _sub) = listen(&member, run_id);
+        assert!(
+            wait_until(Duration::from_secs(10), || heard
+                .load(std::sync::atomic::Ordering::Relaxed)
+                > 0),
+            "with the run's credentials the helper hears nothing over {link}"
+        );
+    }
     let plain = endpoint.replacen("quic/", "tcp/", 1);
     let other_ca = theirs.join("ca.pem").display().to_string();
     let (other_key, other_pem) = (theirs.join("actor.key"), theirs.join("actor.pem"));
+    let wrong = Creds {
+        auth: format!(r#"{{ user: "actor", password: "{}" }}"#, password(&theirs, "actor")),
+        ..Creds::default()
+    };
+    // Each with the actor's password where it lacks something else, so that
+    // what is refused is the missing certificate, and the other way round.
     let attempts = [
-        ("plain TCP", plain.as_str(), String::new()),
+        ("plain TCP", plain.as_str(), Creds::default().with_password(&ours, "actor")),
         (
             "QUIC without a client certificate",
             endpoint.as_str(),
-            format!(r#"{{ root_ca_certificate: "{ca}" }}"#),
+            Creds::tls(format!(r#"{{ root_ca_certificate: "{ca}" }}"#)).with_password(&ours, "actor"),
         ),
         (
             "a certificate of another authority",
             endpoint.as_str(),
-            format!(
+            Creds::tls(format!(
                 r#"{{ root_ca_certificate: "{ca}", connect_private_key: "{}", connect_certificate: "{}", enable_mtls: true }}"#,
                 other_key.display(),
                 other_pem.display()
-            ),
+            ))
+            .with_password(&ours, "actor"),
         ),
         (
             "another authority's view of the router",
             endpoint.as_str(),
-            format!(r#"{{ root_ca_certificate: "{other_ca}" }}"#),
+            Creds::tls(format!(r#"{{ root_ca_certificate: "{other_ca}" }}"#)).with_password(&ours, "actor"),
         ),
+        (
+            "the run's certificate without a password",
+            endpoint.as_str(),
+            Creds::tls(credentials(&ours, "actor").tls),
+        ),
+        (
+            "the run's certificate with another run's password",
+            endpoint.as_str(),
+            Creds { tls: credentials(&ours, "actor").tls, ..wrong.clone() },
+        ),
+        ("the Unix socket without a password", socket.as_str(), Creds::default()),
+        ("the Unix socket with another run's password", socket.as_str(), wrong.clone()),
     ];
-    for (what, endpoint, tls) in &attempts {
-        match rogue(endpoint, tls) {
+    for (what, endpoint, creds) in &attempts {
+        match rogue(endpoint, creds) {
             Err(e) => eprintln!("{what}: refused ({e})"),
             Ok(session) => {
                 // Joined nothing it can use: it hears no traffic, and what it
@@ -199,7 +265,12 @@ fn without_the_runs_certificates_nobody_joins_reads_or_publishes() {
             }
         }
     }
-    access_control(&endpoint, &ours, run_id, &learner);
+    access_control(&|name| rogue(&endpoint, &credentials(&ours, name)), run_id, &learner);
+    access_control(
+        &|name| rogue(&socket, &Creds::default().with_password(&ours, role_of(name))),
+        run_id,
+        &learner,
+    );
     // The secured run itself went on all along, untouched.
     let before = cycles(&run);
     assert!(
@@ -212,14 +283,15 @@ fn without_the_runs_certificates_nobody_joins_reads_or_publishes() {
     learner.kill();
 }
 
-/// The mTLS settings of certificate `name` in `dir`.
-fn credentials(dir: &Path, name: &str) -> String {
-    format!(
+/// The mTLS settings of certificate `name` in `dir` and its role's password.
+fn credentials(dir: &Path, name: &str) -> Creds {
+    Creds::tls(format!(
         r#"{{ root_ca_certificate: "{}", connect_private_key: "{}", connect_certificate: "{}", enable_mtls: true }}"#,
         dir.join("ca.pem").display(),
         dir.join(format!("{name}.key")).display(),
         dir.join(format!("{name}.pem")).display()
-    )
+    ))
+    .with_password(dir, role_of(name))
 }
 
 type Latest = std::sync::Arc<std::sync::Mutex<std::collections::BTreeMap<String, serde_json::Value>>>;
@@ -243,11 +315,12 @@ fn watch_metrics(session: &zenoh::Session, run: &str) -> (Latest, zenoh::pubsub:
     (latest, sub)
 }
 
-/// Access control within the run's certificate holders: what a role may
+/// Access control within the run's credential holders: what a role may
 /// not put never reaches the role it is for, and the same put under the
-/// role that may make it does (so the router's rules, not the topic, stop it).
-fn access_control(endpoint: &str, certs: &Path, run: &str, learner: &Role) {
-    let tap = rogue(endpoint, &credentials(certs, "tap")).expect("the tap's certificate joins");
+/// role that may make it does (so the router's rules, not the topic, stop
+/// it). `join(name)` opens a session with the credentials of `name`.
+fn access_control(join: &dyn Fn(&str) -> zenoh::Result<zenoh::Session>, run: &str, learner: &Role) {
+    let tap = join("tap").expect("the tap's credentials join");
     let (latest, _sub) = watch_metrics(&tap, run);
     let bad = |role: &str, key: &str| -> Option<u64> {
         let m = latest.lock().unwrap();
@@ -257,11 +330,15 @@ fn access_control(endpoint: &str, certs: &Path, run: &str, learner: &Role) {
     assert!(
         wait_until(Duration::from_secs(10), || bad("actor", "x").is_some()
             && bad("learner", "x").is_some()),
-        "the tap's certificate hears no metrics"
+        "the tap's credentials hear no metrics"
     );
+    // What each role has counted so far (an earlier round's allowed puts).
+    let counted = ["weights/garbage", "control/garbage", "episodes/garbage"]
+        .map(|key| (if key.starts_with("episodes") { "learner" } else { "actor" }, key));
+    let before: Vec<u64> = counted.iter().map(|(r, k)| bad(r, k).unwrap_or(0)).collect();
     let garbage = b"not a qmp message".to_vec();
     let put = |name: &str, topic: &str| {
-        let s = rogue(endpoint, &credentials(certs, name)).unwrap_or_else(|e| panic!("{name} joins: {e}"));
+        let s = join(name).unwrap_or_else(|e| panic!("{name} joins: {e}"));
         s.put(format!("qmp/{run}/{topic}"), garbage.clone()).wait().unwrap();
         std::thread::sleep(Duration::from_millis(500));
         s
@@ -276,41 +353,33 @@ fn access_control(endpoint: &str, certs: &Path, run: &str, learner: &Role) {
         put("learner-2", "episodes"),
         put("tap", "episodes"),
     ];
-    let impostor = rogue(endpoint, &credentials(certs, "actor-2")).unwrap();
+    let impostor = join("actor-2").unwrap();
     let _token = impostor
         .liveliness()
         .declare_token(format!("qmp/{run}/alive/learner/impostor"))
         .wait()
         .unwrap();
     std::thread::sleep(Duration::from_secs(3));
-    for (role, key) in [
-        ("actor", "weights/garbage"),
-        ("actor", "control/garbage"),
-        ("learner", "episodes/garbage"),
-    ] {
+    for ((role, key), before) in counted.iter().zip(&before) {
         assert_eq!(
             bad(role, key),
-            Some(0),
+            Some(*before),
             "{key} got through to the {role}: {:?}",
             latest.lock().unwrap()
         );
     }
     assert!(
         !learner.stderr().contains("another learner joined"),
-        "an actor's certificate made a learner's token: {}",
+        "an actor's credentials made a learner's token: {}",
         learner.stderr()
     );
     // Allowed, the same bytes: counted by the role they reach.
     held.push(put("learner-2", "weights"));
     held.push(put("learner-2", "control"));
     held.push(put("actor-2", "episodes"));
-    for (role, key) in [
-        ("actor", "weights/garbage"),
-        ("actor", "control/garbage"),
-        ("learner", "episodes/garbage"),
-    ] {
+    for ((role, key), before) in counted.iter().zip(&before) {
         assert!(
-            wait_until(Duration::from_secs(10), || bad(role, key) == Some(1)),
+            wait_until(Duration::from_secs(10), || bad(role, key) == Some(before + 1)),
             "{key} from the role that may put it was not counted by the {role}: {:?}",
             latest.lock().unwrap()
         );
@@ -318,8 +387,9 @@ fn access_control(endpoint: &str, certs: &Path, run: &str, learner: &Role) {
     drop(held);
 }
 
-/// Candidate queries through mutual TLS under load: a free-running push
-/// learner, a primitive-server and two actors, all over QUIC. Every query
+/// Candidate queries under load, over QUIC (mutual TLS) and over the
+/// router's Unix socket (a password per role): a free-running push learner,
+/// a primitive-server and two actors, all on the one link. Every query
 /// is answered within the actors' 200 ms (no candidate miss, no step
 /// without primitives). Zenoh's TLS-over-TCP link shares one rustls stream
 /// between its reading and writing tasks (eclipse-zenoh/zenoh#2557) and
@@ -328,12 +398,31 @@ fn access_control(endpoint: &str, certs: &Path, run: &str, learner: &Role) {
 /// are counted, so the check above sees lost replies when there are some.
 #[test]
 fn candidate_queries_over_quic_are_answered_under_load() {
+    candidates_under_load(Link::Quic);
+}
+
+/// The same over the router's Unix socket, the secured deploy's link within a machine.
+#[test]
+fn candidate_queries_over_the_unix_socket_are_answered_under_load() {
+    candidates_under_load(Link::UnixSocket);
+}
+
+#[derive(Clone, Copy, Debug)]
+enum Link {
+    Quic,
+    UnixSocket,
+}
+
+fn candidates_under_load(link: Link) {
     let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let dir = scratch("secure-load");
+    let dir = scratch(&format!("secure-load-{link:?}"));
     let certs_dir = dir.join("certs");
     certs(&certs_dir, &["router", "learner", "primitive-server", "actor", "tap"]);
     let run_id = "t-secure-load";
-    let endpoint = format!("quic/127.0.0.1:{}", free_port());
+    let endpoint = match link {
+        Link::Quic => format!("quic/127.0.0.1:{}", free_port()),
+        Link::UnixSocket => format!("unixsock-stream/{}", dir.join("router.sock").display()),
+    };
     let cfg = |name: &str| certs_dir.join(format!("{name}.json5")).display().to_string();
     let _router = secured_router(&dir, &endpoint, cfg("router"));
     let role = |name: &str, file: &str, args: &[&str]| {
@@ -376,7 +465,7 @@ fn candidate_queries_over_quic_are_answered_under_load() {
             a.stderr()
         );
     }
-    let tap = rogue(&endpoint, &credentials(&certs_dir, "tap")).expect("the tap's certificate joins");
+    let tap = rogue(&endpoint, &credentials(&certs_dir, "tap")).expect("the tap's credentials join");
     type ByKey = std::sync::Arc<std::sync::Mutex<std::collections::BTreeMap<String, serde_json::Value>>>;
     let latest = ByKey::default();
     let l = latest.clone();
@@ -400,7 +489,7 @@ fn candidate_queries_over_quic_are_answered_under_load() {
             assert_eq!(
                 v[counter].as_u64(),
                 Some(0),
-                "{key}: candidate replies went missing over QUIC ({counter}; p99 {} ms)",
+                "{key}: candidate replies went missing over {link:?} ({counter}; p99 {} ms)",
                 v["candidate_p99_ms"]
             );
         }

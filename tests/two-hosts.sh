@@ -13,8 +13,10 @@
 #
 #   tests/two-hosts.sh [--secure] [--free-run] [--machines M] [WINDOW_SECONDS]   # root; QMP_BIN, default target/release/qmp
 #
-# --secure: the same over QUIC with mutual TLS and the routers' access
-# control (deploy/certs.sh). --free-run: the learner trains as fast as it
+# --secure: the same as deploy/secure.yaml and deploy/actors-secure.yaml run
+# it: QUIC with mutual TLS between the hosts, each host's own roles on its
+# router's Unix socket, a password per role and the routers' access control
+# (deploy/certs.sh). --free-run: the learner trains as fast as it
 # can and the actors run free (`qmp learner --free-run`): the same figures,
 # printed only (free actors send episodes in proportion to their number,
 # so the bars above do not apply). --machines M: the scaling model's
@@ -72,8 +74,10 @@ done
 
 proto=tcp
 cfg() { :; }
+here() { echo "tcp/127.0.0.1:7447"; } # where a host's own roles reach its router
 if [ -n "$secure" ]; then
   proto=quic
+  here() { echo "unixsock-stream/$tmp/router-$1.sock"; }
   QMP_CERTS_SAN=10.77.0.1 deploy/certs.sh "$tmp/certs" router router-b learner primitive-server primitive-server-b actor tap >/dev/null || exit 1
   cfg() { echo --zenoh-config "$tmp/certs/$1.json5"; }
 fi
@@ -83,10 +87,12 @@ export QMP_LOG=${QMP_LOG:-warn,zenoh=error} QMP_RUN=$run
 
 # Host A: the run's router, the learner (push with QMP-HER, as shipped),
 # its primitive-server, a tap.
-"${in_a[@]}" "$qmp" router --listen "$proto/0.0.0.0:7447" $(cfg router) 2>"$tmp/router-a.err" &
+a_listen=$proto/0.0.0.0:7447
+[ -z "$secure" ] || a_listen+=,$(here a)
+"${in_a[@]}" "$qmp" router --listen "$a_listen" $(cfg router) 2>"$tmp/router-a.err" &
 pids_a+=($!)
 sleep 1
-a_net() { echo --mode client --connect "$proto/127.0.0.1:7447" $(cfg "$1"); }
+a_net() { echo --mode client --connect "$(here a)" $(cfg "$1"); }
 "${in_a[@]}" "$qmp" learner push --method qmp --cycles 1000 --out "$tmp/run" ${free:+--free-run} $(a_net learner) \
   >/dev/null 2>"$tmp/learner.err" &
 pids_a+=($!)
@@ -115,11 +121,11 @@ b_up() { # layout actors [host]
   local name=${letters:$host:1}
   local in_b=(ip netns exec "$(host_ns "$host")")
   if [ "$1" = own-router ]; then
-    "${in_b[@]}" "$qmp" router --listen "$proto/127.0.0.1:7447" --connect "$proto/10.77.0.1:7447" $(cfg router-b) \
+    "${in_b[@]}" "$qmp" router --listen "$(here "$name")" --connect "$proto/10.77.0.1:7447" $(cfg router-b) \
       2>"$tmp/router-$name.err" &
     pids_b+=($!)
     sleep 1
-    at="$proto/127.0.0.1:7447" site=$name
+    at=$(here "$name") site=$name
     "${in_b[@]}" "$qmp" primitive-server --id "primitives-$name" --site "$name" --mode client --connect "$at" $(cfg primitive-server-b) \
       2>"$tmp/server-$name.err" &
     pids_b+=($!)

@@ -5,8 +5,11 @@
 # actor's "no answer" warnings, its last metrics (env steps, candidate
 # misses) and the candidate latency percentiles the actors report.
 #
-#   QMP=target/release/qmp lab/scripts/secured_candidates.sh tcp|quic|quic-noacl|mixed [SECONDS]
+#   QMP=target/release/qmp lab/scripts/secured_candidates.sh tcp|quic|quic-noacl|mixed|socket [SECONDS]
 #
+# socket: the secured deploy's machine-local link (deploy/secure.yaml): the
+# router listens on QUIC and on a Unix socket, every role connects to the
+# socket with its password, access control on.
 # quic-noacl: QUIC with the router's access control switched off, to tell
 # the transport's cost from the access control's. mixed: the router listens
 # on both, and only the roles in $QUIC_ROLES (learner primitive-server actor)
@@ -17,7 +20,7 @@
 # Until 2026-12-23 the secured link was TLS over TCP, whose modes are in
 # this script's history (git log -- lab/scripts/tls_candidates.sh).
 set -euo pipefail
-mode=${1:?usage: secured_candidates.sh tcp|quic|quic-noacl|mixed [SECONDS]}
+mode=${1:?usage: secured_candidates.sh tcp|quic|quic-noacl|mixed|socket [SECONDS]}
 secs=${2:-40}
 qmp=${QMP:-target/release/qmp}
 work=$(mktemp -d)
@@ -28,7 +31,8 @@ case $mode in
   tcp) ep=tcp/127.0.0.1:$port; conf() { :; } ;;
   mixed)
     deploy/certs.sh "$work/certs" >/dev/null
-    sed -i 's/enabled: true/enabled: false/' "$work/certs/router.json5"
+    # Its TCP roles carry no configuration: no access control, no passwords.
+    sed -i -e 's/enabled: true/enabled: false/' -e '/usrpwd/d' "$work/certs/router.json5"
     listen=quic/127.0.0.1:$port,tcp/127.0.0.1:$((port + 1))
     ep=tcp/127.0.0.1:$((port + 1)) ;;
   quic|quic-noacl)
@@ -36,13 +40,18 @@ case $mode in
     [ "$mode" != quic-noacl ] || sed -i 's/enabled: true/enabled: false/' "$work/certs/router.json5"
     ep=quic/127.0.0.1:$port${QUIC_SUFFIX:-}
     conf() { echo "--zenoh-config $work/certs/$1.json5"; } ;;
+  socket)
+    deploy/certs.sh "$work/certs" >/dev/null
+    listen=quic/127.0.0.1:$port,unixsock-stream/$work/router.sock
+    ep=unixsock-stream/$work/router.sock
+    conf() { echo "--zenoh-config $work/certs/$1.json5"; } ;;
   *) echo "unknown mode $mode" >&2; exit 2 ;;
 esac
 if [ "$mode" = mixed ]; then
   conf() { [ "$1" = router ] || [[ " ${QUIC_ROLES:-} " = *" $1 "* ]] && echo "--zenoh-config $work/certs/$1.json5"; true; }
   epof() { [[ " ${QUIC_ROLES:-} " = *" $1 "* ]] && echo "quic/127.0.0.1:$port" || echo "$ep"; }
 else
-  listen=$ep
+  [ "$mode" = socket ] || listen=$ep
   epof() { echo "$ep"; }
 fi
 # shellcheck disable=SC2046
