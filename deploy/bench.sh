@@ -9,9 +9,11 @@
 #   deploy/bench.sh [SECONDS [ROUNDS]]   # needs deploy/build.sh first; one JSON line per measurement
 #
 # With --secure it measures instead what the secured variant costs: env
-# steps/s of the plain compose run against deploy/secure.yaml's (mutual TLS
-# over QUIC on every link, access control at the router), same replicas,
-# alternating; and the candidate queries each missed (no answer in 200 ms).
+# steps/s of the plain compose run against deploy/secure.yaml's (every role
+# of the router's machine on its Unix socket with its role's password,
+# mutual TLS over QUIC for what crosses machines, access control at the
+# router), same replicas, alternating; and the candidate queries each
+# missed (no answer in 200 ms).
 #
 #   deploy/bench.sh --secure [SECONDS [ROUNDS]]   # QMP_BENCH_ACTORS (default 2)
 set -uo pipefail

@@ -5,13 +5,16 @@
 //!
 //! `cargo run --release --manifest-path lab/Cargo.toml --example calibrate --
 //!   --log lab/logs/calibrate-DATE.jsonl [--random 24] [--local 24] [--episodes 10000]
-//!   [--her-episodes 3000] [--threads 2] [--seed 0] [--target lab/fingerprint/results]`
+//!   [--her-episodes 3000] [--threads 2] [--seed 0] [--target lab/fingerprint/results]
+//!   [--base default|calibrated|FILE.json] [--sigma 0.15]`
 //!
-//! Candidate 0 is the shipped physics; then `--random` candidates drawn
+//! Candidate 0 is the base physics (`--base`, the shipped one by default:
+//! the box's parameters are set on it, the others, such as the gripper's
+//! servo, keep its values); then `--random` candidates drawn
 //! uniformly from the box below (log-uniform where marked), then `--local`
 //! steps of a (1+1) evolution strategy around the best feasible candidate
-//! so far (a Gaussian step in the box's unit coordinates, its size doubled
-//! after a success and shrunk by a quarter after a failure). Every candidate
+//! so far (a Gaussian step in the box's unit coordinates, `--sigma` at
+//! first, doubled after a success and shrunk by a quarter after a failure). Every candidate
 //! is one JSON line of the log, so an interrupted search resumes where it
 //! stopped (the log is read back first; the same arguments give the same
 //! candidates).
@@ -75,6 +78,12 @@ struct Args {
     /// The phase a `--candidate` is logged under.
     #[arg(long, default_value = "given")]
     phase: String,
+    /// The physics the box's parameters are set on: a preset's name or a JSON file of Physics fields.
+    #[arg(long, default_value = "default")]
+    base: String,
+    /// The evolution strategy's first step size, in unit coordinates.
+    #[arg(long, default_value_t = 0.15)]
+    sigma: f32,
 }
 
 /// One searched parameter: its name, range and whether it is searched on a log scale.
@@ -112,8 +121,8 @@ fn pad_top() -> f32 {
     d.pad_offset_z + d.pad_half[2]
 }
 
-/// Unit coordinates (0..1 per dimension) to physics.
-fn physics_at(u: &[f32]) -> Physics {
+/// Unit coordinates (0..1 per dimension) to physics, set on `base`.
+fn physics_at(base: Physics, u: &[f32]) -> Physics {
     let v: Vec<f32> = DIMS
         .iter()
         .zip(u)
@@ -126,7 +135,7 @@ fn physics_at(u: &[f32]) -> Physics {
             }
         })
         .collect();
-    let mut p = Physics::default();
+    let mut p = base;
     p.finger_close_speed = v[0];
     p.finger_open_speed = v[1];
     p.finger_close_force = v[2];
@@ -330,6 +339,7 @@ fn main() {
     // SAFETY: no other thread runs yet.
     unsafe { std::env::set_var("RAYON_NUM_THREADS", "1") };
     let args = Args::parse();
+    let base = qmp_lab::physics(&args.base).unwrap_or_else(|e| panic!("--base {e}"));
     let targets = targets(&args.target);
     let policies: Vec<Option<SavedPolicy>> = targets
         .iter()
@@ -357,7 +367,7 @@ fn main() {
             done.len(),
             &args.phase,
             &u,
-            physics_at(&u),
+            physics_at(base, &u),
             &targets,
             &policies,
             &args,
@@ -368,31 +378,32 @@ fn main() {
     // The search's own lines (a --candidate line is not one of its steps).
     let done: Vec<&Value> = done
         .iter()
-        .filter(|v| matches!(v["phase"].as_str(), Some("shipped" | "random" | "local")))
+        .filter(|v| matches!(v["phase"].as_str(), Some("shipped" | "base" | "random" | "local")))
         .collect();
     let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
     // (loss, unit coordinates, physics) of the best feasible candidate, and the step size.
     let mut best: Option<(f64, Vec<f32>, Physics)> = None;
-    let mut sigma = 0.15f32;
+    let mut sigma = args.sigma;
+    let first = if base == Physics::default() { "shipped" } else { "base" };
     let total = 1 + args.random + args.local;
     for i in 0..total {
         // The candidate: drawn even when the log has it, so the stream stays the same.
         let (phase, u) = if i == 0 {
-            ("shipped", unit_of(&Physics::default()))
+            (first, unit_of(&base))
         } else if i <= args.random {
             ("random", (0..DIMS.len()).map(|_| rng.random::<f32>()).collect())
         } else {
             let base = best
                 .as_ref()
                 .map(|b| b.1.clone())
-                .unwrap_or_else(|| unit_of(&Physics::default()));
+                .unwrap_or_else(|| unit_of(&base));
             let step: Vec<f32> = base
                 .iter()
                 .map(|x| (x + sigma * Distribution::<f32>::sample(&StandardNormal, &mut rng)).clamp(0.0, 1.0))
                 .collect();
             ("local", step)
         };
-        let physics = if i == 0 { Physics::default() } else { physics_at(&u) };
+        let physics = if i == 0 { base } else { physics_at(base, &u) };
         let (loss, feasible) = match done.get(i) {
             Some(v) => (
                 v["loss"].as_f64().unwrap_or(f64::INFINITY),

@@ -47,13 +47,7 @@ fn main() {
     let args = Args::parse();
     let physics = match &args.physics {
         None => Physics::default(),
-        Some(p) if Physics::preset(&p.to_string_lossy()).is_some() => Physics::preset(&p.to_string_lossy()).unwrap(),
-        Some(p) => {
-            let text = std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
-            let ph: Physics = serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
-            ph.validate().unwrap_or_else(|e| panic!("{}: {e}", p.display()));
-            ph
-        }
+        Some(p) => qmp_lab::physics(&p.to_string_lossy()).unwrap_or_else(|e| panic!("--physics {e}")),
     };
     let actor = qmp_lab::behaviour(&args.behaviour).unwrap_or_else(|e| panic!("--behaviour {e}"));
     let start = Instant::now();

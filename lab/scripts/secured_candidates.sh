@@ -9,7 +9,7 @@
 #
 # socket: the secured deploy's machine-local link (deploy/secure.yaml): the
 # router listens on QUIC and on a Unix socket, every role connects to the
-# socket with its password, access control on.
+# socket with its password, access control on (NOACL=1: off).
 # quic-noacl: QUIC with the router's access control switched off, to tell
 # the transport's cost from the access control's. mixed: the router listens
 # on both, and only the roles in $QUIC_ROLES (learner primitive-server actor)
@@ -44,6 +44,7 @@ case $mode in
     deploy/certs.sh "$work/certs" >/dev/null
     listen=quic/127.0.0.1:$port,unixsock-stream/$work/router.sock
     ep=unixsock-stream/$work/router.sock
+    [ -z "${NOACL:-}" ] || sed -i 's/enabled: true/enabled: false/' "$work/certs/router.json5"
     conf() { echo "--zenoh-config $work/certs/$1.json5"; } ;;
   *) echo "unknown mode $mode" >&2; exit 2 ;;
 esac

@@ -190,3 +190,15 @@ pub fn behaviour(name: &str) -> Result<Option<SavedPolicy>, String> {
         b => Err(format!("behaviour {b}: uniform or her:POLICY_DIR")),
     }
 }
+
+/// A `--physics` argument: a preset's name (`default`, `calibrated`) or a
+/// JSON file of [`Physics`] fields (the others at their defaults), validated.
+pub fn physics(arg: &str) -> Result<Physics, String> {
+    if let Some(p) = Physics::preset(arg) {
+        return Ok(p);
+    }
+    let text = std::fs::read_to_string(arg).map_err(|e| format!("{arg}: {e}"))?;
+    let p: Physics = serde_json::from_str(&text).map_err(|e| format!("{arg}: {e}"))?;
+    p.validate().map_err(|e| format!("{arg}: {e}"))?;
+    Ok(p)
+}
