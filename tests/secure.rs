@@ -55,7 +55,10 @@ struct Creds {
 
 impl Creds {
     fn tls(tls: String) -> Creds {
-        Creds { tls, ..Creds::default() }
+        Creds {
+            tls,
+            ..Creds::default()
+        }
     }
     /// The same, with the password of `role` from `dir`.
     fn with_password(self, dir: &Path, role: &str) -> Creds {
@@ -186,7 +189,11 @@ fn without_the_runs_credentials_nobody_joins_reads_or_publishes() {
     // both links: the refusals below are the credentials', not the helper's.
     for (link, endpoint, creds) in [
         ("QUIC", &endpoint, credentials(&ours, "actor")),
-        ("the Unix socket", &socket, Creds::default().with_password(&ours, "actor")),
+        (
+            "the Unix socket",
+            &socket,
+            Creds::default().with_password(&ours, "actor"),
+        ),
     ] {
         let member = rogue(endpoint, &creds).unwrap_or_else(|e| panic!("the run's credentials join over {link}: {e}"));
         let (heard, _sub) = listen(&member, run_id);
@@ -333,8 +340,16 @@ fn access_control(join: &dyn Fn(&str) -> zenoh::Result<zenoh::Session>, run: &st
         "the tap's credentials hear no metrics"
     );
     // What each role has counted so far (an earlier round's allowed puts).
-    let counted = ["weights/garbage", "control/garbage", "episodes/garbage"]
-        .map(|key| (if key.starts_with("episodes") { "learner" } else { "actor" }, key));
+    let counted = ["weights/garbage", "control/garbage", "episodes/garbage"].map(|key| {
+        (
+            if key.starts_with("episodes") {
+                "learner"
+            } else {
+                "actor"
+            },
+            key,
+        )
+    });
     let before: Vec<u64> = counted.iter().map(|(r, k)| bad(r, k).unwrap_or(0)).collect();
     let garbage = b"not a qmp message".to_vec();
     let put = |name: &str, topic: &str| {

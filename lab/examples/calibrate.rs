@@ -393,10 +393,7 @@ fn main() {
         } else if i <= args.random {
             ("random", (0..DIMS.len()).map(|_| rng.random::<f32>()).collect())
         } else {
-            let base = best
-                .as_ref()
-                .map(|b| b.1.clone())
-                .unwrap_or_else(|| unit_of(&base));
+            let base = best.as_ref().map(|b| b.1.clone()).unwrap_or_else(|| unit_of(&base));
             let step: Vec<f32> = base
                 .iter()
                 .map(|x| (x + sigma * Distribution::<f32>::sample(&StandardNormal, &mut rng)).clamp(0.0, 1.0))
