@@ -207,10 +207,7 @@ fn without_the_runs_credentials_nobody_joins_reads_or_publishes() {
     let plain = endpoint.replacen("quic/", "tcp/", 1);
     let other_ca = theirs.join("ca.pem").display().to_string();
     let (other_key, other_pem) = (theirs.join("actor.key"), theirs.join("actor.pem"));
-    let wrong = Creds {
-        auth: format!(r#"{{ user: "actor", password: "{}" }}"#, password(&theirs, "actor")),
-        ..Creds::default()
-    };
+    let wrong = Creds::default().with_password(&theirs, "actor");
     // Each with the actor's password where it lacks something else, so that
     // what is refused is the missing certificate, and the other way round.
     let attempts = [
@@ -340,16 +337,11 @@ fn access_control(join: &dyn Fn(&str) -> zenoh::Result<zenoh::Session>, run: &st
         "the tap's credentials hear no metrics"
     );
     // What each role has counted so far (an earlier round's allowed puts).
-    let counted = ["weights/garbage", "control/garbage", "episodes/garbage"].map(|key| {
-        (
-            if key.starts_with("episodes") {
-                "learner"
-            } else {
-                "actor"
-            },
-            key,
-        )
-    });
+    let counted = [
+        ("actor", "weights/garbage"),
+        ("actor", "control/garbage"),
+        ("learner", "episodes/garbage"),
+    ];
     let before: Vec<u64> = counted.iter().map(|(r, k)| bad(r, k).unwrap_or(0)).collect();
     let garbage = b"not a qmp message".to_vec();
     let put = |name: &str, topic: &str| {
