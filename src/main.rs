@@ -92,8 +92,8 @@ enum Command {
         /// First seed.
         #[arg(long, default_value_t = 1_000_000)]
         seed: u64,
-        /// The simulator's physics, a preset (default, calibrated) [default:
-        /// a run's own, else default].
+        /// The simulator's physics, a preset (default = calibrated, original)
+        /// [default: a run's own, else default].
         #[arg(long, value_name = "PRESET")]
         physics: Option<String>,
     },

@@ -44,7 +44,7 @@ pub fn load_policy(dir: &Path) -> Result<LoadedPolicy> {
     }
     let state = TrainState::load(dir, None)
         .with_context(|| format!("{} is neither a run nor a policy directory", dir.display()))?;
-    let actor: qmp_actor::ActorConfig = toml::from_str(&state.actor_config)
+    let actor = qmp_actor::ActorConfig::from_saved(&state.actor_config)
         .with_context(|| format!("{}: the run's actor configuration", dir.display()))?;
     let task = state.env.task().with_context(|| {
         format!(

@@ -189,7 +189,7 @@ fn resume(args: &TrainArgs, dir: &Path, acting: Acting, gym: bool) -> Result<Ope
     let task = run.state.env.task();
     let record = &run.state.record;
     let method = record.method;
-    let actor: ActorConfig = toml::from_str(&run.state.actor_config)
+    let actor = ActorConfig::from_saved(&run.state.actor_config)
         .with_context(|| format!("{}: the checkpoint's actor configuration", dir.display()))?;
     let switch = match acting {
         Acting::Here => {

@@ -7,8 +7,9 @@ agrees (within 1.5x, or the intervals overlap).
 
     python3 lab/scripts/fingerprint.py                                # everything (about 3 hours on 2 cores)
     python3 lab/scripts/fingerprint.py --table                        # the table from what --out holds
-    python3 lab/scripts/fingerprint.py --summary                      # ratios only, default and calibrated side by side
-    python3 lab/scripts/fingerprint.py --sims qmp --physics calibrated # ours only, the preset
+    python3 lab/scripts/fingerprint.py --summary                      # ratios only, original and calibrated side by side
+    python3 lab/scripts/fingerprint.py --sims qmp                     # ours only, the default physics (calibrated)
+    python3 lab/scripts/fingerprint.py --sims qmp --physics original  # ours only, the physics of runs before 2026-12-24
     python3 lab/scripts/fingerprint.py --sims qmp --physics FILE.json # ours only, other physics
 
 A result already in --out with as many episodes is reused, and one with
@@ -158,7 +159,7 @@ def ratio_cell(mj, ours, key):
 
 def summary(out, behaviours, tags):
     """The ratios of every row, one column per behaviour and physics tag."""
-    head = [f"{label(b)}: {t or 'default'}" for b in behaviours for t in tags]
+    head = [f"{label(b)}: {t}" for b in behaviours for t in tags]
     lines = ["| row | " + " | ".join(head) + " |", "|---" * (len(head) + 1) + "|"]
     load = lambda sim, b, t: json.loads(file_for(out, sim, b, t).read_text())
     for key, name in ROWS:
@@ -196,10 +197,13 @@ def main():
     args = p.parse_args()
     out = pathlib.Path(args.out)
     if args.summary is not None:
-        print(summary(out, args.behaviours, args.summary or ["", "calibrated"]))
+        print(summary(out, args.behaviours, args.summary or ["original", "calibrated"]))
         return
     out.mkdir(parents=True, exist_ok=True)
-    tag = pathlib.Path(args.physics).stem if args.physics else ""
+    # Ours is tagged with its physics: a preset's name (the default is the
+    # calibrated one) or the JSON file's stem.
+    tag = pathlib.Path(args.physics).stem if args.physics else "calibrated"
+    tag = "calibrated" if tag == "default" else tag
     results = {}
     for b in args.behaviours:
         for sim in ("mujoco", "qmp"):

@@ -1,6 +1,6 @@
 """MuJoCo's FetchPickAndPlace-v4 steps per second under uniform random
 actions, one environment, resets included: the other side of
-`qmp bench sim --task pick-and-place [--physics calibrated]` (docs/sim.md, "Speed").
+`qmp bench sim --task pick-and-place [--physics original]` (docs/sim.md, "Speed").
 
     VENV/bin/python lab/scripts/mujoco_steps_per_sec.py [--steps 5000]
 

@@ -16,8 +16,8 @@ fn sim_error(e: SimError) -> PyErr {
     }
 }
 
-/// An environment of `task` in the physics preset `physics` (`default`,
-/// `calibrated`: `qmp_sim::Physics::PRESETS`).
+/// An environment of `task` in the physics preset `physics` (`default`, the
+/// same `calibrated`, or `original`: `qmp_sim::Physics::PRESETS`).
 fn make_env(task: Task, physics: &str) -> PyResult<FetchEnv> {
     let p = Physics::preset(physics).ok_or_else(|| {
         PyValueError::new_err(format!(

@@ -72,10 +72,10 @@ def test_the_physics_preset_changes_the_contacts_not_the_goal():
         return flat(start), np.concatenate(trace)
 
     start, default = run()
-    cal_start, calibrated = run(physics="calibrated")
-    assert start[-3:].tobytes() == cal_start[-3:].tobytes()
-    assert default.tobytes() == run(physics="default")[1].tobytes()
-    assert default.tobytes() != calibrated.tobytes()
+    orig_start, original = run(physics="original")
+    assert start[-3:].tobytes() == orig_start[-3:].tobytes()
+    assert default.tobytes() == run(physics="calibrated")[1].tobytes()
+    assert default.tobytes() != original.tobytes()
     with pytest.raises(ValueError, match="calibrated"):
         gym.make("qmp/FetchPush-v0", physics="mujoco")
     with pytest.raises(ValueError, match="calibrated"):

@@ -7,8 +7,8 @@ a policy trained in one succeeds in the other. Checked both ways:
   directory in $QMP_PUSH_POLICY, which python/ci.sh trains and exports;
   skipped without it), on MuJoCo's FetchReach, FetchPush and
   FetchPickAndPlace, within 5 points of their success here with the
-  physics calibrated to MuJoCo (``physics="calibrated"``; the default
-  physics' figures are printed beside them);
+  default physics, calibrated to MuJoCo (the original physics' figures
+  are printed beside them);
 - Stable-Baselines3's SAC + HER trained on MuJoCo's FetchReach, here;
 - the fields themselves: in both simulators, over random episodes, each
   field relates to the others as SPEC defines it (relative position,
@@ -55,14 +55,14 @@ def success_rate(env_id, act, episodes=EPISODES, seed=FIRST_SEED, **kwargs):
 
 
 def both(task, act, episodes=EPISODES):
-    """Success here with the calibrated physics, in MuJoCo, and here with the
-    default physics (printed, not judged: docs/sim.md says by how much it
-    differs)."""
+    """Success here with the default physics (calibrated), in MuJoCo, and
+    here with the original physics (printed, not judged: docs/sim.md says by
+    how much it differs)."""
     ours, theirs = PAIRS[task]
-    here = success_rate(ours, act, episodes, physics="calibrated")
-    default = success_rate(ours, act, episodes)
+    here = success_rate(ours, act, episodes)
+    original = success_rate(ours, act, episodes, physics="original")
     mujoco = success_rate(theirs, act, episodes)
-    print(f"{task}: {here:.3f} here (calibrated physics), {mujoco:.3f} in MuJoCo, {default:.3f} here (default)")
+    print(f"{task}: {here:.3f} here (default physics), {mujoco:.3f} in MuJoCo, {original:.3f} here (original)")
     return here, mujoco
 
 
@@ -103,7 +103,7 @@ def test_a_policy_trained_in_mujoco_succeeds_here():
         return model.predict(env.normalize_obs(obs), deterministic=True)[0]
 
     mujoco = success_rate("FetchReach-v4", act, 100)
-    here = success_rate("qmp/FetchReach-v0", act, 100, physics="calibrated")
+    here = success_rate("qmp/FetchReach-v0", act, 100)
     print(f"SB3 SAC+HER trained on MuJoCo's FetchReach-v4: {mujoco:.2f} there, {here:.2f} here")
     assert mujoco >= 0.9, f"SB3 did not learn FetchReach-v4 ({mujoco})"
     assert abs(here - mujoco) <= TOLERANCE

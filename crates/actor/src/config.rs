@@ -83,6 +83,18 @@ impl Default for ActorConfig {
 }
 
 impl ActorConfig {
+    /// A run's saved actor configuration (its checkpoint's, as a run's
+    /// `config.toml` holds it). One saved before the `physics` key existed
+    /// ran [`Physics::original`], and is read so; a configuration a user
+    /// writes takes the default physics where it names none.
+    pub fn from_saved(text: &str) -> Result<ActorConfig, toml::de::Error> {
+        let mut table: toml::Table = toml::from_str(text)?;
+        table
+            .entry("physics")
+            .or_insert_with(|| toml::Value::String("original".into()));
+        table.try_into()
+    }
+
     /// The top-level keys this configuration reads.
     pub const KEYS: [&'static str; 6] = [
         "random_eps",
@@ -129,6 +141,16 @@ mod tests {
         keys.sort();
         want.sort();
         assert_eq!(keys, want);
+    }
+
+    #[test]
+    fn a_saved_configuration_without_physics_ran_the_original_one() {
+        let old = ActorConfig::from_saved("random_eps = 0.3\n").unwrap();
+        assert_eq!(old.physics, Physics::original());
+        let saved = toml::to_string(&ActorConfig::default()).unwrap();
+        assert_eq!(ActorConfig::from_saved(&saved).unwrap(), ActorConfig::default());
+        let written: ActorConfig = toml::from_str("random_eps = 0.3\n").unwrap();
+        assert_eq!(written.physics, Physics::default());
     }
 
     #[test]

@@ -116,7 +116,8 @@ mod tests {
             commits: vec!["abc".into()],
         };
         std::fs::write(dir.join(RECORD_FILE), serde_json::to_string(&record).unwrap()).unwrap();
-        std::fs::write(dir.join("config.toml"), "prioritization = \"energy\"\n").unwrap();
+        // An empty [physics] table: the default physics (no key would be the original one).
+        std::fs::write(dir.join("config.toml"), "prioritization = \"energy\"\n[physics]\n").unwrap();
         let rows = success.iter().enumerate().map(|(i, &s)| crate::ProgressRow {
             cycle: i as u64 + 1,
             episodes: 0,

@@ -26,7 +26,7 @@ struct RunConfig {
     prioritization: Prioritization,
     #[serde(default)]
     grasped_starts: f64,
-    /// Absent in runs made before the key existed: the default physics.
+    /// Absent in runs made before the key existed: the original physics.
     #[serde(default)]
     physics: Option<qmp_sim::Physics>,
     /// Absent in runs made before the key existed: DDPG.
@@ -80,7 +80,9 @@ fn read_config(dir: &Path) -> Result<RunConfig> {
 /// (`QMP-HER`, `HER`, `PickPlace&HER`, `HGG`, `G-HGG`; with another agent
 /// than DDPG its name too: `QMP-TD3`, `TD3+HER`, `HGG, TD3`), " in ENV" for a run
 /// in a Gymnasium env (`in FetchPush-v4`), then each of ", grasped starts",
-/// ", uniform replay", ", calibrated physics" or ", custom physics", the switch kernel (", AMX int8 switch", ", AMX bf16
+/// ", uniform replay", ", original physics" (the physics of every run before
+/// 2026-12-24, and of runs whose configuration has no `physics`) or ", custom
+/// physics", the switch kernel (", AMX int8 switch", ", AMX bf16
 /// switch", ", mixed switch kernels") and, per primitive, ", earlier NAME"
 /// (its manifest's digest is not that of
 /// `shipped_primitives/NAME/manifest.json`), ", unrecorded NAME" (no digest
@@ -91,7 +93,8 @@ pub fn label(dir: &Path, shipped_primitives: &Path) -> Result<String> {
     let config = read_config(dir)?;
     let mut label = config.agent.label(record.method);
     // A run in a Gymnasium env (the Python trainer) says which.
-    if record.task.parse::<qmp_sim::Task>().is_err() {
+    let gym = record.task.parse::<qmp_sim::Task>().is_err();
+    if gym {
         label += &format!(" in {}", record.task);
     }
     if config.grasped_starts > 0.0 {
@@ -100,11 +103,12 @@ pub fn label(dir: &Path, shipped_primitives: &Path) -> Result<String> {
     if config.prioritization == Prioritization::Uniform {
         label += ", uniform replay";
     }
-    match config.physics {
-        None => {}
-        Some(p) if p == qmp_sim::Physics::default() => {}
-        Some(p) if p == qmp_sim::Physics::calibrated() => label += ", calibrated physics",
-        Some(_) => label += ", custom physics",
+    // A Gymnasium env's physics is its own: the key is qmp's simulator's.
+    match config.physics.unwrap_or_else(qmp_sim::Physics::original) {
+        _ if gym => {}
+        p if p == qmp_sim::Physics::default() => {}
+        p if p == qmp_sim::Physics::original() => label += ", original physics",
+        _ => label += ", custom physics",
     }
     label += match record.switch.as_str() {
         switch::AMX_INT8 => ", AMX int8 switch",
@@ -193,13 +197,16 @@ mod tests {
     }
 
     /// A configuration as a run writes it, with other keys around the two that matter.
-    const ENERGY: &str = "gamma = 0.98\nprioritization = \"energy\"\ngrasped_starts = 0.0\n[qmp]\nprimitives = []\n";
+    /// Its `[physics]` table is empty: the default physics.
+    const ENERGY: &str =
+        "gamma = 0.98\nprioritization = \"energy\"\ngrasped_starts = 0.0\n[physics]\n[qmp]\nprimitives = []\n";
 
     #[test]
     fn methods_and_configuration() {
         let f = Fixture::new("config");
         assert_eq!(f.run("qmp", |_| {}, ENERGY), "QMP-HER");
-        assert_eq!(f.run("defaults", |_| {}, "gamma = 0.98\n"), "QMP-HER");
+        // A run made before the `physics` key existed ran the original physics.
+        assert_eq!(f.run("defaults", |_| {}, "gamma = 0.98\n"), "QMP-HER, original physics");
         let none = |r: &mut RunRecord| (r.switch, r.primitives) = (switch::NONE.into(), vec![]);
         assert_eq!(f.run("her", |r| (none(r), r.method = Method::Her).1, ENERGY), "HER");
         let curriculum = |r: &mut RunRecord| r.method = Method::Curriculum;
@@ -216,12 +223,16 @@ mod tests {
         assert_eq!(f.run("both", |_| {}, &both), "QMP-HER, grasped starts, uniform replay");
         let physics = |p: qmp_sim::Physics| {
             let table = toml::Table::from_iter([("physics".to_string(), toml::Value::try_from(p).unwrap())]);
-            format!("{ENERGY}{}", toml::to_string(&table).unwrap())
+            format!(
+                "{}{}",
+                ENERGY.replace("[physics]\n", ""),
+                toml::to_string(&table).unwrap()
+            )
         };
         let default = physics(qmp_sim::Physics::default());
         assert_eq!(f.run("default-physics", |_| {}, &default), "QMP-HER");
-        let calibrated = physics(qmp_sim::Physics::calibrated());
-        assert_eq!(f.run("calibrated", |_| {}, &calibrated), "QMP-HER, calibrated physics");
+        let original = physics(qmp_sim::Physics::original());
+        assert_eq!(f.run("original", |_| {}, &original), "QMP-HER, original physics");
         let custom = physics(qmp_sim::Physics {
             substeps: 6,
             ..qmp_sim::Physics::default()

@@ -217,7 +217,7 @@ impl FetchEnv {
     fn physics_step(&mut self, a: &[f32; 4]) {
         let (task, ph) = (self.task, self.physics);
         let ep = self.episode.as_mut().expect("reset first");
-        let [lo, hi] = task.workspace();
+        let [lo, hi] = ph.workspace(task);
         let grip = ep.grip();
         ep.prev_grip = grip;
         ep.prev_fingers = ep.fingers();
@@ -408,6 +408,34 @@ mod tests {
             .chain(&o.desired_goal)
             .map(|x| x.to_bits())
             .collect()
+    }
+
+    #[test]
+    fn the_workspace_margin_lets_the_gripper_past_the_table_box_where_the_task_allows() {
+        // Driven straight up for 40 steps (1 m at full speed): the table's box
+        // stops it at 0.90; a 0.5 m margin lets it rise to 1.40 in the tasks
+        // of Gymnasium-Robotics, not in pick-obstacle or pick-and-throw.
+        let margin = Physics {
+            workspace_margin: [0.0, 0.0, 0.0, 0.0, 0.5],
+            ..Physics::default()
+        };
+        let top = |task: Task, physics: Physics| {
+            let mut env = FetchEnv::with_physics(task, physics).unwrap();
+            env.reset(3);
+            let mut z = 0.0f32;
+            for _ in 0..40 {
+                z = z.max(env.step(&[0.0, 0.0, 1.0, 0.0]).unwrap().obs.observation[2]);
+            }
+            z
+        };
+        for task in [Task::Reach, Task::PickAndPlace] {
+            assert!((top(task, Physics::default()) - 0.90).abs() < 0.005, "{task}");
+            let z = top(task, margin);
+            assert!(z > 1.3 && z < 1.405, "{task}: {z}");
+        }
+        for task in [Task::PickObstacle, Task::PickAndThrow] {
+            assert!(top(task, margin) < 0.905, "{task}");
+        }
     }
 
     #[test]

@@ -1,13 +1,16 @@
 //! The tunable part of the physics: the gripper's servo, the finger drive,
 //! the pads, friction, contact softness and the solver.
 //!
-//! [`Physics::default`] is what every task runs with; the fields exist so
-//! that the contact and finger model can be calibrated against MuJoCo's
-//! Fetch (`lab/examples/calibrate.rs`, docs/sim.md) without a rebuild per
+//! [`Physics::default`] is what every task runs with: since 2026-12-25 the
+//! model calibrated against MuJoCo's Fetch (`lab/examples/calibrate.rs`,
+//! docs/sim.md), [`Physics::original`] before. The fields exist so that
+//! the contact and finger model can be calibrated without a rebuild per
 //! candidate. The geometry that SPEC fixes (table, block, wall, bins) is not
 //! here: it lives in [`crate::task`].
 
 use serde::{Deserialize, Serialize};
+
+use crate::task::Task;
 
 use crate::scene::{
     BLOCK_FRICTION, FINGER_FRICTION, FINGER_HALF, FINGER_MASS, FINGER_MAX_FORCE, FINGER_OFFSET_Z, TABLE_FRICTION,
@@ -56,10 +59,50 @@ pub struct Physics {
     pub substeps: usize,
     /// Solver iterations per world step.
     pub solver_iterations: usize,
+    /// How far the gripper may go beyond the table's box in reach, push and
+    /// pick-and-place, m: x below 1.05 and above 1.55, y below 0.40 and
+    /// above 1.10, z above 0.90. Zero keeps it over the table; MuJoCo's Fetch
+    /// clamps nothing, its arm reaching x 0.62-1.78, y -0.31-1.75 and z 1.59
+    /// from the start. Pick-obstacle and pick-and-throw keep the table's box
+    /// whatever this says: their wall spans the table and their bins must
+    /// stay out of reach.
+    pub workspace_margin: [f32; 5],
 }
 
 impl Default for Physics {
+    /// The calibrated physics ([`Physics::calibrated`]), the default since
+    /// 2026-12-25.
     fn default() -> Self {
+        Physics::calibrated()
+    }
+}
+
+/// Why a [`Physics`] cannot run.
+#[derive(Debug, thiserror::Error, PartialEq)]
+#[error("physics: {0}")]
+pub struct PhysicsError(String);
+
+impl Physics {
+    /// The names [`Physics::preset`] knows.
+    pub const PRESETS: [&'static str; 3] = ["default", "calibrated", "original"];
+
+    /// A named parameter set: `default` and `calibrated` (the same,
+    /// [`Physics::calibrated`]) or `original` ([`Physics::original`], what
+    /// every run used before 2026-12-24).
+    pub fn preset(name: &str) -> Option<Physics> {
+        match name {
+            "default" | "calibrated" => Some(Physics::calibrated()),
+            "original" => Some(Physics::original()),
+            _ => None,
+        }
+    }
+
+    /// The physics every run used until the calibration: fingers driven at
+    /// 0.4 m/s and 150 N both ways, block friction 1.0, pads 1.2 cm below
+    /// the grip point, stiffer and more damped contacts. The default until
+    /// 2026-12-25; a saved run configuration without a `physics` key was made
+    /// with it.
+    pub fn original() -> Physics {
         Physics {
             servo_gain: 1.0,
             servo_max_speed: 2.0,
@@ -81,26 +124,7 @@ impl Default for Physics {
             static_contact_softness: [60.0, 5.0],
             substeps: 4,
             solver_iterations: 4,
-        }
-    }
-}
-
-/// Why a [`Physics`] cannot run.
-#[derive(Debug, thiserror::Error, PartialEq)]
-#[error("physics: {0}")]
-pub struct PhysicsError(String);
-
-impl Physics {
-    /// The names [`Physics::preset`] knows.
-    pub const PRESETS: [&'static str; 2] = ["default", "calibrated"];
-
-    /// A named parameter set: `default` ([`Physics::default`], what every
-    /// run used before the calibration) or `calibrated` ([`Physics::calibrated`]).
-    pub fn preset(name: &str) -> Option<Physics> {
-        match name {
-            "default" => Some(Physics::default()),
-            "calibrated" => Some(Physics::calibrated()),
-            _ => None,
+            workspace_margin: [0.0; 5],
         }
     }
 
@@ -109,7 +133,7 @@ impl Physics {
     /// block, grippier and taller pads that reach 1.7 cm below the grip
     /// point, light fingers that open with kilonewtons as MuJoCo's position
     /// servos do and close faster and harder, softer less damped contacts.
-    /// Every scripted expert stays above its bar with it.
+    /// Every scripted expert stays above its bar with it. The default.
     pub fn calibrated() -> Physics {
         Physics {
             block_friction: 0.747,
@@ -123,7 +147,7 @@ impl Physics {
             pad_half: [FINGER_HALF[0], FINGER_HALF[1], 0.0247],
             pad_offset_z: 0.0073,
             static_contact_softness: [33.2, 3.39],
-            ..Physics::default()
+            ..Physics::original()
         }
     }
 
@@ -163,6 +187,11 @@ impl Physics {
                 return Err(PhysicsError(format!("{name} is {v}; it must be a number >= 0")));
             }
         }
+        for (i, m) in self.workspace_margin.iter().enumerate() {
+            if !(m.is_finite() && (0.0..=2.0).contains(m)) {
+                return Err(PhysicsError(format!("workspace_margin[{i}] is {m}; use 0 to 2 m")));
+            }
+        }
         if !self.pad_offset_z.is_finite() {
             return Err(PhysicsError(format!("pad_offset_z is {}", self.pad_offset_z)));
         }
@@ -175,6 +204,22 @@ impl Physics {
             }
         }
         Ok(())
+    }
+
+    /// Bounds `[min, max]` of the gripper's position target in `task`: its
+    /// [`Task::workspace`] grown by [`Physics::workspace_margin`] where the
+    /// task allows it.
+    pub fn workspace(&self, task: Task) -> [[f32; 3]; 2] {
+        let [mut lo, mut hi] = task.workspace();
+        if matches!(task, Task::Reach | Task::Push | Task::PickAndPlace) {
+            let m = self.workspace_margin;
+            lo[0] -= m[0];
+            hi[0] += m[1];
+            lo[1] -= m[2];
+            hi[1] += m[3];
+            hi[2] += m[4];
+        }
+        [lo, hi]
     }
 
     /// How far below the grip point the pads reach, m.
@@ -201,6 +246,11 @@ mod tests {
             ..Physics::default()
         };
         assert!(bad.validate().unwrap_err().to_string().contains("substeps"));
+        let bad = Physics {
+            workspace_margin: [0.0, 0.0, -0.1, 0.0, 0.0],
+            ..Physics::default()
+        };
+        assert!(bad.validate().unwrap_err().to_string().contains("workspace_margin[2]"));
     }
 
     #[test]
@@ -209,7 +259,8 @@ mod tests {
             Physics::preset(name).unwrap().validate().unwrap();
         }
         assert_eq!(Physics::preset("default"), Some(Physics::default()));
-        assert_ne!(Physics::calibrated(), Physics::default());
+        assert_eq!(Physics::calibrated(), Physics::default());
+        assert_ne!(Physics::original(), Physics::default());
         assert_eq!(Physics::preset("mujoco"), None);
     }
 

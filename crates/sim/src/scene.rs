@@ -233,9 +233,9 @@ mod tests {
     use super::*;
     use crate::env::FetchEnv;
 
-    /// Lowest point of the gripper (finger pads).
+    /// Lowest point of the gripper (finger pads), in the default physics.
     fn gripper_bottom(grip: [f32; 3]) -> f32 {
-        grip[2] + FINGER_OFFSET_Z - FINGER_HALF[2]
+        grip[2] - crate::Physics::default().pad_bottom_below_grip()
     }
 
     #[test]
@@ -276,7 +276,7 @@ mod tests {
             env.step(&a).unwrap();
             let s = env.snapshot().unwrap();
             let palm = s.grip[1] - PALM_HALF[1];
-            let finger = s.finger_right[1] - 2.0 * FINGER_HALF[1];
+            let finger = s.finger_right[1] - 2.0 * crate::Physics::default().pad_half[1];
             nearest = nearest.min(palm.min(finger));
         }
         stopped_at(wall_face - nearest, "the wall");
