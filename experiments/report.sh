@@ -42,10 +42,13 @@ for task in "${tasks[@]}"; do
   "$qmp" plot "${runs[@]}" --out "docs/img/results-$task.png" --title "$task: test success (mean over seeds, band = min-max)"
   echo
   # Push's shipped configuration since 2026-12-15 (QMP-HER with uniform
-  # replay, HER with energy replay) on its own plot.
-  if [ "$task" = push ] && compgen -G "docs/runs/push-qmp-unif-s*" >/dev/null; then
+  # replay, HER with energy replay) on its own plot: in the default physics
+  # since 2026-12-25 (the -cal- runs, seeds 0-4) beside the original
+  # physics' runs of seeds 0-4.
+  if [ "$task" = push ] && compgen -G "docs/runs/push-qmp-cal-s*" >/dev/null; then
     echo "## push, shipped configuration"
-    "$qmp" plot docs/runs/push-qmp-unif-s* docs/runs/push-her-s* --out docs/img/results-push-shipped.png \
+    "$qmp" plot docs/runs/push-qmp-cal-s* docs/runs/push-her-cal-s* docs/runs/push-qmp-unif-s[0-4] \
+      docs/runs/push-her-s[0-2] --out docs/img/results-push-shipped.png \
       --title "push, shipped configuration: success (mean, band = min-max)"
     echo
   fi

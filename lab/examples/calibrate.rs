@@ -6,9 +6,9 @@
 //! `cargo run --release --manifest-path lab/Cargo.toml --example calibrate --
 //!   --log lab/logs/calibrate-DATE.jsonl [--random 24] [--local 24] [--episodes 10000]
 //!   [--her-episodes 3000] [--threads 2] [--seed 0] [--target lab/fingerprint/results]
-//!   [--base default|calibrated|FILE.json] [--sigma 0.15]`
+//!   [--base original|calibrated|FILE.json] [--sigma 0.15]`
 //!
-//! Candidate 0 is the base physics (`--base`, the shipped one by default:
+//! Candidate 0 is the base physics (`--base`, by default the original one, as shipped until 2026-12-25:
 //! the box's parameters are set on it, the others, such as the gripper's
 //! servo, keep its values); then `--random` candidates drawn
 //! uniformly from the box below (log-uniform where marked), then `--local`
@@ -79,7 +79,7 @@ struct Args {
     #[arg(long, default_value = "given")]
     phase: String,
     /// The physics the box's parameters are set on: a preset's name or a JSON file of Physics fields.
-    #[arg(long, default_value = "default")]
+    #[arg(long, default_value = "original")]
     base: String,
     /// The evolution strategy's first step size, in unit coordinates.
     #[arg(long, default_value_t = 0.15)]
@@ -117,7 +117,7 @@ const DIMS: [Dim; 12] = [
 
 /// The pads' top above the grip point (the shipped pads end at the palm).
 fn pad_top() -> f32 {
-    let d = Physics::default();
+    let d = Physics::original();
     d.pad_offset_z + d.pad_half[2]
 }
 
@@ -384,7 +384,7 @@ fn main() {
     // (loss, unit coordinates, physics) of the best feasible candidate, and the step size.
     let mut best: Option<(f64, Vec<f32>, Physics)> = None;
     let mut sigma = args.sigma;
-    let first = if base == Physics::default() { "shipped" } else { "base" };
+    let first = if base == Physics::original() { "shipped" } else { "base" };
     let total = 1 + args.random + args.local;
     for i in 0..total {
         // The candidate: drawn even when the log has it, so the stream stays the same.

@@ -42,7 +42,7 @@ use std::time::Instant;
 
 use qmp_sim::scene::{FINGER_HALF, FINGER_OFFSET_Z, PALM_HALF, PALM_OFFSET_Z};
 use qmp_sim::task::{ACTION_SCALE, BLOCK_HALF_SIZE, FINGER_TRAVEL, TABLE_TOP_Z};
-use qmp_sim::{FetchEnv, Task};
+use qmp_sim::{FetchEnv, Physics, Task};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -441,7 +441,9 @@ struct Args {
 fn main() {
     let args = <Args as clap::Parser>::parse();
     let mut sim = Sim {
-        env: FetchEnv::new(Task::PickAndPlace),
+        // The physics of the logged runs (lab/logs/lift-probes-2026-12-15.log),
+        // the default until 2026-12-25: the pads' constants below are its.
+        env: FetchEnv::with_physics(Task::PickAndPlace, Physics::original()).expect("a valid preset"),
         steps: 0,
         trace: false,
     };

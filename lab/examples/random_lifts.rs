@@ -58,7 +58,7 @@ use std::time::Instant;
 
 use qmp_sim::lift::{LOW, Lift};
 use qmp_sim::task::{ACTION_SCALE, BLOCK_REST_Z, STEP_DT, TABLE_TOP_Z};
-use qmp_sim::{FetchEnv, Task};
+use qmp_sim::{FetchEnv, Physics, Task};
 use rand::{Rng, RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rapier3d::glamx::{EulerRot, Quat, Vec3};
@@ -358,7 +358,9 @@ fn main() {
     let task = Task::PickAndPlace;
     let len = task.spec().episode_len;
     let [lo, hi] = task.workspace();
-    let mut env = FetchEnv::new(task);
+    // The physics of the logged runs (lab/logs/lift-probes-2026-12-15.log), the
+    // default until 2026-12-25.
+    let mut env = FetchEnv::with_physics(task, Physics::original()).expect("a valid preset");
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut c = Counts::default();
     let mut sp = Speed::default();
