@@ -166,6 +166,17 @@ pub fn export_primitive(dir: &Path, out: &Path) -> Result<()> {
     };
     saved.save(out)?;
     let commands = std::fs::read_to_string(dir.join("commands.txt")).unwrap_or_default();
+    // The physics the success was measured in (the run's): a stable preset
+    // name where it is one (not `default`, whose meaning changed on
+    // 2026-12-25), else every field. A manifest without it was measured in
+    // the original physics.
+    let physics = if loaded.physics == Physics::original() {
+        serde_json::json!("original")
+    } else if loaded.physics == Physics::calibrated() {
+        serde_json::json!("calibrated")
+    } else {
+        serde_json::to_value(loaded.physics)?
+    };
     let manifest = serde_json::json!({
         "name": out.file_name().map(|n| n.to_string_lossy().to_string()),
         "task": task.name(),
@@ -175,7 +186,7 @@ pub fn export_primitive(dir: &Path, out: &Path) -> Result<()> {
         "primitives": state.record.primitives.iter().map(|p| p.name.clone()).collect::<Vec<_>>(),
         "training_commands": commands.lines().collect::<Vec<_>>(),
         "export_commit": crate::run_dir::git_commit(),
-        "eval": {"episodes": episodes, "first_seed": first_seed, "success_rate": success},
+        "eval": {"episodes": episodes, "first_seed": first_seed, "success_rate": success, "physics": physics},
         "check": format!("qmp eval {} --episodes 100", out.display()),
     });
     let path = out.join("manifest.json");
