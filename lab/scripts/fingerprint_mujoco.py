@@ -71,6 +71,15 @@ class Actor:
         return x
 
 
+def behaviour_action(actor, rng, o):
+    """One step's action: uniform (no actor, or with probability RANDOM_EPS), else the actor plus noise."""
+    if actor is None or rng.random() < RANDOM_EPS:
+        a = rng.uniform(-1, 1, 4)
+    else:
+        a = np.clip(actor(o["observation"], o["desired_goal"]) + rng.normal(0, NOISE_EPS, 4), -1, 1)
+    return a.astype(np.float32)
+
+
 def episode_rows(obs, dt):
     """The rows of one episode's observations (steps + 1 of them): flags and the touch speed."""
     b = np.array([o[3:6] for o in obs])
@@ -115,11 +124,7 @@ def work(job):
         obs = [o["observation"].copy()]
         done = False
         while not done:
-            if actor is None or rng.random() < RANDOM_EPS:
-                a = rng.uniform(-1, 1, 4)
-            else:
-                a = np.clip(actor(o["observation"], o["desired_goal"]) + rng.normal(0, NOISE_EPS, 4), -1, 1)
-            o, _, term, trunc, _ = env.step(a.astype(np.float32))
+            o, _, term, trunc, _ = env.step(behaviour_action(actor, rng, o))
             obs.append(o["observation"].copy())
             steps += 1
             done = term or trunc

@@ -24,7 +24,7 @@ sys.path.insert(0, os.path.dirname(__file__))
 
 import numpy as np
 
-from fingerprint_mujoco import ENV_ID, NOISE_EPS, RANDOM_EPS, TOUCH, Actor
+from fingerprint_mujoco import ENV_ID, TOUCH, Actor, behaviour_action
 
 LO = np.array([1.05, 0.40, 0.40])
 HI = np.array([1.55, 1.10, 0.90])
@@ -72,11 +72,7 @@ def main():
         grips = []
         done = False
         while not done:
-            if actor is None or rng.random() < RANDOM_EPS:
-                a = rng.uniform(-1, 1, 4)
-            else:
-                a = np.clip(actor(o["observation"], o["desired_goal"]) + rng.normal(0, NOISE_EPS, 4), -1, 1)
-            o, _, term, trunc, _ = env.step(a.astype(np.float32))
+            o, _, term, trunc, _ = env.step(behaviour_action(actor, rng, o))
             g = o["observation"][0:3]
             grips.append(g.copy())
             hit |= bool(np.linalg.norm(o["observation"][3:6] - b0) >= TOUCH)
