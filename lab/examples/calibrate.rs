@@ -41,8 +41,7 @@ use std::path::{Path, PathBuf};
 use clap::Parser;
 use qmp_lab::{ROWS, SPEED_BIN, Tally};
 use qmp_nets::SavedPolicy;
-use qmp_sim::expert::Expert;
-use qmp_sim::{FetchEnv, Physics, Task, run_episode};
+use qmp_sim::{Physics, Task};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -246,31 +245,13 @@ fn share(k: u64, n: u64) -> f64 {
     (k as f64 + 0.5) / (n as f64 + 1.0)
 }
 
-/// Expert success over 100 episodes per task, and whether every one is at its bar.
+/// Expert success over 100 episodes per task (seeds 900000 on), and whether every one is at its bar.
 fn experts(physics: Physics) -> (Value, bool) {
-    let bars = [
-        (Task::Reach, 0.99),
-        (Task::Push, 0.90),
-        (Task::PickAndPlace, 0.95),
-        (Task::PickObstacle, 0.90),
-        (Task::PickAndThrow, 0.40),
-    ];
-    let mut all = true;
-    let mut v = serde_json::Map::new();
-    for (task, bar) in bars {
-        let mut env = FetchEnv::with_physics(task, physics).expect("validated");
-        let expert = Expert::new(task);
-        let ok = (0..100u64)
-            .filter(|i| {
-                run_episode(&mut env, 900_000 + i, |o| expert.act(o), |_| {})
-                    .expect("expert actions are finite")
-                    .success
-            })
-            .count() as f64
-            / 100.0;
-        all &= ok >= bar;
-        v.insert(task.name().into(), ok.into());
-    }
+    let (rates, all) = qmp_lab::experts(physics, 900_000, 100);
+    let v = rates
+        .into_iter()
+        .map(|(t, ok)| (t.name().to_string(), ok.into()))
+        .collect();
     (Value::Object(v), all)
 }
 
@@ -284,7 +265,7 @@ fn evaluate(
     let mut rows = serde_json::Map::new();
     for (t, p) in targets.iter().zip(policies) {
         let n = if p.is_none() { args.episodes } else { args.her_episodes };
-        let tally: Tally = qmp_lab::run(physics, p.as_ref(), 10000, 0, n, args.threads);
+        let tally: Tally = qmp_lab::run(Task::PickAndPlace, physics, p.as_ref(), 10000, 0, n, args.threads);
         let mut r = serde_json::Map::new();
         for (i, row) in ROWS.iter().enumerate() {
             let (ours, theirs) = (share(tally.counts[i], n), share(t.counts[i], t.episodes));

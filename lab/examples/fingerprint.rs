@@ -1,10 +1,11 @@
-//! The exploration fingerprint on our PickAndPlace: the Rust twin of
+//! The exploration fingerprint on our pick-and-place or push: the Rust twin of
 //! `lab/scripts/fingerprint_mujoco.py`, with the same behaviours, episodes,
 //! rows and JSON (that script's docstring defines them). `lab/scripts/fingerprint.py`
 //! runs both and prints the table of docs/sim.md.
 //!
 //! `cargo run --release --manifest-path lab/Cargo.toml --example fingerprint --
-//!   --behaviour uniform|her:DIR --episodes N [--first I] [--seed S] [--threads T] [--physics FILE.json]`
+//!   [--task pick-and-place|push] --behaviour uniform|her:DIR --episodes N [--first I] [--seed S]
+//!   [--threads T] [--physics FILE.json]`
 //!
 //! `--physics` takes a preset's name (`calibrated`) or a JSON object of
 //! `qmp_sim::Physics` fields (the others keep their shipped values): the
@@ -16,11 +17,14 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use clap::Parser;
-use qmp_lab::{ROWS, SPEED_BIN};
-use qmp_sim::Physics;
+use qmp_lab::SPEED_BIN;
+use qmp_sim::{Physics, Task};
 
 #[derive(Parser)]
 struct Args {
+    /// pick-and-place or push (their rows differ: lifts, or pushes and coasting)
+    #[arg(long, default_value = "pick-and-place", value_parser = parse_task)]
+    task: Task,
     /// uniform, or her:POLICY_DIR (HER's behaviour policy with that actor)
     #[arg(long, default_value = "uniform")]
     behaviour: String,
@@ -40,6 +44,13 @@ struct Args {
     physics: Option<PathBuf>,
 }
 
+fn parse_task(s: &str) -> Result<Task, String> {
+    match s.parse::<Task>() {
+        Ok(t @ (Task::PickAndPlace | Task::Push)) => Ok(t),
+        _ => Err(format!("{s}: pick-and-place or push")),
+    }
+}
+
 fn main() {
     // One thread per candle call: the episodes are split over threads already.
     // SAFETY: no other thread runs yet.
@@ -52,6 +63,7 @@ fn main() {
     let actor = qmp_lab::behaviour(&args.behaviour).unwrap_or_else(|e| panic!("--behaviour {e}"));
     let start = Instant::now();
     let total = qmp_lab::run(
+        args.task,
         physics,
         actor.as_ref(),
         args.seed,
@@ -59,14 +71,15 @@ fn main() {
         args.episodes,
         args.threads,
     );
-    let counts: serde_json::Map<String, serde_json::Value> = ROWS
+    let counts: serde_json::Map<String, serde_json::Value> = qmp_lab::rows(args.task)
         .iter()
         .zip(total.counts)
         .map(|(k, c)| (k.to_string(), c.into()))
         .collect();
     let out = serde_json::json!({
         "sim": "qmp-sim (rapier3d)",
-        "env_id": "pick-and-place",
+        "task": args.task.to_string(),
+        "env_id": args.task.to_string(),
         "behaviour": args.behaviour,
         "episodes": args.episodes,
         "first": args.first,

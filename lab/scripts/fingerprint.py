@@ -11,6 +11,7 @@ agrees (within 1.5x, or the intervals overlap).
     python3 lab/scripts/fingerprint.py --sims qmp                     # ours only, the default physics (calibrated)
     python3 lab/scripts/fingerprint.py --sims qmp --physics original  # ours only, the physics of runs before 2026-12-24
     python3 lab/scripts/fingerprint.py --sims qmp --physics FILE.json # ours only, other physics
+    python3 lab/scripts/fingerprint.py --task push                    # push's fingerprint (pushes, coasting, goal)
 
 A result already in --out with as many episodes is reused, and one with
 fewer is extended by the episodes it lacks, so a run interrupted part way
@@ -28,7 +29,19 @@ import sys
 
 REPO = pathlib.Path(__file__).resolve().parents[2]
 # Relative to the repository root, where the commands run.
-BEHAVIOURS = ["uniform"] + [f"her:lab/fingerprint/policies/{n}" for n in ("her-c5", "her-c25", "her-c100")]
+BEHAVIOURS = {
+    "pick-and-place": ["uniform"] + [f"her:lab/fingerprint/policies/{n}" for n in ("her-c5", "her-c25", "her-c100")],
+    "push": ["uniform"] + [f"her:lab/fingerprint/policies/{n}" for n in ("push-her-c5", "push-her-c30")],
+}
+PUSH_ROWS = [
+    ("touched", "touched (block moved 3 mm)"),
+    ("moved", "moved 1 cm"),
+    ("moved_5cm", "pushed 5 cm"),
+    ("moved_10cm", "pushed 10 cm"),
+    ("coasted_1cm", "coasted 1 cm (gripper 9+ cm away)"),
+    ("coasted_3cm", "coasted 3 cm"),
+    ("at_goal", "at the goal at the end"),
+]
 ROWS = [
     ("touched", "touched (block moved 3 mm)"),
     ("moved", "moved 1 cm"),
@@ -67,19 +80,21 @@ def label(behaviour):
     return behaviour if behaviour == "uniform" else "HER " + pathlib.Path(behaviour[4:]).name
 
 
-def file_for(out, sim, behaviour, tag):
+def file_for(out, sim, behaviour, tag, task="pick-and-place"):
     name = label(behaviour).replace(" ", "-")
-    return out / f"{sim}{'-' + tag if tag else ''}-{name}.json"
+    prefix = "" if task == "pick-and-place" else task + "-"
+    return out / f"{sim}{'-' + tag if tag else ''}-{prefix}{name}.json"
 
 
 def run_side(sim, behaviour, args, first, episodes):
     if sim == "mujoco":
-        cmd = [args.python, str(REPO / "lab/scripts/fingerprint_mujoco.py"), "--workers", str(args.workers)]
+        cmd = [args.python, str(REPO / "lab/scripts/fingerprint_mujoco.py"), "--workers", str(args.workers),
+               "--task", args.task]
     else:
         subprocess.run(["cargo", "build", "--release", "--quiet", "--manifest-path", str(REPO / "lab/Cargo.toml"),
                         "--example", "fingerprint"], check=True, cwd=REPO)
         target = pathlib.Path(os.environ.get("CARGO_TARGET_DIR", REPO / "lab/target"))
-        cmd = [str(target / "release/examples/fingerprint"), "--threads", str(args.workers)]
+        cmd = [str(target / "release/examples/fingerprint"), "--threads", str(args.workers), "--task", args.task]
         if args.physics:
             cmd += ["--physics", args.physics]
     cmd += ["--behaviour", behaviour, "--first", str(first), "--episodes", str(episodes), "--seed", str(args.seed)]
@@ -109,7 +124,7 @@ def fmt(p):
     return f"{100 * p:.3f}%" if p < 0.01 else f"{100 * p:.2f}%"
 
 
-def table(results, behaviours):
+def table(results, behaviours, rows=ROWS):
     lines = []
     worst = []
     for b in behaviours:
@@ -120,7 +135,7 @@ def table(results, behaviours):
         lines.append(f"\n**{label(b)}** ({nm:,} episodes in MuJoCo, {no:,} here)\n")
         lines.append("| row | MuJoCo | ours | ours / MuJoCo | agrees |")
         lines.append("|---|---|---|---|---|")
-        for key, name in ROWS:
+        for key, name in rows:
             km, ko = mj["counts"][key], ours["counts"][key]
             (lm, hm), (lo, ho) = wilson(km, nm), wilson(ko, no)
             pm, po = km / nm, ko / no
@@ -157,12 +172,12 @@ def ratio_cell(mj, ours, key):
     return cell + " (overlap)" if overlap else f"**{cell}**"
 
 
-def summary(out, behaviours, tags):
+def summary(out, behaviours, tags, task="pick-and-place", rows=ROWS):
     """The ratios of every row, one column per behaviour and physics tag."""
     head = [f"{label(b)}: {t}" for b in behaviours for t in tags]
     lines = ["| row | " + " | ".join(head) + " |", "|---" * (len(head) + 1) + "|"]
-    load = lambda sim, b, t: json.loads(file_for(out, sim, b, t).read_text())
-    for key, name in ROWS:
+    load = lambda sim, b, t: json.loads(file_for(out, sim, b, t, task).read_text())
+    for key, name in rows:
         cells = [ratio_cell(load("mujoco", b, ""), load("qmp", b, t), key) for b in behaviours for t in tags]
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     cells = []
@@ -184,7 +199,8 @@ def main():
     p.add_argument("--her-episodes", type=int, default=10000, help="episodes per HER behaviour and simulator")
     p.add_argument("--seed", type=int, default=10000)
     p.add_argument("--workers", type=int, default=os.cpu_count())
-    p.add_argument("--behaviours", nargs="*", default=BEHAVIOURS)
+    p.add_argument("--task", default="pick-and-place", choices=sorted(BEHAVIOURS))
+    p.add_argument("--behaviours", nargs="*", help="default: the task's (uniform and its HER policies)")
     p.add_argument("--sims", nargs="*", default=["mujoco", "qmp"], choices=["mujoco", "qmp"])
     p.add_argument("--physics", help="ours: a preset (calibrated) or a JSON file of qmp_sim::Physics fields "
                    "(results tagged with its name)")
@@ -195,9 +211,11 @@ def main():
     p.add_argument("--summary", nargs="*", metavar="TAG",
                    help="print only the ratios, ours / MuJoCo, for these physics tags (empty: default and calibrated)")
     args = p.parse_args()
+    args.behaviours = args.behaviours or BEHAVIOURS[args.task]
+    rows = PUSH_ROWS if args.task == "push" else ROWS
     out = pathlib.Path(args.out)
     if args.summary is not None:
-        print(summary(out, args.behaviours, args.summary or ["original", "calibrated"]))
+        print(summary(out, args.behaviours, args.summary or ["original", "calibrated"], args.task, rows))
         return
     out.mkdir(parents=True, exist_ok=True)
     # Ours is tagged with its physics: a preset's name (the default is the
@@ -207,7 +225,7 @@ def main():
     results = {}
     for b in args.behaviours:
         for sim in ("mujoco", "qmp"):
-            f = file_for(out, sim, b, tag if sim == "qmp" else "")
+            f = file_for(out, sim, b, tag if sim == "qmp" else "", args.task)
             have = json.loads(f.read_text()) if f.exists() else None
             want = episodes_of(b, args)
             if not args.table and sim in args.sims:
@@ -218,7 +236,7 @@ def main():
                 f.write_text(json.dumps(have) + "\n")
             if have:
                 results[(sim, b)] = have
-    print(table(results, args.behaviours))
+    print(table(results, args.behaviours, rows))
 
 
 if __name__ == "__main__":

@@ -24,7 +24,7 @@ sys.path.insert(0, os.path.dirname(__file__))
 
 import numpy as np
 
-from fingerprint_mujoco import ENV_ID, TOUCH, Actor, behaviour_action
+from fingerprint_mujoco import ENV_IDS, TOUCH, Actor, behaviour_action
 
 LO = np.array([1.05, 0.40, 0.40])
 HI = np.array([1.55, 1.10, 0.90])
@@ -56,7 +56,7 @@ def main():
     import gymnasium_robotics
 
     gym.register_envs(gymnasium_robotics)
-    env = gym.make(ENV_ID)
+    env = gym.make(ENV_IDS["pick-and-place"])
     if args.extremes:
         print(json.dumps(extremes(env)))
         return

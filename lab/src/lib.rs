@@ -1,10 +1,12 @@
 //! The exploration fingerprint's episodes and rows on our side (the twin of
 //! `lab/scripts/fingerprint_mujoco.py`, whose docstring defines them), shared by
-//! `examples/fingerprint.rs` and `examples/calibrate.rs`.
+//! `examples/fingerprint.rs` and `examples/calibrate.rs`: pick-and-place's
+//! rows (lifts) and push's (pushes, coasting, the goal).
 
 use qmp_nets::SavedPolicy;
+use qmp_sim::expert::Expert;
 use qmp_sim::task::STEP_DT;
-use qmp_sim::{FetchEnv, Physics, Task};
+use qmp_sim::{FetchEnv, Physics, Task, run_episode};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
@@ -25,8 +27,31 @@ pub const NOISE_EPS: f32 = 0.2;
 pub const SPEED_BIN: f32 = 0.01;
 /// Touch speed histogram bins.
 pub const SPEED_BINS: usize = 1000;
-/// The rows, in the order of [`Tally::counts`].
+/// Horizontal pushes counted on push, m.
+pub const PUSHES: [f32; 2] = [0.05, 0.10];
+/// Distances a block coasts on push (its path while the gripper is too far to touch it), m.
+pub const COASTS: [f32; 2] = [0.01, 0.03];
+/// Gripper-block distance beyond which no part of the gripper can touch the block, m.
+pub const FREE: f32 = 0.09;
+/// The success threshold, m.
+pub const GOAL: f32 = 0.05;
+/// Pick-and-place's rows, in the order of [`Tally::counts`].
 pub const ROWS: [&str; 7] = ["touched", "moved", "rose_2cm", "rose_5cm", "rose_10cm", "held", "flung"];
+/// Push's rows, in the order of [`Tally::counts`].
+pub const PUSH_ROWS: [&str; 7] = [
+    "touched",
+    "moved",
+    "moved_5cm",
+    "moved_10cm",
+    "coasted_1cm",
+    "coasted_3cm",
+    "at_goal",
+];
+
+/// The rows of a task: push's or pick-and-place's (any other task).
+pub fn rows(task: Task) -> [&'static str; 7] {
+    if task == Task::Push { PUSH_ROWS } else { ROWS }
+}
 
 /// What one chunk of episodes counted.
 #[derive(Default)]
@@ -55,8 +80,9 @@ impl Tally {
     }
 }
 
-/// The rows of one episode's observations: flags (in `ROWS` order) and the touch speed.
-pub fn episode_rows(obs: &[Vec<f32>]) -> ([bool; ROWS.len()], Option<f32>) {
+/// The rows of one episode's observations and final goal: flags (in
+/// [`rows`] order) and the touch speed.
+pub fn episode_rows(task: Task, obs: &[Vec<f32>], goal: [f32; 3]) -> ([bool; ROWS.len()], Option<f32>) {
     let b0 = [obs[0][3], obs[0][4], obs[0][5]];
     let mut f = [false; ROWS.len()];
     let (mut run, mut best, mut touch_at) = (0, 0, None);
@@ -76,6 +102,9 @@ pub fn episode_rows(obs: &[Vec<f32>]) -> ([bool; ROWS.len()], Option<f32>) {
     }
     f[5] = best >= HELD_STEPS;
     f[6] = f[2] && !f[5];
+    if task == Task::Push {
+        push_rows(obs, goal, &mut f);
+    }
     let speed = touch_at.map(|t| {
         obs[t..(t + 4).min(obs.len())]
             .iter()
@@ -88,15 +117,43 @@ pub fn episode_rows(obs: &[Vec<f32>]) -> ([bool; ROWS.len()], Option<f32>) {
     (f, speed)
 }
 
+/// Overwrites rows 2-6 with push's: pushed 5 / 10 cm, coasted 1 / 3 cm, at the goal.
+fn push_rows(obs: &[Vec<f32>], goal: [f32; 3], f: &mut [bool; ROWS.len()]) {
+    let norm = |v: &[f32]| v.iter().map(|x| x * x).sum::<f32>().sqrt();
+    let b0 = &obs[0][3..5];
+    let far: f32 = obs
+        .iter()
+        .map(|o| norm(&[o[3] - b0[0], o[4] - b0[1]]))
+        .fold(0.0, f32::max);
+    let coast: f32 = obs
+        .windows(2)
+        .filter(|w| norm(&w[0][6..9]) > FREE && norm(&w[1][6..9]) > FREE)
+        .map(|w| norm(&[w[1][3] - w[0][3], w[1][4] - w[0][4]]))
+        .sum();
+    let last = &obs[obs.len() - 1][3..6];
+    f[2] = far >= PUSHES[0];
+    f[3] = far >= PUSHES[1];
+    f[4] = coast >= COASTS[0];
+    f[5] = coast >= COASTS[1];
+    f[6] = norm(&[last[0] - goal[0], last[1] - goal[1], last[2] - goal[2]]) < GOAL;
+}
+
 /// Episodes stepped together, so that the actor runs on a batch.
 const BATCH: u64 = 16;
 
-/// Runs episodes `episodes` (episode i resets with `seed + i`) with `actor`
-/// (HER's behaviour) or uniform actions (`None`), [`BATCH`] at a time.
-pub fn run_chunk(physics: Physics, actor: Option<&SavedPolicy>, seed: u64, episodes: std::ops::Range<u64>) -> Tally {
+/// Runs episodes `episodes` of `task` (episode i resets with `seed + i`)
+/// with `actor` (HER's behaviour) or uniform actions (`None`), [`BATCH`] at
+/// a time.
+pub fn run_chunk(
+    task: Task,
+    physics: Physics,
+    actor: Option<&SavedPolicy>,
+    seed: u64,
+    episodes: std::ops::Range<u64>,
+) -> Tally {
     let noise = Normal::new(0.0, NOISE_EPS).expect("finite");
     let mut envs: Vec<FetchEnv> = (0..BATCH)
-        .map(|_| FetchEnv::with_physics(Task::PickAndPlace, physics).expect("validated"))
+        .map(|_| FetchEnv::with_physics(task, physics).expect("validated"))
         .collect();
     let mut tally = Tally {
         hist: vec![0; SPEED_BINS],
@@ -135,8 +192,8 @@ pub fn run_chunk(physics: Physics, actor: Option<&SavedPolicy>, seed: u64, episo
                 now[k] = s.obs;
             }
         }
-        for episode in &obs {
-            let (f, speed) = episode_rows(episode);
+        for (episode, o) in obs.iter().zip(&now) {
+            let (f, speed) = episode_rows(task, episode, o.desired_goal);
             for (c, hit) in tally.counts.iter_mut().zip(f) {
                 *c += hit as u64;
             }
@@ -148,8 +205,9 @@ pub fn run_chunk(physics: Physics, actor: Option<&SavedPolicy>, seed: u64, episo
     tally
 }
 
-/// Episodes `first..first + episodes` on `threads` threads.
+/// Episodes `first..first + episodes` of `task` on `threads` threads.
 pub fn run(
+    task: Task,
     physics: Physics,
     actor: Option<&SavedPolicy>,
     seed: u64,
@@ -166,7 +224,7 @@ pub fn run(
             .map(|k| {
                 let from = (first + k * per).min(end);
                 let to = (from + per).min(end);
-                s.spawn(move || run_chunk(physics, actor, seed, from..to))
+                s.spawn(move || run_chunk(task, physics, actor, seed, from..to))
             })
             .collect();
         for h in handles {
@@ -201,4 +259,37 @@ pub fn physics(arg: &str) -> Result<Physics, String> {
     let p: Physics = serde_json::from_str(&text).map_err(|e| format!("{arg}: {e}"))?;
     p.validate().map_err(|e| format!("{arg}: {e}"))?;
     Ok(p)
+}
+
+/// The scripted experts' SPEC bars.
+pub const EXPERT_BARS: [(Task, f64); 5] = [
+    (Task::Reach, 0.99),
+    (Task::Push, 0.90),
+    (Task::PickAndPlace, 0.95),
+    (Task::PickObstacle, 0.90),
+    (Task::PickAndThrow, 0.40),
+];
+
+/// Each scripted expert's success over `episodes` episodes from seed
+/// `first` on, and whether every one is at its bar ([`EXPERT_BARS`]).
+pub fn experts(physics: Physics, first: u64, episodes: u64) -> (Vec<(Task, f64)>, bool) {
+    let mut all = true;
+    let rates = EXPERT_BARS
+        .iter()
+        .map(|&(task, bar)| {
+            let mut env = FetchEnv::with_physics(task, physics).expect("validated");
+            let expert = Expert::new(task);
+            let ok = (0..episodes)
+                .filter(|i| {
+                    run_episode(&mut env, first + i, |o| expert.act(o), |_| {})
+                        .expect("expert actions are finite")
+                        .success
+                })
+                .count() as f64
+                / episodes as f64;
+            all &= ok >= bar;
+            (task, ok)
+        })
+        .collect();
+    (rates, all)
 }
