@@ -172,6 +172,8 @@ pub fn export_primitive(dir: &Path, out: &Path) -> Result<()> {
     // the original physics.
     let physics = if loaded.physics == Physics::original() {
         serde_json::json!("original")
+    } else if loaded.physics == Physics::calibrated_lag() {
+        serde_json::json!("calibrated-lag")
     } else if loaded.physics == Physics::calibrated() {
         serde_json::json!("calibrated")
     } else {

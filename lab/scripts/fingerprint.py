@@ -7,8 +7,8 @@ agrees (within 1.5x, or the intervals overlap).
 
     python3 lab/scripts/fingerprint.py                                # everything (about 3 hours on 2 cores)
     python3 lab/scripts/fingerprint.py --table                        # the table from what --out holds
-    python3 lab/scripts/fingerprint.py --summary                      # ratios only, original and calibrated side by side
-    python3 lab/scripts/fingerprint.py --sims qmp                     # ours only, the default physics (calibrated)
+    python3 lab/scripts/fingerprint.py --summary                      # ratios only, original, calibrated and calibrated-lag side by side
+    python3 lab/scripts/fingerprint.py --sims qmp                     # ours only, the default physics (calibrated-lag)
     python3 lab/scripts/fingerprint.py --sims qmp --physics original  # ours only, the physics of runs before 2026-12-24
     python3 lab/scripts/fingerprint.py --sims qmp --physics FILE.json # ours only, other physics
     python3 lab/scripts/fingerprint.py --task push                    # push's fingerprint (pushes, coasting, goal)
@@ -202,26 +202,28 @@ def main():
     p.add_argument("--task", default="pick-and-place", choices=sorted(BEHAVIOURS))
     p.add_argument("--behaviours", nargs="*", help="default: the task's (uniform and its HER policies)")
     p.add_argument("--sims", nargs="*", default=["mujoco", "qmp"], choices=["mujoco", "qmp"])
-    p.add_argument("--physics", help="ours: a preset (calibrated) or a JSON file of qmp_sim::Physics fields "
-                   "(results tagged with its name)")
+    p.add_argument("--physics", help="ours: a preset (calibrated-lag, calibrated, original) or a JSON file of "
+                   "qmp_sim::Physics fields over the default (results tagged with its name)")
     p.add_argument("--python", default=os.environ.get("QMP_MUJOCO_PYTHON", str(REPO / "venv/bin/python")))
     p.add_argument("--out", default=str(REPO / "lab/fingerprint/results"))
     p.add_argument("--table", action="store_true", help="print the table from --out, run nothing")
     p.add_argument("--fresh", action="store_true", help="rerun results already in --out")
     p.add_argument("--summary", nargs="*", metavar="TAG",
-                   help="print only the ratios, ours / MuJoCo, for these physics tags (empty: default and calibrated)")
+                   help="print only the ratios, ours / MuJoCo, for these physics tags "
+                   "(empty: original, calibrated, calibrated-lag)")
     args = p.parse_args()
     args.behaviours = args.behaviours or BEHAVIOURS[args.task]
     rows = PUSH_ROWS if args.task == "push" else ROWS
     out = pathlib.Path(args.out)
     if args.summary is not None:
-        print(summary(out, args.behaviours, args.summary or ["original", "calibrated"], args.task, rows))
+        print(summary(out, args.behaviours, args.summary or ["original", "calibrated", "calibrated-lag"],
+                      args.task, rows))
         return
     out.mkdir(parents=True, exist_ok=True)
     # Ours is tagged with its physics: a preset's name (the default is the
-    # calibrated one) or the JSON file's stem.
-    tag = pathlib.Path(args.physics).stem if args.physics else "calibrated"
-    tag = "calibrated" if tag == "default" else tag
+    # calibrated-lag one) or the JSON file's stem.
+    tag = pathlib.Path(args.physics).stem if args.physics else "calibrated-lag"
+    tag = "calibrated-lag" if tag == "default" else tag
     results = {}
     for b in args.behaviours:
         for sim in ("mujoco", "qmp"):

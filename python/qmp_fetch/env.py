@@ -126,9 +126,10 @@ class FetchEnv(GoalEnv):
     ``TimeLimit`` wrapper that ``gymnasium.make`` adds (the task's episode
     length), as in Gymnasium-Robotics: the environment itself never
     terminates or truncates. ``physics`` names the simulator's contact and
-    finger model: ``"default"`` (the same as ``"calibrated"``, fitted to
-    MuJoCo's exploration: docs/sim.md), or ``"original"``, what every run
-    used until 2026-12-24; ``gym.make("qmp/FetchPickAndPlace-v0",
+    finger model: ``"default"`` (the same as ``"calibrated-lag"``, fitted to
+    MuJoCo's exploration: docs/sim.md), ``"calibrated"`` (the same without
+    the gripper's lag), or ``"original"``, what every run used until
+    2026-12-24; ``gym.make("qmp/FetchPickAndPlace-v0",
     physics="original")`` passes it on.
     """
 

@@ -158,6 +158,7 @@ mod tests {
         let read = |text: &str| toml::from_str::<ActorConfig>(text).map(|c| c.physics);
         assert_eq!(read("").unwrap(), Physics::default());
         assert_eq!(read("physics = \"calibrated\"").unwrap(), Physics::calibrated());
+        assert_eq!(read("physics = \"calibrated-lag\"").unwrap(), Physics::default());
         let p = read("physics = { preset = \"calibrated\", pad_friction = 1.8 }").unwrap();
         assert_eq!(
             (p.pad_friction, p.block_friction),

@@ -81,8 +81,9 @@ fn read_config(dir: &Path) -> Result<RunConfig> {
 /// than DDPG its name too: `QMP-TD3`, `TD3+HER`, `HGG, TD3`), " in ENV" for a run
 /// in a Gymnasium env (`in FetchPush-v4`), then each of ", grasped starts",
 /// ", uniform replay", ", original physics" (the physics of every run before
-/// 2026-12-24, and of runs whose configuration has no `physics`) or ", custom
-/// physics", the switch kernel (", AMX int8 switch", ", AMX bf16
+/// 2026-12-24, and of runs whose configuration has no `physics`), ",
+/// calibrated physics without lag" (the default of 2026-12-25 before the
+/// gripper's lag) or ", custom physics", the switch kernel (", AMX int8 switch", ", AMX bf16
 /// switch", ", mixed switch kernels") and, per primitive, ", earlier NAME"
 /// (its manifest's digest is not that of
 /// `shipped_primitives/NAME/manifest.json`), ", unrecorded NAME" (no digest
@@ -108,6 +109,7 @@ pub fn label(dir: &Path, shipped_primitives: &Path) -> Result<String> {
         _ if gym => {}
         p if p == qmp_sim::Physics::default() => {}
         p if p == qmp_sim::Physics::original() => label += ", original physics",
+        p if p == qmp_sim::Physics::calibrated() => label += ", calibrated physics without lag",
         _ => label += ", custom physics",
     }
     label += match record.switch.as_str() {
@@ -233,6 +235,11 @@ mod tests {
         assert_eq!(f.run("default-physics", |_| {}, &default), "QMP-HER");
         let original = physics(qmp_sim::Physics::original());
         assert_eq!(f.run("original", |_| {}, &original), "QMP-HER, original physics");
+        let no_lag = physics(qmp_sim::Physics::calibrated());
+        assert_eq!(
+            f.run("no-lag", |_| {}, &no_lag),
+            "QMP-HER, calibrated physics without lag"
+        );
         let custom = physics(qmp_sim::Physics {
             substeps: 6,
             ..qmp_sim::Physics::default()

@@ -3,7 +3,8 @@
 //!
 //! [`Physics::default`] is what every task runs with: since 2026-12-25 the
 //! model calibrated against MuJoCo's Fetch (`lab/examples/calibrate.rs`,
-//! docs/sim.md), [`Physics::original`] before. The fields exist so that
+//! docs/sim.md) with a gripper that lags its commands as MuJoCo's does
+//! ([`Physics::calibrated_lag`]), [`Physics::original`] before. The fields exist so that
 //! the contact and finger model can be calibrated without a rebuild per
 //! candidate. The geometry that SPEC fixes (table, block, wall, bins) is not
 //! here: it lives in [`crate::task`].
@@ -70,10 +71,10 @@ pub struct Physics {
 }
 
 impl Default for Physics {
-    /// The calibrated physics ([`Physics::calibrated`]), the default since
-    /// 2026-12-25.
+    /// The calibrated physics with the gripper's lag
+    /// ([`Physics::calibrated_lag`]), the default since 2026-12-25.
     fn default() -> Self {
-        Physics::calibrated()
+        Physics::calibrated_lag()
     }
 }
 
@@ -84,14 +85,16 @@ pub struct PhysicsError(String);
 
 impl Physics {
     /// The names [`Physics::preset`] knows.
-    pub const PRESETS: [&'static str; 3] = ["default", "calibrated", "original"];
+    pub const PRESETS: [&'static str; 4] = ["default", "calibrated-lag", "calibrated", "original"];
 
-    /// A named parameter set: `default` and `calibrated` (the same,
-    /// [`Physics::calibrated`]) or `original` ([`Physics::original`], what
-    /// every run used before 2026-12-24).
+    /// A named parameter set: `default` and `calibrated-lag` (the same,
+    /// [`Physics::calibrated_lag`]), `calibrated` ([`Physics::calibrated`],
+    /// the default on 2026-12-25 before the lag) or `original`
+    /// ([`Physics::original`], what every run used before 2026-12-24).
     pub fn preset(name: &str) -> Option<Physics> {
         match name {
-            "default" | "calibrated" => Some(Physics::calibrated()),
+            "default" | "calibrated-lag" => Some(Physics::calibrated_lag()),
+            "calibrated" => Some(Physics::calibrated()),
             "original" => Some(Physics::original()),
             _ => None,
         }
@@ -133,7 +136,8 @@ impl Physics {
     /// block, grippier and taller pads that reach 1.7 cm below the grip
     /// point, light fingers that open with kilonewtons as MuJoCo's position
     /// servos do and close faster and harder, softer less damped contacts.
-    /// Every scripted expert stays above its bar with it. The default.
+    /// Every scripted expert stays above its bar with it. Its gripper covers
+    /// the whole commanded step.
     pub fn calibrated() -> Physics {
         Physics {
             block_friction: 0.747,
@@ -148,6 +152,18 @@ impl Physics {
             pad_offset_z: 0.0073,
             static_contact_softness: [33.2, 3.39],
             ..Physics::original()
+        }
+    }
+
+    /// [`Physics::calibrated`] with a gripper that covers 0.9 of each
+    /// commanded step, as MuJoCo's lags its mocap target (it covers 0.64):
+    /// the one lag found whose exploration fingerprint agrees with MuJoCo's
+    /// on every row, a competent policy still holding its lifts (docs/sim.md).
+    /// The default.
+    pub fn calibrated_lag() -> Physics {
+        Physics {
+            servo_gain: 0.9,
+            ..Physics::calibrated()
         }
     }
 
@@ -259,7 +275,16 @@ mod tests {
             Physics::preset(name).unwrap().validate().unwrap();
         }
         assert_eq!(Physics::preset("default"), Some(Physics::default()));
-        assert_eq!(Physics::calibrated(), Physics::default());
+        assert_eq!(Physics::preset("calibrated-lag"), Some(Physics::default()));
+        // The lag is the one field the default adds to the calibrated physics.
+        assert_eq!(
+            Physics {
+                servo_gain: 0.9,
+                ..Physics::calibrated()
+            },
+            Physics::default()
+        );
+        assert_ne!(Physics::calibrated(), Physics::default());
         assert_ne!(Physics::original(), Physics::default());
         assert_eq!(Physics::preset("mujoco"), None);
     }
