@@ -170,14 +170,13 @@ pub fn export_primitive(dir: &Path, out: &Path) -> Result<()> {
     // name where it is one (not `default`, whose meaning changed on
     // 2026-12-25), else every field. A manifest without it was measured in
     // the original physics.
-    let physics = if loaded.physics == Physics::original() {
-        serde_json::json!("original")
-    } else if loaded.physics == Physics::calibrated_lag() {
-        serde_json::json!("calibrated-lag")
-    } else if loaded.physics == Physics::calibrated() {
-        serde_json::json!("calibrated")
-    } else {
-        serde_json::to_value(loaded.physics)?
+    let physics = match Physics::PRESETS
+        .into_iter()
+        .filter(|&name| name != "default")
+        .find(|name| Physics::preset(name) == Some(loaded.physics))
+    {
+        Some(name) => serde_json::json!(name),
+        None => serde_json::to_value(loaded.physics)?,
     };
     let manifest = serde_json::json!({
         "name": out.file_name().map(|n| n.to_string_lossy().to_string()),
