@@ -220,6 +220,9 @@ fn targets(dir: &Path) -> Vec<Target> {
     files.sort();
     for f in files {
         let v: Value = serde_json::from_str(&std::fs::read_to_string(&f).expect("readable")).expect("JSON");
+        if v["task"].as_str().is_some_and(|t| t != "pick-and-place") {
+            continue; // push's fingerprint: other rows
+        }
         let hist: Vec<u64> = v["touch_speed_hist"]["counts"]
             .as_array()
             .expect("hist")

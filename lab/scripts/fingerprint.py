@@ -7,8 +7,8 @@ agrees (within 1.5x, or the intervals overlap).
 
     python3 lab/scripts/fingerprint.py                                # everything (about 3 hours on 2 cores)
     python3 lab/scripts/fingerprint.py --table                        # the table from what --out holds
-    python3 lab/scripts/fingerprint.py --summary                      # ratios only, original, calibrated and calibrated-lag side by side
-    python3 lab/scripts/fingerprint.py --sims qmp                     # ours only, the default physics (calibrated-lag)
+    python3 lab/scripts/fingerprint.py --summary                      # ratios only, original, calibrated, calibrated-lag and calibrated-floor side by side
+    python3 lab/scripts/fingerprint.py --sims qmp                     # ours only, the default physics (calibrated-floor)
     python3 lab/scripts/fingerprint.py --sims qmp --physics original  # ours only, the physics of runs before 2026-12-24
     python3 lab/scripts/fingerprint.py --sims qmp --physics FILE.json # ours only, other physics
     python3 lab/scripts/fingerprint.py --task push                    # push's fingerprint (pushes, coasting, goal)
@@ -38,8 +38,9 @@ PUSH_ROWS = [
     ("moved", "moved 1 cm"),
     ("moved_5cm", "pushed 5 cm"),
     ("moved_10cm", "pushed 10 cm"),
-    ("coasted_1cm", "coasted 1 cm (gripper 9+ cm away)"),
+    ("coasted_1cm", "coasted 1 cm on the table (gripper 9+ cm away)"),
     ("coasted_3cm", "coasted 3 cm"),
+    ("fell_off", "fell off the table"),
     ("at_goal", "at the goal at the end"),
 ]
 ROWS = [
@@ -202,7 +203,7 @@ def main():
     p.add_argument("--task", default="pick-and-place", choices=sorted(BEHAVIOURS))
     p.add_argument("--behaviours", nargs="*", help="default: the task's (uniform and its HER policies)")
     p.add_argument("--sims", nargs="*", default=["mujoco", "qmp"], choices=["mujoco", "qmp"])
-    p.add_argument("--physics", help="ours: a preset (calibrated-lag, calibrated, original) or a JSON file of "
+    p.add_argument("--physics", help="ours: a preset (calibrated-floor, calibrated-lag, calibrated, original) or a JSON file of "
                    "qmp_sim::Physics fields over the default (results tagged with its name)")
     p.add_argument("--python", default=os.environ.get("QMP_MUJOCO_PYTHON", str(REPO / "venv/bin/python")))
     p.add_argument("--out", default=str(REPO / "lab/fingerprint/results"))
@@ -210,20 +211,20 @@ def main():
     p.add_argument("--fresh", action="store_true", help="rerun results already in --out")
     p.add_argument("--summary", nargs="*", metavar="TAG",
                    help="print only the ratios, ours / MuJoCo, for these physics tags "
-                   "(empty: original, calibrated, calibrated-lag)")
+                   "(empty: original, calibrated, calibrated-lag, calibrated-floor)")
     args = p.parse_args()
     args.behaviours = args.behaviours or BEHAVIOURS[args.task]
     rows = PUSH_ROWS if args.task == "push" else ROWS
     out = pathlib.Path(args.out)
     if args.summary is not None:
-        print(summary(out, args.behaviours, args.summary or ["original", "calibrated", "calibrated-lag"],
+        print(summary(out, args.behaviours, args.summary or ["original", "calibrated", "calibrated-lag", "calibrated-floor"],
                       args.task, rows))
         return
     out.mkdir(parents=True, exist_ok=True)
     # Ours is tagged with its physics: a preset's name (the default is the
-    # calibrated-lag one) or the JSON file's stem.
-    tag = pathlib.Path(args.physics).stem if args.physics else "calibrated-lag"
-    tag = "calibrated-lag" if tag == "default" else tag
+    # calibrated-floor one) or the JSON file's stem.
+    tag = pathlib.Path(args.physics).stem if args.physics else "calibrated-floor"
+    tag = "calibrated-floor" if tag == "default" else tag
     results = {}
     for b in args.behaviours:
         for sim in ("mujoco", "qmp"):

@@ -27,8 +27,10 @@ With --task push (FetchPush, fingers closed) the rows after moved are:
   moved_5cm/10cm  |(b_t - b_0).xy| >= 5 / 10 cm at some step
   coasted_1cm/3cm the block's horizontal path over free steps (the gripper
              farther than 9 cm from the block at both ends of the step, too
-             far for any part of it to touch) sums to 1 / 3 cm: how far a
-             pushed block slides on by itself
+             far for any part of it to touch, and the block on the table: no
+             more than 2 cm below b_0.z at both ends) sums to 1 / 3 cm: how
+             far a pushed block slides on by itself
+  fell_off   b_t.z - b_0.z <= -10 cm at some step: pushed off the table
   at_goal    the block within 5 cm of the goal at the last step (success)
 
     venv/bin/python lab/scripts/fingerprint_mujoco.py --behaviour uniform --episodes 20000 --workers 2
@@ -54,13 +56,14 @@ PUSHES = (0.05, 0.10)
 COASTS = (0.01, 0.03)
 FREE = 0.09
 GOAL = 0.05
+ON_TABLE, FELL = -0.02, -0.10
 RISES = (0.02, 0.05, 0.10)
 HELD_STEPS = 5
 RANDOM_EPS, NOISE_EPS = 0.3, 0.2
 SPEED_BIN, SPEED_BINS = 0.01, 1000
 ROWS = {
     "pick-and-place": ["touched", "moved", "rose_2cm", "rose_5cm", "rose_10cm", "held", "flung"],
-    "push": ["touched", "moved", "moved_5cm", "moved_10cm", "coasted_1cm", "coasted_3cm", "at_goal"],
+    "push": ["touched", "moved", "moved_5cm", "moved_10cm", "coasted_1cm", "coasted_3cm", "fell_off", "at_goal"],
 }
 
 
@@ -117,10 +120,12 @@ def episode_rows(task, obs, goal, dt):
         for r in PUSHES:
             f[f"moved_{round(r * 100)}cm"] = bool((horizontal >= r).any())
         gap = np.linalg.norm(np.array([o[6:9] for o in obs]), axis=1)
-        free = (gap[:-1] > FREE) & (gap[1:] > FREE)
+        on = up > ON_TABLE
+        free = (gap[:-1] > FREE) & (gap[1:] > FREE) & on[:-1] & on[1:]
         coast = float(np.linalg.norm(np.diff(b[:, :2], axis=0), axis=1)[free].sum())
         for r in COASTS:
             f[f"coasted_{round(r * 100)}cm"] = coast >= r
+        f["fell_off"] = bool((up <= FELL).any())
         f["at_goal"] = bool(np.linalg.norm(b[-1] - goal) < GOAL)
         return f, speed
     for r in RISES:

@@ -33,31 +33,38 @@ pub const PUSHES: [f32; 2] = [0.05, 0.10];
 pub const COASTS: [f32; 2] = [0.01, 0.03];
 /// Gripper-block distance beyond which no part of the gripper can touch the block, m.
 pub const FREE: f32 = 0.09;
+/// Lowest height below its start at which a block still counts as on the table, m.
+pub const ON_TABLE: f32 = -0.02;
+/// Height below its start at which a block has fallen off the table, m.
+pub const FELL: f32 = -0.10;
+/// Most rows a task has (push's).
+pub const MAX_ROWS: usize = 8;
 /// The success threshold, m.
 pub const GOAL: f32 = 0.05;
 /// Pick-and-place's rows, in the order of [`Tally::counts`].
 pub const ROWS: [&str; 7] = ["touched", "moved", "rose_2cm", "rose_5cm", "rose_10cm", "held", "flung"];
 /// Push's rows, in the order of [`Tally::counts`].
-pub const PUSH_ROWS: [&str; 7] = [
+pub const PUSH_ROWS: [&str; MAX_ROWS] = [
     "touched",
     "moved",
     "moved_5cm",
     "moved_10cm",
     "coasted_1cm",
     "coasted_3cm",
+    "fell_off",
     "at_goal",
 ];
 
 /// The rows of a task: push's or pick-and-place's (any other task).
-pub fn rows(task: Task) -> [&'static str; 7] {
-    if task == Task::Push { PUSH_ROWS } else { ROWS }
+pub fn rows(task: Task) -> &'static [&'static str] {
+    if task == Task::Push { &PUSH_ROWS } else { &ROWS }
 }
 
 /// What one chunk of episodes counted.
 #[derive(Default)]
 pub struct Tally {
-    /// Episodes per row, in `ROWS` order.
-    pub counts: [u64; ROWS.len()],
+    /// Episodes per row, in [`rows`] order (pick-and-place leaves the last one at zero).
+    pub counts: [u64; MAX_ROWS],
     /// Touch speeds in `SPEED_BIN` bins.
     pub hist: Vec<u64>,
     /// Environment steps taken.
@@ -82,9 +89,9 @@ impl Tally {
 
 /// The rows of one episode's observations and final goal: flags (in
 /// [`rows`] order) and the touch speed.
-pub fn episode_rows(task: Task, obs: &[Vec<f32>], goal: [f32; 3]) -> ([bool; ROWS.len()], Option<f32>) {
+pub fn episode_rows(task: Task, obs: &[Vec<f32>], goal: [f32; 3]) -> ([bool; MAX_ROWS], Option<f32>) {
     let b0 = [obs[0][3], obs[0][4], obs[0][5]];
-    let mut f = [false; ROWS.len()];
+    let mut f = [false; MAX_ROWS];
     let (mut run, mut best, mut touch_at) = (0, 0, None);
     for (t, o) in obs.iter().enumerate() {
         let d = [o[3] - b0[0], o[4] - b0[1], o[5] - b0[2]];
@@ -117,10 +124,12 @@ pub fn episode_rows(task: Task, obs: &[Vec<f32>], goal: [f32; 3]) -> ([bool; ROW
     (f, speed)
 }
 
-/// Overwrites rows 2-6 with push's: pushed 5 / 10 cm, coasted 1 / 3 cm, at the goal.
-fn push_rows(obs: &[Vec<f32>], goal: [f32; 3], f: &mut [bool; ROWS.len()]) {
+/// Overwrites rows 2-7 with push's: pushed 5 / 10 cm, coasted 1 / 3 cm on
+/// the table, fell off it, at the goal.
+fn push_rows(obs: &[Vec<f32>], goal: [f32; 3], f: &mut [bool; MAX_ROWS]) {
     let norm = |v: &[f32]| v.iter().map(|x| x * x).sum::<f32>().sqrt();
     let b0 = &obs[0][3..5];
+    let up = |o: &Vec<f32>| o[5] - obs[0][5];
     let far: f32 = obs
         .iter()
         .map(|o| norm(&[o[3] - b0[0], o[4] - b0[1]]))
@@ -128,6 +137,7 @@ fn push_rows(obs: &[Vec<f32>], goal: [f32; 3], f: &mut [bool; ROWS.len()]) {
     let coast: f32 = obs
         .windows(2)
         .filter(|w| norm(&w[0][6..9]) > FREE && norm(&w[1][6..9]) > FREE)
+        .filter(|w| up(&w[0]) > ON_TABLE && up(&w[1]) > ON_TABLE)
         .map(|w| norm(&[w[1][3] - w[0][3], w[1][4] - w[0][4]]))
         .sum();
     let last = &obs[obs.len() - 1][3..6];
@@ -135,7 +145,8 @@ fn push_rows(obs: &[Vec<f32>], goal: [f32; 3], f: &mut [bool; ROWS.len()]) {
     f[3] = far >= PUSHES[1];
     f[4] = coast >= COASTS[0];
     f[5] = coast >= COASTS[1];
-    f[6] = norm(&[last[0] - goal[0], last[1] - goal[1], last[2] - goal[2]]) < GOAL;
+    f[6] = obs.iter().any(|o| up(o) <= FELL);
+    f[7] = norm(&[last[0] - goal[0], last[1] - goal[1], last[2] - goal[2]]) < GOAL;
 }
 
 /// Episodes stepped together, so that the actor runs on a batch.
@@ -256,7 +267,15 @@ pub fn physics(arg: &str) -> Result<Physics, String> {
         return Ok(p);
     }
     let text = std::fs::read_to_string(arg).map_err(|e| format!("{arg}: {e}"))?;
-    let p: Physics = serde_json::from_str(&text).map_err(|e| format!("{arg}: {e}"))?;
+    // Over the default's fields, the floor included (serde alone leaves it off).
+    let fields: serde_json::Map<String, serde_json::Value> =
+        serde_json::from_str(&text).map_err(|e| format!("{arg}: {e}"))?;
+    let mut all = match serde_json::to_value(Physics::default()).expect("serialisable") {
+        serde_json::Value::Object(m) => m,
+        _ => unreachable!("a struct serialises to an object"),
+    };
+    all.extend(fields);
+    let p: Physics = serde_json::from_value(all.into()).map_err(|e| format!("{arg}: {e}"))?;
     p.validate().map_err(|e| format!("{arg}: {e}"))?;
     Ok(p)
 }
