@@ -92,7 +92,7 @@ enum Command {
         /// First seed.
         #[arg(long, default_value_t = 1_000_000)]
         seed: u64,
-        /// The simulator's physics, a preset (default = calibrated-lag, calibrated, original)
+        /// The simulator's physics, a preset (default = calibrated-floor, calibrated-lag, calibrated, original)
         /// [default: a run's own, else default].
         #[arg(long, value_name = "PRESET")]
         physics: Option<String>,

@@ -101,7 +101,7 @@ fn train_writes_outputs_and_resume_continues_the_numbering() {
     // The manifest names the physics its success was measured in: the run's, the default.
     let manifest: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(prim.join("manifest.json")).unwrap()).unwrap();
-    assert_eq!(manifest["eval"]["physics"], "calibrated-lag", "{manifest}");
+    assert_eq!(manifest["eval"]["physics"], "calibrated-floor", "{manifest}");
     let eval_prim = ok(&qmp(&["eval", prim.to_str().unwrap(), "--episodes", "5"]));
     assert_eq!(eval_run, eval_prim, "exported policy acts exactly like the run's");
     assert!(eval_run.contains("\"episodes\":5"), "{eval_run}");

@@ -126,9 +126,10 @@ class FetchEnv(GoalEnv):
     ``TimeLimit`` wrapper that ``gymnasium.make`` adds (the task's episode
     length), as in Gymnasium-Robotics: the environment itself never
     terminates or truncates. ``physics`` names the simulator's contact and
-    finger model: ``"default"`` (the same as ``"calibrated-lag"``, fitted to
-    MuJoCo's exploration: docs/sim.md), ``"calibrated"`` (the same without
-    the gripper's lag), or ``"original"``, what every run used until
+    finger model: ``"default"`` (the same as ``"calibrated-floor"``, fitted to
+    MuJoCo's exploration, with a floor under the table: docs/sim.md),
+    ``"calibrated-lag"`` (the same without the floor), ``"calibrated"``
+    (without the gripper's lag either), or ``"original"``, what every run used until
     2026-12-24; ``gym.make("qmp/FetchPickAndPlace-v0",
     physics="original")`` passes it on.
     """

@@ -17,7 +17,8 @@ fn sim_error(e: SimError) -> PyErr {
 }
 
 /// An environment of `task` in the physics preset `physics` (`default`, the
-/// same `calibrated-lag`, `calibrated` or `original`: `qmp_sim::Physics::PRESETS`).
+/// same `calibrated-floor`, `calibrated-lag`, `calibrated` or `original`:
+/// `qmp_sim::Physics::PRESETS`).
 fn make_env(task: Task, physics: &str) -> PyResult<FetchEnv> {
     let p = Physics::preset(physics).ok_or_else(|| {
         PyValueError::new_err(format!(

@@ -74,7 +74,7 @@ def test_the_physics_preset_changes_the_contacts_not_the_goal():
     start, default = run()
     orig_start, original = run(physics="original")
     assert start[-3:].tobytes() == orig_start[-3:].tobytes()
-    assert default.tobytes() == run(physics="calibrated-lag")[1].tobytes()
+    assert default.tobytes() == run(physics="calibrated-floor")[1].tobytes()
     assert default.tobytes() != run(physics="calibrated")[1].tobytes()
     assert default.tobytes() != original.tobytes()
     with pytest.raises(ValueError, match="calibrated"):

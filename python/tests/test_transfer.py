@@ -55,7 +55,7 @@ def success_rate(env_id, act, episodes=EPISODES, seed=FIRST_SEED, **kwargs):
 
 
 def both(task, act, episodes=EPISODES):
-    """Success here with the default physics (calibrated-lag), in MuJoCo, and
+    """Success here with the default physics (calibrated-floor), in MuJoCo, and
     here with the original physics (printed, not judged: docs/sim.md says by
     how much it differs)."""
     ours, theirs = PAIRS[task]

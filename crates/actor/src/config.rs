@@ -57,6 +57,11 @@ fn physics_setting<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Physics, D:
                 Some(v) => return Err(D::Error::custom(format!("physics.preset must be a name, not {v}"))),
             };
             let mut table = toml::Table::try_from(base).map_err(D::Error::custom)?;
+            // A run's saved table names every field; one saved before the
+            // floor existed names all but it, and ran without one.
+            if !fields.contains_key("floor") && table.keys().all(|k| k == "floor" || fields.contains_key(k)) {
+                fields.insert("floor".into(), toml::Value::Boolean(false));
+            }
             table.extend(fields);
             table
                 .try_into()
@@ -158,7 +163,8 @@ mod tests {
         let read = |text: &str| toml::from_str::<ActorConfig>(text).map(|c| c.physics);
         assert_eq!(read("").unwrap(), Physics::default());
         assert_eq!(read("physics = \"calibrated\"").unwrap(), Physics::calibrated());
-        assert_eq!(read("physics = \"calibrated-lag\"").unwrap(), Physics::default());
+        assert_eq!(read("physics = \"calibrated-floor\"").unwrap(), Physics::default());
+        assert_eq!(read("physics = \"calibrated-lag\"").unwrap(), Physics::calibrated_lag());
         let p = read("physics = { preset = \"calibrated\", pad_friction = 1.8 }").unwrap();
         assert_eq!(
             (p.pad_friction, p.block_friction),
@@ -183,6 +189,16 @@ mod tests {
         };
         let back: ActorConfig = toml::from_str(&toml::to_string(&c).unwrap()).unwrap();
         assert_eq!(back, c);
+        // One saved before the floor existed (every field but it) ran without one.
+        let saved = toml::to_string(&ActorConfig {
+            physics: Physics::calibrated_lag(),
+            ..ActorConfig::default()
+        })
+        .unwrap()
+        .replace("floor = false\n", "");
+        assert!(!saved.contains("floor"), "{saved}");
+        let back: ActorConfig = toml::from_str(&saved).unwrap();
+        assert_eq!(back.physics, Physics::calibrated_lag());
         let c = ActorConfig {
             physics: Physics {
                 substeps: 0,

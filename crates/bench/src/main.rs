@@ -50,7 +50,7 @@ enum Bench {
         /// Steps to time (resets included, as they occur every episode).
         #[arg(long, default_value_t = 50_000)]
         steps: u64,
-        /// The simulator's physics preset (default = calibrated-lag, calibrated, original).
+        /// The simulator's physics preset (default = calibrated-floor, calibrated-lag, calibrated, original).
         #[arg(long, default_value = "default")]
         physics: String,
     },

@@ -116,8 +116,13 @@ mod tests {
             commits: vec!["abc".into()],
         };
         std::fs::write(dir.join(RECORD_FILE), serde_json::to_string(&record).unwrap()).unwrap();
-        // An empty [physics] table: the default physics (no key would be the original one).
-        std::fs::write(dir.join("config.toml"), "prioritization = \"energy\"\n[physics]\n").unwrap();
+        // A [physics] table with the floor, the others at their defaults: the
+        // default physics (no key would be the original one).
+        std::fs::write(
+            dir.join("config.toml"),
+            "prioritization = \"energy\"\n[physics]\nfloor = true\n",
+        )
+        .unwrap();
         let rows = success.iter().enumerate().map(|(i, &s)| crate::ProgressRow {
             cycle: i as u64 + 1,
             episodes: 0,

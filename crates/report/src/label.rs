@@ -83,7 +83,8 @@ fn read_config(dir: &Path) -> Result<RunConfig> {
 /// ", uniform replay", ", original physics" (the physics of every run before
 /// 2026-12-24, and of runs whose configuration has no `physics`), ",
 /// calibrated physics without lag" (the default of 2026-12-25 before the
-/// gripper's lag) or ", custom physics", the switch kernel (", AMX int8 switch", ", AMX bf16
+/// gripper's lag), ", calibrated physics without floor" (the default after
+/// the lag, before the floor) or ", custom physics", the switch kernel (", AMX int8 switch", ", AMX bf16
 /// switch", ", mixed switch kernels") and, per primitive, ", earlier NAME"
 /// (its manifest's digest is not that of
 /// `shipped_primitives/NAME/manifest.json`), ", unrecorded NAME" (no digest
@@ -110,6 +111,7 @@ pub fn label(dir: &Path, shipped_primitives: &Path) -> Result<String> {
         p if p == qmp_sim::Physics::default() => {}
         p if p == qmp_sim::Physics::original() => label += ", original physics",
         p if p == qmp_sim::Physics::calibrated() => label += ", calibrated physics without lag",
+        p if p == qmp_sim::Physics::calibrated_lag() => label += ", calibrated physics without floor",
         _ => label += ", custom physics",
     }
     label += match record.switch.as_str() {
@@ -199,9 +201,9 @@ mod tests {
     }
 
     /// A configuration as a run writes it, with other keys around the two that matter.
-    /// Its `[physics]` table is empty: the default physics.
-    const ENERGY: &str =
-        "gamma = 0.98\nprioritization = \"energy\"\ngrasped_starts = 0.0\n[physics]\n[qmp]\nprimitives = []\n";
+    /// Its `[physics]` table names only the floor, the others at their
+    /// defaults: the default physics.
+    const ENERGY: &str = "gamma = 0.98\nprioritization = \"energy\"\ngrasped_starts = 0.0\n[physics]\nfloor = true\n[qmp]\nprimitives = []\n";
 
     #[test]
     fn methods_and_configuration() {
@@ -239,6 +241,11 @@ mod tests {
         assert_eq!(
             f.run("no-lag", |_| {}, &no_lag),
             "QMP-HER, calibrated physics without lag"
+        );
+        let no_floor = physics(qmp_sim::Physics::calibrated_lag());
+        assert_eq!(
+            f.run("no-floor", |_| {}, &no_floor),
+            "QMP-HER, calibrated physics without floor"
         );
         let custom = physics(qmp_sim::Physics {
             substeps: 6,

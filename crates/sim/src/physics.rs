@@ -3,8 +3,9 @@
 //!
 //! [`Physics::default`] is what every task runs with: since 2026-12-25 the
 //! model calibrated against MuJoCo's Fetch (`lab/examples/calibrate.rs`,
-//! docs/sim.md) with a gripper that lags its commands as MuJoCo's does
-//! ([`Physics::calibrated_lag`]), [`Physics::original`] before. The fields exist so that
+//! docs/sim.md) with a gripper that lags its commands as MuJoCo's does and
+//! a floor under the table ([`Physics::calibrated_floor`]),
+//! [`Physics::original`] before. The fields exist so that
 //! the contact and finger model can be calibrated without a rebuild per
 //! candidate. The geometry that SPEC fixes (table, block, wall, bins) is not
 //! here: it lives in [`crate::task`].
@@ -68,13 +69,20 @@ pub struct Physics {
     /// whatever this says: their wall spans the table and their bins must
     /// stay out of reach.
     pub workspace_margin: [f32; 5],
+    /// A floor at z 0 under the table, as MuJoCo's Fetch has: a block pushed
+    /// off the table lands 0.4 m down and stays. Without it (every preset
+    /// before `calibrated-floor`, and a saved configuration without the
+    /// key) the block falls without end, and its observations grow to
+    /// metres within an episode.
+    #[serde(default)]
+    pub floor: bool,
 }
 
 impl Default for Physics {
-    /// The calibrated physics with the gripper's lag
-    /// ([`Physics::calibrated_lag`]), the default since 2026-12-25.
+    /// The calibrated physics with the gripper's lag and a floor
+    /// ([`Physics::calibrated_floor`]), the default since 2026-12-25.
     fn default() -> Self {
-        Physics::calibrated_lag()
+        Physics::calibrated_floor()
     }
 }
 
@@ -85,15 +93,24 @@ pub struct PhysicsError(String);
 
 impl Physics {
     /// The names [`Physics::preset`] knows.
-    pub const PRESETS: [&'static str; 4] = ["default", "calibrated-lag", "calibrated", "original"];
+    pub const PRESETS: [&'static str; 5] = [
+        "default",
+        "calibrated-floor",
+        "calibrated-lag",
+        "calibrated",
+        "original",
+    ];
 
-    /// A named parameter set: `default` and `calibrated-lag` (the same,
-    /// [`Physics::calibrated_lag`]), `calibrated` ([`Physics::calibrated`],
-    /// the default on 2026-12-25 before the lag) or `original`
-    /// ([`Physics::original`], what every run used before 2026-12-24).
+    /// A named parameter set: `default` and `calibrated-floor` (the same,
+    /// [`Physics::calibrated_floor`]), `calibrated-lag`
+    /// ([`Physics::calibrated_lag`], the default on 2026-12-25 before the
+    /// floor), `calibrated` ([`Physics::calibrated`], before the lag) or
+    /// `original` ([`Physics::original`], what every run used before
+    /// 2026-12-24).
     pub fn preset(name: &str) -> Option<Physics> {
         match name {
-            "default" | "calibrated-lag" => Some(Physics::calibrated_lag()),
+            "default" | "calibrated-floor" => Some(Physics::calibrated_floor()),
+            "calibrated-lag" => Some(Physics::calibrated_lag()),
             "calibrated" => Some(Physics::calibrated()),
             "original" => Some(Physics::original()),
             _ => None,
@@ -128,6 +145,7 @@ impl Physics {
             substeps: 4,
             solver_iterations: 4,
             workspace_margin: [0.0; 5],
+            floor: false,
         }
     }
 
@@ -159,11 +177,20 @@ impl Physics {
     /// commanded step, as MuJoCo's lags its mocap target (it covers 0.64):
     /// the one lag found whose exploration fingerprint agrees with MuJoCo's
     /// on every row, a competent policy still holding its lifts (docs/sim.md).
-    /// The default.
+    /// Without a floor.
     pub fn calibrated_lag() -> Physics {
         Physics {
             servo_gain: 0.9,
             ..Physics::calibrated()
+        }
+    }
+
+    /// [`Physics::calibrated_lag`] with a floor at z 0 under the table, as
+    /// MuJoCo's Fetch has. The default.
+    pub fn calibrated_floor() -> Physics {
+        Physics {
+            floor: true,
+            ..Physics::calibrated_lag()
         }
     }
 
@@ -275,15 +302,18 @@ mod tests {
             Physics::preset(name).unwrap().validate().unwrap();
         }
         assert_eq!(Physics::preset("default"), Some(Physics::default()));
-        assert_eq!(Physics::preset("calibrated-lag"), Some(Physics::default()));
-        // The lag is the one field the default adds to the calibrated physics.
+        assert_eq!(Physics::preset("calibrated-floor"), Some(Physics::default()));
+        assert_eq!(Physics::preset("calibrated-lag"), Some(Physics::calibrated_lag()));
+        // The lag and the floor are the fields the default adds to the calibrated physics.
         assert_eq!(
             Physics {
                 servo_gain: 0.9,
+                floor: true,
                 ..Physics::calibrated()
             },
             Physics::default()
         );
+        assert!(!Physics::calibrated_lag().floor && !Physics::original().floor);
         assert_ne!(Physics::calibrated(), Physics::default());
         assert_ne!(Physics::original(), Physics::default());
         assert_eq!(Physics::preset("mujoco"), None);
@@ -294,6 +324,9 @@ mod tests {
         let p: Physics = serde_json::from_str(r#"{"finger_close_speed": 1.5}"#).unwrap();
         assert_eq!(p.finger_close_speed, 1.5);
         assert_eq!(p.finger_open_speed, Physics::default().finger_open_speed);
+        // The floor is off unless named: what a table saved before it existed ran.
+        assert!(!p.floor);
+        assert!(serde_json::from_str::<Physics>(r#"{"floor": true}"#).unwrap().floor);
         assert!(serde_json::from_str::<Physics>(r#"{"finger_speed": 1.5}"#).is_err());
     }
 }

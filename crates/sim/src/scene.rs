@@ -31,6 +31,8 @@ pub const FINGER_FRICTION: f32 = 1.5;
 pub const BLOCK_FRICTION: f32 = 1.0;
 /// Friction coefficient of the table, wall and bins.
 pub const TABLE_FRICTION: f32 = 1.0;
+/// Half thickness of the floor's box, whose top is z 0 ([`Physics::floor`]), m.
+const FLOOR_HALF_THICKNESS: f32 = 0.5;
 
 /// An axis-aligned fixed box of the scene (for drawing and tests).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -141,6 +143,18 @@ pub fn build(
         world.insert(
             RigidBodyBuilder::fixed().translation(Vector::from(b.centre)),
             ColliderBuilder::cuboid(b.half[0], b.half[1], b.half[2])
+                .friction(physics.table_friction)
+                .friction_combine_rule(CoefficientCombineRule::Min)
+                .collision_groups(world_groups),
+        );
+    }
+
+    if physics.floor {
+        // MuJoCo's floor0 is a plane at z 0; a box 20 m across is one for
+        // anything that falls off the table.
+        world.insert(
+            RigidBodyBuilder::fixed().translation(Vector::new(TABLE_CENTRE[0], TABLE_CENTRE[1], -FLOOR_HALF_THICKNESS)),
+            ColliderBuilder::cuboid(10.0, 10.0, FLOOR_HALF_THICKNESS)
                 .friction(physics.table_friction)
                 .friction_combine_rule(CoefficientCombineRule::Min)
                 .collision_groups(world_groups),
@@ -295,6 +309,38 @@ mod tests {
             let drift = crate::env::goal_distance(&start, &end);
             eprintln!("{task}: resting block drifted {drift:.6} m in 50 steps");
             assert!(drift <= 0.001, "{task}: block drifted {drift} m");
+        }
+    }
+
+    /// A block beside the table lands on the floor and rests there, as in
+    /// MuJoCo; without the floor it falls on.
+    #[test]
+    fn block_off_the_table_lands_on_the_floor() {
+        for (floor, lowest) in [(true, 0.0), (false, f32::NEG_INFINITY)] {
+            let physics = Physics {
+                floor,
+                ..Physics::default()
+            };
+            let off = [
+                TABLE_CENTRE[0],
+                TABLE_CENTRE[1] - TABLE_HALF[1] - 0.1,
+                TABLE_TOP_Z + 0.1,
+            ];
+            let (mut world, bodies) = build(Task::Push, &physics, [1.3, 0.75, 0.6], 0.0, Some(off));
+            let block = bodies.block.expect("a block");
+            for _ in 0..100 {
+                world.step();
+            }
+            let z = world.bodies[block].translation().z;
+            eprintln!("floor {floor}: block at z {z:.4} after 1 s");
+            if floor {
+                assert!(
+                    (z - BLOCK_HALF_SIZE).abs() < 0.003,
+                    "the block rests on the floor: z {z}"
+                );
+            } else {
+                assert!(z < -1.0 && z > lowest, "the block falls on: z {z}");
+            }
         }
     }
 
