@@ -161,6 +161,8 @@ def table(results, behaviours, rows=ROWS):
 
 def ratio_cell(mj, ours, key):
     """Ours / MuJoCo for one row, marked as the full table judges it."""
+    if key not in mj["counts"] or key not in ours["counts"]:
+        return "(not counted)"  # a result from before the row existed
     (nm, no), (km, ko) = (mj["episodes"], ours["episodes"]), (mj["counts"][key], ours["counts"][key])
     if km == 0 and ko == 0:
         return "(0 and 0)"
