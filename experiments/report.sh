@@ -21,7 +21,7 @@ for task in "${tasks[@]}"; do
       --out docs/img/results-mujoco-push.png --title "push: MuJoCo's FetchPush-v4 and qmp's (mean, band = min-max)"
     "$qmp" plot docs/runs/mj-pick-and-place-*-s[01] docs/runs/pick-and-place-her-s[01] \
       docs/runs/pick-and-place-qmp-amx-s[01] docs/runs/pick-and-place-*-cal-s[01] \
-      docs/runs/pick-and-place-*-gain09-s[01] \
+      docs/runs/pick-and-place-*-gain09-s[01] docs/runs/pick-and-place-*-floor-s[01] \
       --out docs/img/results-mujoco-pick-and-place.png \
       --title "pick-and-place: MuJoCo's FetchPickAndPlace-v4 and qmp's (mean, band = min-max)"
     echo
@@ -44,11 +44,13 @@ for task in "${tasks[@]}"; do
   echo
   # Push's shipped configuration since 2026-12-15 (QMP-HER with uniform
   # replay, HER with energy replay) on its own plot: in the default physics
-  # since 2026-12-25 (the -gain09- runs, seeds 0-4), in the calibrated one
+  # since 2026-12-25 (the -floor- runs, seeds 0-4; before the floor, the
+  # -gain09- runs), in the calibrated one
   # (the -cal- runs) and in the original one (seeds 0-4).
   if [ "$task" = push ] && compgen -G "docs/runs/push-qmp-cal-s*" >/dev/null; then
     echo "## push, shipped configuration"
-    "$qmp" plot docs/runs/push-qmp-gain09-s* docs/runs/push-her-gain09-s* \
+    "$qmp" plot docs/runs/push-qmp-floor-s* docs/runs/push-her-floor-s* \
+      docs/runs/push-qmp-gain09-s* docs/runs/push-her-gain09-s* \
       docs/runs/push-qmp-cal-s* docs/runs/push-her-cal-s* docs/runs/push-qmp-unif-s[0-4] \
       docs/runs/push-her-s[0-2] --out docs/img/results-push-shipped.png \
       --title "push, shipped configuration: success (mean, band = min-max)"
