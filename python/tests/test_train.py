@@ -194,7 +194,12 @@ def test_ctrl_c_leaves_a_run_that_resumes(tmp_path):
     import time
 
     out = tmp_path / "interrupted"
+    # A shell's background job (`pytest ... &`, `nohup`) starts with SIGINT
+    # ignored, and Python then installs no KeyboardInterrupt handler: the
+    # child takes the one an interactive Python has, whoever launched pytest.
     code = (
+        "import signal\n"
+        "signal.signal(signal.SIGINT, signal.default_int_handler)\n"
         "import qmp_fetch\n"
         f"qmp_fetch.train('qmp/FetchReach-v0', method='her', seed=6, cycles=1000, set={SHORT!r}, out={str(out)!r})\n"
     )
