@@ -316,7 +316,7 @@ mod tests {
     /// MuJoCo; without the floor it falls on.
     #[test]
     fn block_off_the_table_lands_on_the_floor() {
-        for (floor, lowest) in [(true, 0.0), (false, f32::NEG_INFINITY)] {
+        for floor in [true, false] {
             let physics = Physics {
                 floor,
                 ..Physics::default()
@@ -339,7 +339,7 @@ mod tests {
                     "the block rests on the floor: z {z}"
                 );
             } else {
-                assert!(z < -1.0 && z > lowest, "the block falls on: z {z}");
+                assert!(z < -1.0, "the block falls on: z {z}");
             }
         }
     }
