@@ -139,22 +139,16 @@ pub fn build(
     let world_groups = InteractionGroups::new(WORLD_GROUP, Group::ALL, InteractionTestMode::And);
     let gripper_groups = InteractionGroups::new(GRIPPER_GROUP, WORLD_GROUP, InteractionTestMode::And);
 
-    for b in fixed_boxes(task) {
+    // MuJoCo's floor0 is a plane at z 0; a box 20 m across is one for
+    // anything that falls off the table.
+    let floor = FixedBox {
+        centre: [TABLE_CENTRE[0], TABLE_CENTRE[1], -FLOOR_HALF_THICKNESS],
+        half: [10.0, 10.0, FLOOR_HALF_THICKNESS],
+    };
+    for b in fixed_boxes(task).into_iter().chain(physics.floor.then_some(floor)) {
         world.insert(
             RigidBodyBuilder::fixed().translation(Vector::from(b.centre)),
             ColliderBuilder::cuboid(b.half[0], b.half[1], b.half[2])
-                .friction(physics.table_friction)
-                .friction_combine_rule(CoefficientCombineRule::Min)
-                .collision_groups(world_groups),
-        );
-    }
-
-    if physics.floor {
-        // MuJoCo's floor0 is a plane at z 0; a box 20 m across is one for
-        // anything that falls off the table.
-        world.insert(
-            RigidBodyBuilder::fixed().translation(Vector::new(TABLE_CENTRE[0], TABLE_CENTRE[1], -FLOOR_HALF_THICKNESS)),
-            ColliderBuilder::cuboid(10.0, 10.0, FLOOR_HALF_THICKNESS)
                 .friction(physics.table_friction)
                 .friction_combine_rule(CoefficientCombineRule::Min)
                 .collision_groups(world_groups),
