@@ -129,6 +129,42 @@ impl Embedded {
     }
 }
 
+/// HGG's target pairs read off an environment batch's resets (a Gymnasium
+/// env's, whose starts and goals qmp cannot sample): each seed's achieved
+/// goal after its reset (the block's start) and its goal, `len()` seeds at a
+/// time.
+pub struct ResetPairs<E>(pub E);
+
+impl<E: GoalEnvs + Send> qmp_learner::TargetPairs for ResetPairs<E> {
+    fn pairs(&mut self, seeds: &[u64]) -> Result<Vec<qmp_learner::Target>, String> {
+        let (n, gd) = (self.0.len(), self.0.shape().goal_dim);
+        if n == 0 {
+            return Err("no environment to reset for HGG's target pairs".into());
+        }
+        if gd != 3 {
+            return Err(format!(
+                "HGG plans goals that are points; this env's goals have {gd} values"
+            ));
+        }
+        let point = |v: &[f32]| [v[0], v[1], v[2]];
+        let mut out = Vec::with_capacity(seeds.len());
+        for chunk in seeds.chunks(n) {
+            // A batch resets whole: pad a short last chunk with its first seed.
+            let mut batch = chunk.to_vec();
+            batch.resize(n, chunk[0]);
+            let frame = self.0.reset(&batch).map_err(|e| e.to_string())?;
+            frame
+                .check(&self.0.shape(), batch.len(), "reset")
+                .map_err(|e| e.to_string())?;
+            out.extend((0..chunk.len()).map(|i| qmp_learner::Target {
+                init: point(&frame.achieved[i * gd..]),
+                goal: point(&frame.desired[i * gd..]),
+            }));
+        }
+        Ok(out)
+    }
+}
+
 /// Trains the run `args` describe, every role in this process: a new run in
 /// `args.out` (default `runs/<task>-<method>-s<seed>`), or the one
 /// `args.resume` names, continued. Writes what `qmp train` writes (the

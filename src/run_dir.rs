@@ -310,13 +310,21 @@ fn switch_for(
     }
 }
 
-/// Refuses what a Gymnasium env cannot do: methods that plan in qmp's
-/// simulator, and settings of qmp's simulator.
+/// Refuses what a Gymnasium env cannot do: HGG on goals that are not
+/// points, G-HGG without the geometry of a qmp task, and settings of qmp's
+/// simulator.
 fn gym_fits(env: &GymEnv, method: Method, config: &RunConfig) -> Result<()> {
-    if matches!(method, Method::Hgg | Method::GHgg) {
+    if matches!(method, Method::Hgg | Method::GHgg) && env.shape.goal_dim != 3 {
         bail!(
-            "--method {} plans its goals in qmp's simulator (the tasks' block and goal distributions); `{}` is not one of them: train it with her or qmp",
+            "--method {} plans goals that are points in space; `{}` has goals of {} values: train it with her",
             method.name(),
+            env.id,
+            env.shape.goal_dim
+        );
+    }
+    if method == Method::GHgg && env.like.is_none() {
+        bail!(
+            "--method g-hgg measures goal distances around the walls of one of qmp's tasks, and `{}` is none of them: train it with hgg (straight-line distances) or her",
             env.id
         );
     }

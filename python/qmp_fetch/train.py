@@ -32,7 +32,14 @@ __all__ = ["train", "GoalEnvBatch"]
 
 #: Gymnasium-Robotics' Fetch ids and the qmp task each is (same observation
 #: layout, goals and threshold).
-_FETCH_LIKE = {"FetchReach": "reach", "FetchPush": "push", "FetchPickAndPlace": "pick-and-place"}
+_FETCH_LIKE = {
+    "FetchReach": "reach",
+    "FetchPush": "push",
+    "FetchPickAndPlace": "pick-and-place",
+    # Not in Gymnasium-Robotics: qmp's G-HGG tasks built on its Fetch model
+    # (lab/scripts/mujoco_pick_obstacle.py).
+    "FetchPickObstacle": "pick-obstacle",
+}
 _PACKAGES = ("gymnasium", "gymnasium-robotics", "mujoco", "numpy", "qmp-fetch")
 _METHODS = ("her", "qmp", "curriculum", "hgg", "g-hgg")
 
@@ -150,6 +157,15 @@ class GoalEnvBatch:
         obs = [env.reset(seed=int(s))[0] for env, s in zip(self.envs, seeds)]
         return (*self._rows(obs), [False] * len(self.envs))
 
+    def set_goal(self, i: int, goal: Sequence[float]) -> None:
+        """Replaces env ``i``'s goal until its next reset (HGG's exploration
+        goals): its ``unwrapped.goal``, which Gymnasium-Robotics' envs report
+        as ``desired_goal`` and reward against."""
+        env = self.envs[i].unwrapped
+        if not hasattr(env, "goal"):
+            raise TypeError(f"{self.env_id}: HGG sets exploration goals through env.unwrapped.goal, which this env lacks")
+        env.goal = np.asarray(goal, dtype=np.asarray(env.goal).dtype).reshape(np.shape(env.goal))
+
     def step(self, actions: bytes):
         """Steps every env with its row of ``actions`` (float32 bytes)."""
         a = np.frombuffer(actions, dtype=np.float32).reshape(len(self.envs), self.action_dim)
@@ -241,6 +257,7 @@ def train(
         1,
         batch(test_envs),
         test_envs,
+        batch(1),
         method or "",
         cycles,
         seed,

@@ -14,7 +14,7 @@ use std::sync::{Arc, Mutex};
 
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
-use qmp::embedded::Embedded;
+use qmp::embedded::{Embedded, ResetPairs};
 use qmp::observer::CliObserver;
 use qmp::run_dir::TrainArgs;
 use qmp_actor::agent::test_seeds;
@@ -31,7 +31,8 @@ use crate::floats;
 /// the run stops at it, and `train` raises it again once Rust is done.
 type Raised = Arc<Mutex<Option<PyErr>>>;
 
-/// A Python batch of goal environments (`reset(seeds)`, `step(actions)`).
+/// A Python batch of goal environments (`reset(seeds)`, `step(actions)`,
+/// `set_goal(i, goal)`).
 struct PyEnvs {
     batch: Py<PyAny>,
     shape: EnvShape,
@@ -87,8 +88,18 @@ impl GoalEnvs for PyEnvs {
         .map_err(ActError::Env)
     }
 
-    fn set_goal(&mut self, _: usize, _: &[f32]) -> Result<(), ActError> {
-        Err(ActError::Env("a Gymnasium env takes no exploration goals (HGG)".into()))
+    fn set_goal(&mut self, i: usize, goal: &[f32]) -> Result<(), ActError> {
+        let goal = goal.to_vec();
+        Python::attach(|py| {
+            self.batch
+                .call_method1(py, "set_goal", (i, goal))
+                .map(drop)
+                .map_err(|e| {
+                    let msg = format!("set_goal: {e}");
+                    self.raised.lock().expect("not poisoned").get_or_insert(e);
+                    ActError::Env(msg)
+                })
+        })
     }
 
     fn step(&mut self, actions: &[f32]) -> Result<Frame, ActError> {
@@ -134,9 +145,10 @@ type EnvArg = (
 /// Trains (or resumes) a run in a Gymnasium env; the JSON line `qmp train`
 /// ends with. `env` is `(id, like, packages, obs_dim, goal_dim, action_dim,
 /// episode_len, threshold)`; `train_envs` and `test_envs` are batches of
-/// `n_train` and `n_test` environments.
+/// `n_train` and `n_test` environments; HGG and G-HGG read their target
+/// pairs off the resets of `pair_envs`, a batch of one.
 #[pyfunction]
-#[pyo3(signature = (env, train_envs, n_train, test_envs, n_test, method, cycles, seed, out, resume, config, set, primitives, primitives_dir, stop_at))]
+#[pyo3(signature = (env, train_envs, n_train, test_envs, n_test, pair_envs, method, cycles, seed, out, resume, config, set, primitives, primitives_dir, stop_at))]
 #[allow(clippy::too_many_arguments)]
 pub fn train(
     py: Python<'_>,
@@ -145,6 +157,7 @@ pub fn train(
     n_train: usize,
     test_envs: Py<PyAny>,
     n_test: usize,
+    pair_envs: Py<PyAny>,
     method: &str,
     cycles: Option<u64>,
     seed: u64,
@@ -193,10 +206,12 @@ pub fn train(
         raised: raised.clone(),
     };
     let (train_envs, tests) = (envs(train_envs, n_train), PyTests(envs(test_envs, n_test)));
+    let pairs = ResetPairs(envs(pair_envs, 1));
     let result = py.detach(move || -> anyhow::Result<String> {
         let opened = qmp::run_dir::open_gym(gym, &args)?;
         let target = opened.target;
         let mut embedded = Embedded::with_envs(opened, Box::new(train_envs), Box::new(tests));
+        embedded.run.plan_from(Box::new(pairs))?;
         let dir = embedded.run.dir().to_path_buf();
         let mut obs = CliObserver::new(&dir);
         embedded.train(target, stop_at, &mut obs)?;

@@ -136,6 +136,78 @@ def test_a_goal_env_of_its_own_learns(tmp_path):
     assert record["env"]["like"] is None and record["env"]["shape"]["goal_dim"] == 2
 
 
+class Space(gym.Env):
+    """A goal env of its own in 3-d: a point moved by its 3-d action toward a
+    goal; 15 steps, success within 0.1. It counts the goals HGG set."""
+
+    distance_threshold = 0.1
+    goals_set = 0
+
+    def __init__(self):
+        box = lambda n: spaces.Box(-np.inf, np.inf, (n,), np.float32)  # noqa: E731
+        self.observation_space = spaces.Dict({"observation": box(6), "achieved_goal": box(3), "desired_goal": box(3)})
+        self.action_space = spaces.Box(-1.0, 1.0, (3,), np.float32)
+
+    def _obs(self):
+        o = np.concatenate([self.pos, self.goal - self.pos]).astype(np.float32)
+        return {"observation": o, "achieved_goal": self.pos.astype(np.float32), "desired_goal": self.goal.astype(np.float32)}
+
+    @property
+    def goal(self):
+        return self._goal
+
+    @goal.setter
+    def goal(self, g):
+        if getattr(self, "_goal", None) is not None:
+            Space.goals_set += 1
+        self._goal = np.asarray(g, dtype=np.float64)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self._goal = None
+        self.pos = self.np_random.uniform(-0.5, 0.5, 3)
+        self.goal = self.np_random.uniform(-0.5, 0.5, 3)
+        return self._obs(), {}
+
+    def step(self, action):
+        self.pos = np.clip(self.pos + 0.1 * np.asarray(action), -1, 1)
+        success = float(np.linalg.norm(self.pos - self.goal) <= self.distance_threshold)
+        return self._obs(), success - 1.0, False, False, {"is_success": success}
+
+    def compute_reward(self, achieved_goal, desired_goal, info):
+        d = np.linalg.norm(np.asarray(achieved_goal) - np.asarray(desired_goal), axis=-1)
+        return -(d > self.distance_threshold).astype(np.float32)
+
+
+def test_hgg_plans_from_the_envs_own_resets(tmp_path):
+    Space.goals_set = 0
+    args = dict(
+        method="hgg",
+        seed=2,
+        episode_len=15,
+        set=["warmup_steps=150", "episodes_per_cycle=10", "batches_per_episode=5", "test_episodes=10", "hidden=[32, 32]"],
+    )
+    qmp_fetch.train(Space, cycles=3, out=tmp_path / "hgg", **args)
+    rows = table(tmp_path / "hgg")
+    distance = [float(r[rows[0].index("goal_distance")]) for r in rows[1:]]
+    # Each cycle planned from the replay: its goals lie some way from the targets.
+    assert len(distance) == 3 and all(d > 0.0 for d in distance), distance
+    # Every training episode explored toward a generated goal, set on the env.
+    assert Space.goals_set == 30, Space.goals_set
+    # Resumed, it plans on as before.
+    r = qmp_fetch.train(Space, episode_len=15, cycles=4, resume=tmp_path / "hgg")
+    assert r["cycles"] == 4 and Space.goals_set == 40
+
+
+def test_hgg_needs_point_goals_and_g_hgg_a_qmp_tasks_geometry(tmp_path):
+    with pytest.raises(RuntimeError, match="goals that are points"):
+        qmp_fetch.train(Plane, method="hgg", episode_len=15, out=tmp_path / "x")
+    no_run(tmp_path / "x")
+    with pytest.raises(RuntimeError, match="walls of one of qmp's tasks"):
+        qmp_fetch.train(Space, method="g-hgg", episode_len=15, out=tmp_path / "x")
+    no_run(tmp_path / "x")
+
+
 def no_run(out):
     assert not pathlib.Path(out).exists(), "a refused start leaves no run directory"
 

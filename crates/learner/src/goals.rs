@@ -8,7 +8,8 @@
 //! What it is not: the matching or the graph (`qmp-hgg`), or who runs the
 //! episodes (the embedded loop, or actors that receive the plan).
 
-use qmp_hgg::{Candidate, GridDistance, GridSpec, Hgg, HggParams, Metric, Obstacle, Target};
+pub use qmp_hgg::Target;
+use qmp_hgg::{Candidate, GridDistance, GridSpec, Hgg, HggParams, Metric, Obstacle};
 use qmp_nets::Policy;
 use qmp_sim::Task;
 use rand::Rng;
@@ -41,9 +42,44 @@ pub struct Plan {
     pub inside: f64,
 }
 
+/// Where the target pairs of episode seeds come from: the environment the
+/// episodes run in, reset with each seed (a Gymnasium env stepped from
+/// Python, whose starts and goals qmp cannot sample itself).
+pub trait TargetPairs: Send {
+    /// The target pair of each seed's reset: the block's start (the achieved
+    /// goal at the reset) and the episode's goal.
+    fn pairs(&mut self, seeds: &[u64]) -> Result<Vec<Target>, String>;
+}
+
+/// The target pairs of a run: qmp's own task sampling, or an environment's.
+enum Source {
+    Task(Task),
+    Env(Box<dyn TargetPairs>),
+}
+
+impl Source {
+    fn pairs(&mut self, seeds: &[u64]) -> Result<Vec<Target>, LearnError> {
+        match self {
+            Source::Task(task) => Ok(seeds.iter().map(|&s| target(*task, s)).collect()),
+            Source::Env(env) => {
+                let pairs = env.pairs(seeds).map_err(LearnError::Goals)?;
+                if pairs.len() != seeds.len() {
+                    return Err(LearnError::Goals(format!(
+                        "the environment gave {} target pairs for {} seeds",
+                        pairs.len(),
+                        seeds.len()
+                    )));
+                }
+                Ok(pairs)
+            }
+        }
+    }
+}
+
 /// The goal generator of a run.
 pub struct Goals {
-    task: Task,
+    source: Source,
+    threshold: f32,
     hgg: Hgg,
     noise: f32,
     pool: usize,
@@ -57,6 +93,36 @@ const DIAMETER_SEED: u64 = 0xd1a3_e7e2;
 impl Goals {
     /// The generator for `task` with `config`'s HGG keys and `distance`.
     pub fn new(task: Task, distance: GoalDistance, config: &LearnerConfig) -> Result<Goals, LearnError> {
+        let threshold = task.spec().threshold;
+        Goals::build(Source::Task(task), Some(task), threshold, distance, config)
+    }
+
+    /// The generator for episodes in an environment of qmp's own: target
+    /// pairs from `pairs` (its resets), success within `threshold`. G-HGG's
+    /// grid is the fixed geometry of `like`, the qmp task the environment
+    /// reproduces; HGG's straight lines need none.
+    pub fn from_env(
+        pairs: Box<dyn TargetPairs>,
+        like: Option<Task>,
+        threshold: f32,
+        distance: GoalDistance,
+        config: &LearnerConfig,
+    ) -> Result<Goals, LearnError> {
+        if distance == GoalDistance::Graph && like.is_none() {
+            return Err(LearnError::Goals(
+                "G-HGG measures goal distances around the fixed geometry of one of qmp's tasks, and this environment is none of them: plan with HGG (straight lines)".into(),
+            ));
+        }
+        Goals::build(Source::Env(pairs), like, threshold, distance, config)
+    }
+
+    fn build(
+        mut source: Source,
+        geometry: Option<Task>,
+        threshold: f32,
+        distance: GoalDistance,
+        config: &LearnerConfig,
+    ) -> Result<Goals, LearnError> {
         let params = HggParams {
             c: config.hgg_c,
             lipschitz: config.hgg_lipschitz,
@@ -66,18 +132,20 @@ impl Goals {
             stop_threshold: config.hgg_stop,
             ..HggParams::default()
         };
-        let metric = match distance {
-            GoalDistance::Euclidean => Metric::Euclidean,
-            GoalDistance::Graph => Metric::graph(task_grid(task, config.hgg_grid)?),
+        let metric = match (distance, geometry) {
+            (GoalDistance::Graph, Some(task)) => Metric::graph(task_grid(task, config.hgg_grid)?),
+            _ => Metric::Euclidean,
         };
-        let samples: Vec<Target> = (0..params.diameter_samples as u64)
-            .map(|k| target(task, DIAMETER_SEED.wrapping_add(k)))
+        let seeds: Vec<u64> = (0..params.diameter_samples as u64)
+            .map(|k| DIAMETER_SEED.wrapping_add(k))
             .collect();
-        let diameter = qmp_hgg::estimate_diameter(&metric, &samples).max(task.spec().threshold);
+        let samples = source.pairs(&seeds)?;
+        let diameter = qmp_hgg::estimate_diameter(&metric, &samples).max(threshold);
         let (noise, min_movement) = (params.goal_noise, params.min_movement);
         let hgg = Hgg::new(params, metric, diameter).map_err(|e| LearnError::Goals(e.to_string()))?;
         Ok(Goals {
-            task,
+            source,
+            threshold,
             hgg,
             noise,
             pool: config.hgg_pool,
@@ -93,8 +161,8 @@ impl Goals {
     /// The plan for the episodes of `seeds`, from `learner`'s replay and
     /// critic; `rng` draws the goals' noise. With nothing in replay that
     /// moved, every episode keeps its own goal.
-    pub fn plan<R: Rng>(&self, learner: &Learner, seeds: Vec<u64>, rng: &mut R) -> Result<Plan, LearnError> {
-        let targets: Vec<Target> = seeds.iter().map(|&s| target(self.task, s)).collect();
+    pub fn plan<R: Rng>(&mut self, learner: &Learner, seeds: Vec<u64>, rng: &mut R) -> Result<Plan, LearnError> {
+        let targets = self.source.pairs(&seeds)?;
         let replay = &learner.replay;
         let slots: Vec<usize> = replay
             .newest_first()
@@ -121,8 +189,9 @@ impl Goals {
             .select(&targets, &candidates)
             .map_err(|e| LearnError::Goals(e.to_string()))?;
         let chosen: Vec<[f32; 3]> = selection.choices.iter().map(|c| c.goal).collect();
-        let fresh: Vec<[f32; 3]> = (0..seeds.len()).map(|_| target(self.task, rng.random()).goal).collect();
-        let inside = qmp_hgg::fraction_inside(&chosen, &fresh, self.task.spec().threshold);
+        let fresh_seeds: Vec<u64> = (0..seeds.len()).map(|_| rng.random()).collect();
+        let fresh: Vec<[f32; 3]> = self.source.pairs(&fresh_seeds)?.iter().map(|t| t.goal).collect();
+        let inside = qmp_hgg::fraction_inside(&chosen, &fresh, self.threshold);
         let normal = Normal::new(0.0f32, self.noise).map_err(|e| LearnError::Goals(e.to_string()))?;
         let goals = chosen
             .iter()
@@ -377,7 +446,7 @@ mod tests {
             );
         }
         for distance in [GoalDistance::Euclidean, GoalDistance::Graph] {
-            let goals = Goals::new(task, distance, &config).unwrap();
+            let mut goals = Goals::new(task, distance, &config).unwrap();
             let seeds: Vec<u64> = (0..50).collect();
             let start = std::time::Instant::now();
             let plan = goals.plan(&learner, seeds, &mut rng).unwrap();
@@ -406,7 +475,7 @@ mod tests {
         };
         one_thread_matmuls();
         let mut run = crate::run::Run::resume(std::path::Path::new(&dir), None).unwrap();
-        let goals = crate::run::goal_generator(&run.state)
+        let mut goals = crate::run::goal_generator(&run.state)
             .unwrap()
             .unwrap_or_else(|| panic!("{} plans no goals", run.state.record.method));
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);

@@ -27,7 +27,7 @@ pub mod td3;
 pub use agent::Agent;
 pub use config::{LearnerConfig, Prioritization};
 pub use ddpg::{Ddpg, UpdateStats};
-pub use goals::{GoalDistance, Goals, Plan};
+pub use goals::{GoalDistance, Goals, Plan, Target, TargetPairs};
 pub use replay::{Batch, ReplayBuffer};
 pub use run::{Observer, Phase, Quiet, Received, Run, StartOptions, Tester, TrainError};
 pub use td3::Td3;

@@ -21,7 +21,7 @@ use crate::checkpoint::{
     AgentState, CHECKPOINT_VERSION, CheckpointError, EpisodeLog, RunEnv, TrainState, read_episodes,
 };
 use crate::config::LearnerConfig;
-use crate::goals::{GoalDistance, Goals};
+use crate::goals::{GoalDistance, Goals, TargetPairs};
 use crate::learner::{LearnError, Learner};
 use qmp_proto::GoalPlan;
 
@@ -361,9 +361,16 @@ impl Run {
     /// plan's seeds and noise come from `state.actor_rng`, so a resumed run
     /// plans as an uninterrupted one.
     pub fn goal_plan(&mut self) -> Result<Option<&GoalPlan>, TrainError> {
-        let Some(goals) = self.goals.as_ref() else {
+        if self.goals.is_none() {
+            if goal_distance(self.state.record.method).is_some() {
+                return Err(TrainError::Usage(format!(
+                    "{} in `{}` plans from the environment's resets: give the run its target pairs (Run::plan_from)",
+                    self.state.record.method,
+                    self.state.env.name()
+                )));
+            }
             return Ok(None);
-        };
+        }
         if self.in_warmup() {
             return Ok(None);
         }
@@ -373,6 +380,9 @@ impl Run {
         }
         let cycle = self.state.cycle + 1;
         if self.plan.as_ref().is_none_or(|p| p.cycle != cycle) {
+            let Some(goals) = self.goals.as_mut() else {
+                return Ok(None);
+            };
             self.acc.start.get_or_insert_with(Instant::now);
             let started = Instant::now();
             let n = self.learner.config.episodes_per_cycle;
@@ -408,6 +418,20 @@ impl Run {
         Ok(self.plan.as_ref())
     }
 
+    /// HGG and G-HGG in an environment qmp does not sample (a Gymnasium env):
+    /// target pairs from `pairs`, the environment's resets; G-HGG's grid is
+    /// the geometry of the qmp task the environment reproduces. Other methods
+    /// and qmp's own tasks ignore it.
+    pub fn plan_from(&mut self, pairs: Box<dyn TargetPairs>) -> Result<(), TrainError> {
+        let (Some(distance), RunEnv::Gym(_)) = (goal_distance(self.state.record.method), &self.state.env) else {
+            return Ok(());
+        };
+        let threshold = self.state.env.shape().threshold;
+        let like = self.state.env.task();
+        self.goals = Some(Goals::from_env(pairs, like, threshold, distance, &self.state.config)?);
+        Ok(())
+    }
+
     /// Gradient updates so far (continues across resumes).
     pub fn updates(&self) -> u64 {
         self.learner.agent.updates()
@@ -434,18 +458,23 @@ impl Run {
     }
 }
 
-/// The run's goal generator: HGG's and G-HGG's, `None` for other methods.
+/// The goal distance a method plans with; `None` for methods without goal generation.
+fn goal_distance(method: Method) -> Option<GoalDistance> {
+    match method {
+        Method::Hgg => Some(GoalDistance::Euclidean),
+        Method::GHgg => Some(GoalDistance::Graph),
+        Method::Her | Method::Qmp | Method::Curriculum => None,
+    }
+}
+
+/// The run's goal generator: HGG's and G-HGG's in qmp's tasks, `None` for
+/// other methods and for runs in a Gymnasium env (whose target pairs come
+/// from its resets: [`Run::plan_from`]).
 pub(crate) fn goal_generator(state: &TrainState) -> Result<Option<Goals>, TrainError> {
-    let distance = match state.record.method {
-        Method::Hgg => GoalDistance::Euclidean,
-        Method::GHgg => GoalDistance::Graph,
-        Method::Her | Method::Qmp | Method::Curriculum => return Ok(None),
+    let (Some(distance), RunEnv::Fetch(task)) = (goal_distance(state.record.method), &state.env) else {
+        return Ok(None);
     };
-    let task = state
-        .env
-        .fetch_task("HGG's goal generation")
-        .map_err(TrainError::Usage)?;
-    Ok(Some(Goals::new(task, distance, &state.config)?))
+    Ok(Some(Goals::new(*task, distance, &state.config)?))
 }
 
 /// What the policy files of a run in `env` with `config` mean. An env of
