@@ -37,6 +37,15 @@ if not env.startswith("qmp/"):
     import gymnasium_robotics
 
     gym.register_envs(gymnasium_robotics)
+# Envs of the lab's controlled comparisons, registered by their module.
+LAB_ENVS = {"FetchPickObstacle-v0": "lab/scripts/mujoco_pick_obstacle.py"}
+if env in LAB_ENVS:
+    import importlib.util
+    import pathlib
+
+    path = pathlib.Path(__file__).resolve().parent.parent / LAB_ENVS[env]
+    spec = importlib.util.spec_from_file_location("lab_env", path)
+    spec.loader.exec_module(importlib.util.module_from_spec(spec))
 r = qmp_fetch.train(
     env,
     method=None if a.resume else a.method,
