@@ -97,9 +97,10 @@ impl GoalEnvs for PyEnvs {
                 .map_err(|e| {
                     let msg = format!("set_goal: {e}");
                     self.raised.lock().expect("not poisoned").get_or_insert(e);
-                    ActError::Env(msg)
+                    msg
                 })
         })
+        .map_err(ActError::Env)
     }
 
     fn step(&mut self, actions: &[f32]) -> Result<Frame, ActError> {
