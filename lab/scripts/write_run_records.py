@@ -12,22 +12,27 @@ primitives as committed at the run's first commit.
     python3 lab/scripts/write_run_records.py DIR...    # just these
     python3 lab/scripts/write_run_records.py --check   # exit 1 if any is out of date
 
+A run.json the run wrote itself is the record and is left as it is: every
+qmp run's since runs write their record (keys in sorted order, as serde
+writes them), and every run of the Python trainers
+(experiments/train_gym.py, experiments/sb3_ddpg_her.py).
+
 Standard library only; rerunning it changes nothing. The rules:
 - task, method, seed: the first command line that starts a run
   (`qmp train TASK [--method M] [--seed S] ...`; method defaults to qmp,
   seed to 0); `--resume` lines only add commits. The directory's name must
   contain TASK-METHOD and end in -sSEED, or the script stops.
 - commits: the first tab-separated field of each line, in order.
-- switch: "none" for her. Otherwise per line its `switch=K` field (an
-  unknown K reads as f32), or where a line has none, "amx-bf16" if the
+- switch: "none" for her, hgg and g-hgg. Otherwise per line its
+  `switch=K` field (an unknown K reads as f32), or where a line has none, "amx-bf16" if the
   directory's name has an `amx`, `pp150` or `chain2` part, else "f32";
   "mixed" when the lines differ. These are the rules the CLI applied to
   label runs before records existed (`switch_kernel` in src/train.rs, up to
   commit f9e587c).
 - primitives_dir: the `--primitives-dir D` of the starting line, else
   "primitives".
-- primitives: [] for her; else the `--primitive NAME` flags of the starting
-  line if any, or the names under [[qmp.primitives]] in config.toml, then
+- primitives: [] for her, hgg and g-hgg; else the `--primitive NAME`
+  flags of the starting line if any, or the names under [[qmp.primitives]] in config.toml, then
   for curriculum the primitives of its [[qmp.curriculum]] stages, in order,
   without repeats. digest: the first 16 hex digits of the SHA-256 of
   `primitives/NAME/manifest.json` at the run's first commit (without its
@@ -50,6 +55,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[2]
 TABLES = ["docs/runs", "lab/runs"]
 KNOWN_SWITCHES = ["amx-int8", "amx-bf16", "actors"]
+# Methods that act with their own actor alone: no primitives, no switch.
+NO_PRIMITIVES = ("her", "hgg", "g-hgg")
 
 
 def flag(words, name):
@@ -82,7 +89,7 @@ def start(words):
 
 
 def switch_of(lines, name, method):
-    if method == "her":
+    if method in NO_PRIMITIVES:
         return "none"
     before = "amx-bf16" if any(p in ("amx", "pp150", "chain2") for p in name.split("-")) else "f32"
     kernels = []
@@ -98,7 +105,7 @@ def switch_of(lines, name, method):
 
 
 def primitive_names(run, method, words):
-    if method == "her":
+    if method in NO_PRIMITIVES:
         return []
     chosen = flag(words, "--primitive")
     if chosen:
@@ -170,12 +177,26 @@ def record(run):
     }
 
 
+def written_by_run(run):
+    """Whether run.json is the record the run wrote itself: a Python
+    trainer's run, or sorted keys."""
+    path = run / "run.json"
+    if not path.is_file():
+        return False
+    commands = (run / "commands.txt").read_text()
+    if "experiments/train_gym.py" in commands or "experiments/sb3_ddpg_her.py" in commands:
+        return True
+    keys = list(json.loads(path.read_text()))
+    return keys == sorted(keys)
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("dirs", nargs="*", type=Path, help="run directories (default: docs/runs/* and lab/runs/*)")
     parser.add_argument("--check", action="store_true", help="write nothing; exit 1 if a run.json is missing or differs")
     args = parser.parse_args()
     runs = args.dirs or sorted(d for t in TABLES for d in (ROOT / t).glob("*") if (d / "commands.txt").is_file())
+    runs = [run for run in runs if not written_by_run(run)]
     records = {run: record(run) for run in runs}
     stale = 0
     for run, rec in records.items():
