@@ -3,7 +3,7 @@
 # the per-run tables that docs/results.md quotes:
 #   docs/img/results-<task>.png   all methods of a task, mean over seeds with min-max band
 #   docs/img/results-push-shipped.png   push's shipped configuration only
-#   docs/img/results-mujoco-{push,pick-and-place}.png   (task `mujoco`) qmp's
+#   docs/img/results-mujoco-{push,pick-and-place,pick-obstacle}.png   (task `mujoco`) qmp's
 #     learner in MuJoCo's Fetch (the mj-* runs) beside the same settings in
 #     qmp's simulator
 #   docs/img/results-td3-push.png   (task `td3`) TD3 beside DDPG on push
@@ -24,6 +24,9 @@ for task in "${tasks[@]}"; do
       docs/runs/pick-and-place-*-gain09-s[01] docs/runs/pick-and-place-*-floor-s[01] \
       --out docs/img/results-mujoco-pick-and-place.png \
       --title "pick-and-place: MuJoCo's FetchPickAndPlace-v4 and qmp's (mean, band = min-max)"
+    "$qmp" plot docs/runs/mj-pick-obstacle-g-hgg-s* docs/runs/pick-obstacle-g-hgg-floor-s* \
+      --out docs/img/results-mujoco-pick-obstacle.png \
+      --title "G-HGG, PickObstacle: on MuJoCo's Fetch model and qmp's (mean, band = min-max)"
     echo
     continue
   fi
