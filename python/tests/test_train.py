@@ -84,11 +84,13 @@ class Plane(gym.Env):
     toward a goal; 2-d goals, 15 steps, success within 0.1."""
 
     distance_threshold = 0.1
+    dim = 2
 
     def __init__(self, nan_at=None, widen_at=None):
         box = lambda n: spaces.Box(-np.inf, np.inf, (n,), np.float32)  # noqa: E731
-        self.observation_space = spaces.Dict({"observation": box(4), "achieved_goal": box(2), "desired_goal": box(2)})
-        self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
+        n = self.dim
+        self.observation_space = spaces.Dict({"observation": box(2 * n), "achieved_goal": box(n), "desired_goal": box(n)})
+        self.action_space = spaces.Box(-1.0, 1.0, (n,), np.float32)
         self.nan_at, self.widen_at, self.resets = nan_at, widen_at, 0
 
     def _obs(self):
@@ -102,8 +104,8 @@ class Plane(gym.Env):
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)
         self.resets += 1
-        self.pos = self.np_random.uniform(-0.5, 0.5, 2)
-        self.goal = self.np_random.uniform(-0.5, 0.5, 2)
+        self.pos = self.np_random.uniform(-0.5, 0.5, self.dim)
+        self.goal = self.np_random.uniform(-0.5, 0.5, self.dim)
         return self._obs(), {}
 
     def step(self, action):
@@ -136,21 +138,12 @@ def test_a_goal_env_of_its_own_learns(tmp_path):
     assert record["env"]["like"] is None and record["env"]["shape"]["goal_dim"] == 2
 
 
-class Space(gym.Env):
-    """A goal env of its own in 3-d: a point moved by its 3-d action toward a
-    goal; 15 steps, success within 0.1. It counts the goals HGG set."""
+class Space(Plane):
+    """Plane in 3-d (goals that are points, as HGG plans); it counts the
+    goals HGG set."""
 
-    distance_threshold = 0.1
+    dim = 3
     goals_set = 0
-
-    def __init__(self):
-        box = lambda n: spaces.Box(-np.inf, np.inf, (n,), np.float32)  # noqa: E731
-        self.observation_space = spaces.Dict({"observation": box(6), "achieved_goal": box(3), "desired_goal": box(3)})
-        self.action_space = spaces.Box(-1.0, 1.0, (3,), np.float32)
-
-    def _obs(self):
-        o = np.concatenate([self.pos, self.goal - self.pos]).astype(np.float32)
-        return {"observation": o, "achieved_goal": self.pos.astype(np.float32), "desired_goal": self.goal.astype(np.float32)}
 
     @property
     def goal(self):
@@ -163,20 +156,8 @@ class Space(gym.Env):
         self._goal = np.asarray(g, dtype=np.float64)
 
     def reset(self, *, seed=None, options=None):
-        super().reset(seed=seed)
         self._goal = None
-        self.pos = self.np_random.uniform(-0.5, 0.5, 3)
-        self.goal = self.np_random.uniform(-0.5, 0.5, 3)
-        return self._obs(), {}
-
-    def step(self, action):
-        self.pos = np.clip(self.pos + 0.1 * np.asarray(action), -1, 1)
-        success = float(np.linalg.norm(self.pos - self.goal) <= self.distance_threshold)
-        return self._obs(), success - 1.0, False, False, {"is_success": success}
-
-    def compute_reward(self, achieved_goal, desired_goal, info):
-        d = np.linalg.norm(np.asarray(achieved_goal) - np.asarray(desired_goal), axis=-1)
-        return -(d > self.distance_threshold).astype(np.float32)
+        return super().reset(seed=seed, options=options)
 
 
 def test_hgg_plans_from_the_envs_own_resets(tmp_path):
